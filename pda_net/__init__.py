@@ -1,0 +1,1 @@
+"""pda_net package."""

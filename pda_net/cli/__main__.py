@@ -1,0 +1,5 @@
+import sys
+
+from pda_net.cli import main
+
+sys.exit(main())
