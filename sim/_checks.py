@@ -1,0 +1,54 @@
+"""Validation helpers of the ``sim`` front doors (closed loop, controllers, fields).
+
+Each returns a clean float64 value or raises a ``TypeError``/``ValueError`` whose message
+starts with the name of the offending argument.
+"""
+
+from __future__ import annotations
+
+import math
+import numbers
+
+import numpy as np
+
+
+def as_vector(value, name: str, size: int | None = None) -> np.ndarray:
+    """``value`` as a finite float64 vector (of shape (size,) when given)."""
+    try:
+        arr = np.asarray(value)
+    except Exception as exc:  # ragged sequences and the like
+        raise TypeError(f"{name} must be an array of real numbers") from exc
+    if arr.dtype == bool or not (
+        np.issubdtype(arr.dtype, np.integer) or np.issubdtype(arr.dtype, np.floating)
+    ):
+        raise TypeError(f"{name} must be an array of real numbers, got dtype {arr.dtype}")
+    if arr.ndim != 1 or (size is not None and arr.shape != (size,)):
+        expected = f"({size},)" if size is not None else "(n,)"
+        raise ValueError(f"{name} must have shape {expected}, got {arr.shape}")
+    arr = arr.astype(np.float64)
+    if not np.all(np.isfinite(arr)):
+        raise ValueError(f"{name} must be finite, got {arr}")
+    return arr
+
+
+def as_real(value, name: str, *, positive: bool = False, nonnegative: bool = False) -> float:
+    """``value`` as a finite float, optionally > 0 or >= 0."""
+    if isinstance(value, bool) or not isinstance(value, numbers.Real):
+        raise TypeError(f"{name} must be a real number, got {type(value).__name__}")
+    value = float(value)
+    if not math.isfinite(value):
+        raise ValueError(f"{name} must be finite, got {value}")
+    if positive and not value > 0.0:
+        raise ValueError(f"{name} must be > 0, got {value}")
+    if nonnegative and not value >= 0.0:
+        raise ValueError(f"{name} must be >= 0, got {value}")
+    return value
+
+
+def as_count(value, name: str, *, minimum: int = 1) -> int:
+    """``value`` as an int >= minimum."""
+    if isinstance(value, bool) or not isinstance(value, numbers.Integral):
+        raise TypeError(f"{name} must be an integer, got {type(value).__name__}")
+    if value < minimum:
+        raise ValueError(f"{name} must be >= {minimum}, got {value}")
+    return int(value)
