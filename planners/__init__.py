@@ -22,3 +22,42 @@ __all__ = [
 ]
 
 # --- speed fields, paths, certificates, c-space, baselines, plotting (second engineer) ---
+from ._baselines import ShortestPath, bfs_reachable, distance_map, path_length, shortest_path
+from ._certify import MapCertificate, certify_map
+from ._cspace import Box, CSpaceMap, Floor, Sphere, cspace_occupancy
+from ._maps import dfs_maze, free_cells, load_map, random_blocks, serpentine_maze
+from ._paths import Path, descent_path, streamline
+from ._plotting import animate_replanning, plot_activity, plot_path, plot_plan, plot_speed_field
+from ._speed import SPEED_PROFILES, SpeedField, node_velocity, speed_field
+
+__all__ += [
+    "Box",
+    "CSpaceMap",
+    "Floor",
+    "MapCertificate",
+    "Path",
+    "SPEED_PROFILES",
+    "ShortestPath",
+    "SpeedField",
+    "Sphere",
+    "animate_replanning",
+    "bfs_reachable",
+    "certify_map",
+    "cspace_occupancy",
+    "descent_path",
+    "dfs_maze",
+    "distance_map",
+    "free_cells",
+    "load_map",
+    "node_velocity",
+    "path_length",
+    "plot_activity",
+    "plot_path",
+    "plot_plan",
+    "plot_speed_field",
+    "random_blocks",
+    "serpentine_maze",
+    "shortest_path",
+    "speed_field",
+    "streamline",
+]

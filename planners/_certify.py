@@ -1,0 +1,147 @@
+"""Certificates for an activity map: the descent is complete and the map has no trap.
+
+Two checks, each against an independent oracle or a theorem:
+
+1. **Completeness.** The steepest descent from the plant reaches the goal exactly when a
+   breadth-first search over free space (scipy.sparse.csgraph) says the goal is reachable.
+2. **No local minimum in free space.** With unit inflow at the plant and unit outflow at the
+   goal, the equilibrium map is discrete-harmonic at every other free node: its value is the
+   conductance-weighted mean of its free neighbours'. Hence (the discrete maximum principle)
+   every free node other than the goal either has a strictly lower neighbour or has all its
+   neighbours at its own value. The second case is real: a dead-end pocket joined to the rest
+   by a single cell carries no current, so the whole pocket sits at that cell's value (a
+   *plateau*). A plateau is not a trap for the descent: it is only entered from a node at
+   the same value, and the descent only takes strictly lower steps, so it never enters one.
+   A *local minimum* is a node that is neither: some neighbour is higher, none is lower.
+   A correct map has none; the certificate lists them if any (for the Dirichlet variant
+   the clamped obstacles are higher neighbours, and the same statement holds).
+
+Values are compared with the tolerance ``tolerance * (max - min)`` over the live nodes; a
+solve with relative residual well below ``tolerance`` keeps its round-off under it.
+"""
+
+from __future__ import annotations
+
+from dataclasses import dataclass, field
+
+import numpy as np
+
+from ._baselines import bfs_reachable
+from ._paths import descent_path, descent_successors
+
+__all__ = ["MapCertificate", "certify_map"]
+
+
+@dataclass(eq=False)
+class MapCertificate:
+    """What :func:`certify_map` found.
+
+    Attributes
+    ----------
+    ok : bool
+        Both checks passed.
+    bfs_reachable : bool
+        Breadth-first search: the goal can be reached from the plant in free space.
+    descent_reached : bool
+        The steepest descent from the plant ends at the goal.
+    local_minima : ndarray of int
+        Free nodes (not goal) with a higher neighbour and no lower one.
+    n_plateau : int
+        Free nodes (not goal) whose live neighbours all sit at their own value (no current).
+    n_checked : int
+        Live nodes examined.
+    path_nodes : ndarray of int
+        The descent path from the plant.
+    message : str
+    """
+
+    ok: bool
+    bfs_reachable: bool
+    descent_reached: bool
+    local_minima: np.ndarray = field(repr=False)
+    n_plateau: int
+    n_checked: int
+    path_nodes: np.ndarray = field(repr=False)
+    message: str
+
+
+def certify_map(graph, result, *, tolerance=1e-9):
+    """Check an :class:`~planners.ActivityResult` (see the module docstring).
+
+    Parameters
+    ----------
+    graph : Graph or GridGraph
+    result : ActivityResult
+    tolerance : float, default 1e-9
+        Relative tolerance of value comparisons.
+
+    Returns
+    -------
+    MapCertificate
+    """
+    if not hasattr(result, "activity") or not hasattr(result, "reached"):
+        raise TypeError("result must be an ActivityResult")
+    if not (np.isfinite(tolerance) and tolerance >= 0):
+        raise ValueError(f"tolerance must be >= 0, got {tolerance!r}")
+    blocked = np.asarray(result.blocked, dtype=bool)
+    source_nodes = np.flatnonzero(np.asarray(result.source) > 0)
+    sink_nodes = np.flatnonzero(np.asarray(result.sink) > 0)
+    plant = source_nodes if source_nodes.size else None
+    reachable_bfs = False
+    if plant is not None and sink_nodes.size:
+        reachable_bfs = bfs_reachable(graph, plant, sink_nodes, blocked)
+    if not result.reachable:
+        messages = ["the solver reports plant and goal unreachable"]
+        if reachable_bfs:
+            messages.append("but breadth-first search finds a path")
+        return MapCertificate(
+            ok=not reachable_bfs,
+            bfs_reachable=reachable_bfs,
+            descent_reached=False,
+            local_minima=np.zeros(0, dtype=np.int64),
+            n_plateau=0,
+            n_checked=0,
+            path_nodes=np.zeros(0, dtype=np.int64),
+            message="; ".join(messages),
+        )
+    activity = np.asarray(result.activity, dtype=float)
+    live = np.asarray(result.reached, dtype=bool)
+    goal_mask = (np.asarray(result.sink) > 0) & live
+    span = float(np.ptp(activity[live]))
+    tol = tolerance * span
+    successors = descent_successors(graph, activity, live, goal_mask, tol)
+    path = descent_path(graph, result, successors=successors, tolerance=tolerance)
+
+    # Largest rise to a neighbour; clamped Dirichlet obstacles count as neighbours too.
+    edges = np.asarray(graph.edges)
+    if result.boundary == "dirichlet":
+        usable = (live[edges[:, 0]] | live[edges[:, 1]])
+        usable &= ~(blocked[edges[:, 0]] & blocked[edges[:, 1]])
+    else:
+        usable = live[edges[:, 0]] & live[edges[:, 1]]
+    i, j = edges[usable, 0], edges[usable, 1]
+    rise = np.zeros(graph.n_nodes)
+    np.maximum.at(rise, i, activity[j] - activity[i])
+    np.maximum.at(rise, j, activity[i] - activity[j])
+    candidates = live & ~goal_mask & (successors < 0)
+    local_minima = np.flatnonzero(candidates & (rise > tol))
+    n_plateau = int(np.count_nonzero(candidates & (rise <= tol)))
+
+    descent_reached = path.reached
+    ok = (descent_reached == reachable_bfs) and local_minima.size == 0
+    parts = []
+    parts.append(
+        f"descent {'reaches' if descent_reached else 'does not reach'} the goal; "
+        f"BFS says {'reachable' if reachable_bfs else 'unreachable'}"
+    )
+    parts.append(f"{local_minima.size} local minima, {n_plateau} plateau nodes")
+    return MapCertificate(
+        ok=bool(ok),
+        bfs_reachable=bool(reachable_bfs),
+        descent_reached=bool(descent_reached),
+        local_minima=local_minima,
+        n_plateau=n_plateau,
+        n_checked=int(live.sum()),
+        path_nodes=path.nodes,
+        message="; ".join(parts),
+    )

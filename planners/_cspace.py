@@ -1,0 +1,304 @@
+"""Configuration-space obstacles of the 3-joint arm.
+
+Workspace obstacles (axis-aligned boxes, spheres, a floor ``z < z0``) are mapped to an
+occupancy grid over the joint angles (θ1, θ2, θ3): a configuration is occupied when a point
+sampled along either link, placed by the forward kinematics, lies inside an obstacle
+(optionally inflated by the link radius). The grid is what the planner's geometry layer
+discretises for the arm (Section 4: with the simplified inverse dynamics only the
+configuration space, not its tangent bundle, is discretised).
+
+The forward kinematics is a parameter, a vectorised callable ``theta (..., 3) -> (elbow (..., 3),
+hand (..., 3))``; the default lazily uses ``sim.arm_forward_kinematics`` with
+``sim.ArmParams.nominal()`` (base at the origin, z up, θ1 about z, θ2 the upper-arm elevation,
+θ3 the *absolute* forearm elevation), so importing :mod:`planners` never imports :mod:`sim`.
+
+Sampling points is exact for the sampled points only: between two samples a thin obstacle can
+slip through. ``conservative=True`` inflates every obstacle by half the largest gap between
+samples, which makes the result a superset of the exact (segment-swept) occupancy: any point
+of a link lies within half a gap of a sample.
+"""
+
+from __future__ import annotations
+
+from dataclasses import dataclass, field
+
+import numpy as np
+
+__all__ = ["Box", "Sphere", "Floor", "CSpaceMap", "cspace_occupancy", "arm_link_points"]
+
+
+@dataclass(frozen=True)
+class Box:
+    """Axis-aligned box ``lower <= p <= upper`` (metres)."""
+
+    lower: tuple
+    upper: tuple
+
+    def __post_init__(self):
+        lower = np.asarray(self.lower, dtype=float)
+        upper = np.asarray(self.upper, dtype=float)
+        if lower.shape != (3,) or upper.shape != (3,):
+            raise ValueError("Box lower and upper must be 3-vectors")
+        if not (np.isfinite(lower).all() and np.isfinite(upper).all()):
+            raise ValueError("Box corners must be finite")
+        if np.any(upper < lower):
+            raise ValueError(f"Box upper {upper} must be >= lower {lower} on every axis")
+
+    def contains(self, points, inflate=0.0):
+        """Boolean mask of shape ``points.shape[:-1]``: inside the box grown by ``inflate``."""
+        lower = np.asarray(self.lower, dtype=float) - inflate
+        upper = np.asarray(self.upper, dtype=float) + inflate
+        return np.all((points >= lower) & (points <= upper), axis=-1)
+
+
+@dataclass(frozen=True)
+class Sphere:
+    """Ball ``|p - center| <= radius`` (metres)."""
+
+    center: tuple
+    radius: float
+
+    def __post_init__(self):
+        center = np.asarray(self.center, dtype=float)
+        if center.shape != (3,) or not np.isfinite(center).all():
+            raise ValueError("Sphere center must be a finite 3-vector")
+        if not (np.isfinite(self.radius) and self.radius > 0):
+            raise ValueError(f"Sphere radius must be positive, got {self.radius!r}")
+
+    def contains(self, points, inflate=0.0):
+        delta = points - np.asarray(self.center, dtype=float)
+        return np.einsum("...i,...i->...", delta, delta) <= (self.radius + inflate) ** 2
+
+
+@dataclass(frozen=True)
+class Floor:
+    """Half-space below a horizontal plane: ``z < height`` is an obstacle."""
+
+    height: float = 0.0
+
+    def __post_init__(self):
+        if not np.isfinite(self.height):
+            raise ValueError("Floor height must be finite")
+
+    def contains(self, points, inflate=0.0):
+        return points[..., 2] < self.height + inflate
+
+
+_OBSTACLE_TYPES = (Box, Sphere, Floor)
+
+
+@dataclass
+class CSpaceMap:
+    """Occupancy grid over the joint angles.
+
+    Attributes
+    ----------
+    occupied : ndarray of bool, shape (n1, n2, n3)
+        ``occupied[i, j, k]`` is True when configuration ``origin + (i, j, k) * spacing`` collides.
+    origin, spacing : ndarray of shape (3,)
+        Angle of cell (0, 0, 0) and the angle step along each axis (radians).
+    periodic : tuple of bool
+        Axes that wrap around (full turns); their last cell neighbours the first.
+    seconds : float
+        Wall time of the computation.
+    """
+
+    occupied: np.ndarray = field(repr=False)
+    origin: np.ndarray
+    spacing: np.ndarray
+    periodic: tuple
+    seconds: float = 0.0
+
+    @property
+    def shape(self):
+        return self.occupied.shape
+
+    @property
+    def axes(self):
+        """Joint angles of the cells along each axis: tuple of three 1-D arrays."""
+        return tuple(
+            o + s * np.arange(n)
+            for o, s, n in zip(self.origin, self.spacing, self.shape, strict=True)
+        )
+
+    @property
+    def free_fraction(self):
+        return float(1.0 - self.occupied.mean())
+
+    def angles(self, cells):
+        """Joint angles (..., 3) of integer cells (..., 3)."""
+        return self.origin + np.asarray(cells, dtype=float) * self.spacing
+
+    def cell(self, theta):
+        """Nearest cell (..., 3) of joint angles (..., 3); periodic axes wrap, others clip."""
+        theta = np.asarray(theta, dtype=float)
+        index = np.rint((theta - self.origin) / self.spacing).astype(np.int64)
+        shape = np.asarray(self.shape)
+        periodic = np.asarray(self.periodic)
+        return np.where(periodic, np.mod(index, shape), np.clip(index, 0, shape - 1))
+
+    def grid_graph(self):
+        """A :class:`planners.GridGraph` over the same cells (with the same periodic axes)."""
+        from planners import GridGraph
+
+        return GridGraph(
+            self.shape,
+            spacing=tuple(self.spacing),
+            origin=tuple(self.origin),
+            periodic=tuple(self.periodic),
+        )
+
+
+def _default_kinematics():
+    import sim  # lazily: planners must not import sim at import time
+
+    params = sim.ArmParams.nominal()
+
+    def kinematics(theta):
+        return sim.arm_forward_kinematics(theta, params)
+
+    return kinematics
+
+
+def arm_link_points(theta, kinematics, samples_per_link=16, base=(0.0, 0.0, 0.0)):
+    """Points along both links: ndarray of shape (..., 2 * samples_per_link, 3).
+
+    The upper arm is sampled at fractions ``1/n, 2/n, ..., 1`` from the base to the elbow (the
+    base point itself never moves, so it is left out), the forearm at ``1/n, ..., 1`` from the
+    elbow to the hand.
+    """
+    theta = np.asarray(theta, dtype=float)
+    elbow, hand = kinematics(theta)
+    elbow = np.asarray(elbow, dtype=float)
+    hand = np.asarray(hand, dtype=float)
+    if elbow.shape != theta.shape or hand.shape != theta.shape:
+        raise ValueError(
+            f"kinematics must map theta {theta.shape} to (elbow, hand) of the same shape, "
+            f"got {elbow.shape} and {hand.shape}"
+        )
+    base = np.asarray(base, dtype=float)
+    s = (np.arange(1, samples_per_link + 1) / samples_per_link)[:, None]
+    upper = base + s * (elbow[..., None, :] - base)
+    fore = elbow[..., None, :] + s * (hand - elbow)[..., None, :]
+    return np.concatenate([upper, fore], axis=-2)
+
+
+def _check_bounds(bounds, periodic, shape):
+    if bounds is None:
+        bounds = ((-np.pi, np.pi), (-np.pi / 2, np.pi / 2), (-np.pi, np.pi))
+    bounds = np.asarray(bounds, dtype=float)
+    if bounds.shape != (3, 2) or not np.isfinite(bounds).all():
+        raise ValueError(f"bounds must be three finite (low, high) pairs, got {bounds.tolist()}")
+    if np.any(bounds[:, 1] <= bounds[:, 0]):
+        raise ValueError("bounds must have high > low on every axis")
+    if periodic is None:
+        periodic = tuple(bool(np.isclose(hi - lo, 2 * np.pi)) for lo, hi in bounds)
+    periodic = tuple(bool(p) for p in np.broadcast_to(np.asarray(periodic, dtype=bool), (3,)))
+    if np.isscalar(shape):
+        shape = (int(shape),) * 3
+    shape = tuple(int(n) for n in shape)
+    if len(shape) != 3 or any(n < 2 for n in shape):
+        raise ValueError(f"shape must be three sizes >= 2, got {shape}")
+    # Periodic axes: n cells tile the full turn (the last cell neighbours the first);
+    # bounded axes: the n cells include both ends.
+    spacing = np.array(
+        [
+            (hi - lo) / (n if p else n - 1)
+            for (lo, hi), n, p in zip(bounds, shape, periodic, strict=True)
+        ]
+    )
+    return bounds[:, 0].copy(), spacing, periodic, shape
+
+
+def cspace_occupancy(
+    obstacles,
+    shape=64,
+    bounds=None,
+    *,
+    periodic=None,
+    kinematics=None,
+    samples_per_link=16,
+    link_radius=0.0,
+    conservative=False,
+    base=(0.0, 0.0, 0.0),
+    chunk_points=2_000_000,
+):
+    """Occupancy grid of the arm's configuration space.
+
+    Parameters
+    ----------
+    obstacles : sequence of Box, Sphere, Floor
+        Workspace obstacles (metres, base frame, z up).
+    shape : int or (int, int, int), default 64
+        Cells along (θ1, θ2, θ3).
+    bounds : array-like of shape (3, 2), optional
+        Angle range per joint. Default: θ1 in [-π, π) (periodic), θ2 in [-π/2, π/2],
+        θ3 in [-π, π) (periodic).
+    periodic : bool or sequence of 3 bool, optional
+        Default: an axis is periodic when its range is a full turn.
+    kinematics : callable, optional
+        ``theta (..., 3) -> (elbow (..., 3), hand (..., 3))``, vectorised. Default: the nominal
+        arm of :mod:`sim` (imported only here).
+    samples_per_link : int, default 16
+        Points checked per link.
+    link_radius : float, default 0.0
+        Links are capsules of this radius: every obstacle is inflated by it (boxes grow on every
+        side, which slightly over-approximates the rounded Minkowski sum at the corners).
+    conservative : bool, default False
+        Also inflate by half the largest gap between samples, so no colliding configuration is
+        missed (see the module docstring).
+    base : 3-vector, default origin
+        Position of the shoulder (the fixed end of the upper arm).
+    chunk_points : int
+        Points processed per vectorised batch (bounds the memory use).
+
+    Returns
+    -------
+    CSpaceMap
+    """
+    import time
+
+    obstacles = list(obstacles)
+    for k, obstacle in enumerate(obstacles):
+        if not isinstance(obstacle, _OBSTACLE_TYPES):
+            raise TypeError(
+                f"obstacles[{k}] must be Box, Sphere or Floor, got {type(obstacle).__name__}"
+            )
+    samples_per_link = int(samples_per_link)
+    if samples_per_link < 1:
+        raise ValueError("samples_per_link must be at least 1")
+    if not (np.isfinite(link_radius) and link_radius >= 0):
+        raise ValueError(f"link_radius must be a finite number >= 0, got {link_radius!r}")
+    if kinematics is None:
+        kinematics = _default_kinematics()
+    if not callable(kinematics):
+        raise TypeError("kinematics must be callable")
+    origin, spacing, periodic, shape = _check_bounds(bounds, periodic, shape)
+
+    start = time.perf_counter()
+    axes = [o + s * np.arange(n) for o, s, n in zip(origin, spacing, shape, strict=True)]
+    inflate = float(link_radius)
+    if conservative:
+        coarse = [a[:: max(1, len(a) // 8)] for a in axes]
+        probe = np.stack(np.meshgrid(*coarse, indexing="ij"), axis=-1)
+        points = arm_link_points(probe.reshape(-1, 3), kinematics, samples_per_link, base)
+        gap = np.linalg.norm(np.diff(points, axis=-2), axis=-1).max()
+        first = np.linalg.norm(points[:, 0] - np.asarray(base, dtype=float), axis=-1).max()
+        inflate += 0.5 * max(gap, first)
+
+    occupied = np.zeros(shape, dtype=bool)
+    per_slice = shape[1] * shape[2] * 2 * samples_per_link
+    slices_per_batch = max(1, chunk_points // per_slice)
+    grid23 = np.stack(np.meshgrid(axes[1], axes[2], indexing="ij"), axis=-1)  # (n2, n3, 2)
+    for first_slice in range(0, shape[0], slices_per_batch):
+        theta1 = axes[0][first_slice : first_slice + slices_per_batch]
+        theta = np.empty((len(theta1), shape[1], shape[2], 3))
+        theta[..., 0] = theta1[:, None, None]
+        theta[..., 1:] = grid23
+        points = arm_link_points(theta, kinematics, samples_per_link, base)
+        hit = np.zeros(points.shape[:-1], dtype=bool)
+        for obstacle in obstacles:
+            hit |= obstacle.contains(points, inflate)
+        occupied[first_slice : first_slice + len(theta1)] = hit.any(axis=-1)
+    seconds = time.perf_counter() - start
+    return CSpaceMap(occupied, origin, spacing, periodic, seconds)

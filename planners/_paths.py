@@ -1,0 +1,303 @@
+"""Paths from an activity map: discrete steepest descent and continuous streamlines.
+
+* :func:`descent_path` walks the node graph: from each node to the free neighbour with the
+  steepest drop ``(a_i - a_j) / |x_i - x_j|``, as long as the drop exceeds a tolerance, until
+  a goal node. The activity strictly decreases along the walk, so it cannot cycle; by the
+  discrete maximum principle every free node entered from above has a strictly lower
+  neighbour, so from the plant the walk reaches the goal whenever the goal is reachable (this
+  is what :func:`planners.certify_map` checks).
+* :func:`streamline` integrates ``dq/ds = v(q) / |v(q)|`` (arc length ``s``) with classical
+  fixed-step RK4 on the interpolated :class:`~planners.SpeedField`, from a continuous start,
+  until it comes within ``goal_radius`` of a goal node.
+
+Both return a :class:`Path` with a status: ``"reached"``, ``"unreachable"`` (the map says
+plant and goal are disconnected), ``"stuck"`` (a node without a strictly lower neighbour: a
+local minimum, which a correct map never has), ``"collision"`` (a streamline entered a cell
+that is blocked or cut off), ``"stalled"`` (the field vanished, e.g. in a dead-end pocket with
+no flow) or ``"max_length"``.
+"""
+
+from __future__ import annotations
+
+from dataclasses import dataclass, field
+
+import numpy as np
+
+from ._baselines import _wrap_delta, edge_lengths, path_length
+
+__all__ = ["Path", "descent_path", "descent_successors", "streamline"]
+
+
+@dataclass(eq=False)
+class Path:
+    """A path on a graph.
+
+    Attributes
+    ----------
+    positions : ndarray of shape (n_points, dim)
+        The points of the path, start first.
+    nodes : ndarray of int, shape (n_points,) or None
+        Node indices of a discrete path (None for a streamline).
+    status : str
+        See the module docstring.
+    message : str
+    length : float
+        Euclidean length (seams of periodic axes wrapped).
+    method : str
+        ``"descent"`` or ``"streamline"``.
+    """
+
+    positions: np.ndarray = field(repr=False)
+    nodes: np.ndarray | None = field(repr=False)
+    status: str
+    message: str
+    length: float
+    method: str
+
+    @property
+    def reached(self):
+        """True when the path ends at the goal."""
+        return self.status == "reached"
+
+    @property
+    def n_steps(self):
+        return max(len(self.positions) - 1, 0)
+
+    def cells(self, graph):
+        """Grid cells (n_points, dim) of a discrete path on a :class:`~planners.GridGraph`."""
+        if self.nodes is None:
+            return graph.locate(self.positions, clip=True)
+        return graph.cell(self.nodes) if self.nodes.size else np.zeros((0, graph.dim), np.int64)
+
+    def plot(self, ax=None, **kwargs):
+        """Draw the path (see :func:`planners.plot_path`)."""
+        from ._plotting import plot_path
+
+        return plot_path(self, ax=ax, **kwargs)
+
+
+def _map_parts(graph, result, goal):
+    """Activity, live mask and goal mask of a result (or a bare map with explicit goal)."""
+    if hasattr(result, "activity"):
+        activity = np.asarray(result.activity, dtype=float)
+        live = np.asarray(result.reached, dtype=bool)
+        reachable = bool(result.reachable)
+        sink = np.asarray(result.sink) if goal is None else None
+    else:
+        activity = np.asarray(result, dtype=float).reshape(-1)
+        live = np.isfinite(activity)
+        reachable = True
+        sink = None
+    if activity.shape != (graph.n_nodes,):
+        raise ValueError(f"activity must have shape ({graph.n_nodes},), got {activity.shape}")
+    if sink is None:
+        if goal is None:
+            raise ValueError("goal is required with a bare activity map")
+        from ._sources import node_weights
+
+        sink = node_weights(goal, graph.n_nodes, "goal")
+    goal_mask = (sink > 0) & live
+    return activity, live, goal_mask, reachable
+
+
+def descent_successors(graph, activity, live, goal_mask, tolerance):
+    """Steepest-descent successor of every node, ndarray of int64 (n_nodes,); -1 for none.
+
+    A trusting kernel: ``activity`` (n_nodes,), masks (n_nodes,) bool, ``tolerance`` an
+    absolute activity drop. Goal nodes and nodes without a live neighbour lower by more than
+    ``tolerance`` get -1. Ties go to the lower node index.
+    """
+    edges = np.asarray(graph.edges)
+    lengths = edge_lengths(graph)
+    both = live[edges[:, 0]] & live[edges[:, 1]]
+    i, j, length = edges[both, 0], edges[both, 1], lengths[both]
+    drop = activity[i] - activity[j]
+    tail = np.concatenate([i, j])
+    head = np.concatenate([j, i])
+    drop = np.concatenate([drop, -drop])
+    slope = drop / np.concatenate([length, length])
+    ok = (drop > tolerance) & ~goal_mask[tail]
+    tail, head, slope = tail[ok], head[ok], slope[ok]
+    order = np.lexsort((head, -slope, tail))
+    tail, head = tail[order], head[order]
+    first = np.ones(tail.size, dtype=bool)
+    first[1:] = tail[1:] != tail[:-1]
+    successor = np.full(graph.n_nodes, -1, dtype=np.int64)
+    successor[tail[first]] = head[first]
+    return successor
+
+
+def _start_node(graph, result, start, live):
+    if start is None:
+        source = getattr(result, "source", None)
+        if source is None or not np.any(np.asarray(source) > 0):
+            raise ValueError("start is required (the result does not record a plant)")
+        return int(np.argmax(source))
+    if isinstance(start, bool | np.bool_) or not isinstance(start, int | np.integer):
+        raise TypeError(f"start must be a node index (int), got {type(start).__name__}")
+    if not 0 <= int(start) < graph.n_nodes:
+        raise ValueError(f"start must be in [0, {graph.n_nodes}), got {int(start)}")
+    blocked = getattr(result, "blocked", None)
+    if blocked is not None and blocked[int(start)]:
+        raise ValueError(f"start node {int(start)} lies in an obstacle")
+    return int(start)
+
+
+def descent_path(graph, result, start=None, *, goal=None, tolerance=1e-9, successors=None):
+    """Discrete steepest descent on the node graph.
+
+    Parameters
+    ----------
+    graph : Graph or GridGraph
+    result : ActivityResult or ndarray of shape (n_nodes,)
+        The map. With a bare array, ``goal`` must be given and every finite node counts as free.
+    start : int, optional
+        Start node; default the plant node of largest weight.
+    goal : int, sequence of int or weights, optional
+        Goal nodes; default the result's sink.
+    tolerance : float, default 1e-9
+        A neighbour counts as lower when its activity is lower by more than
+        ``tolerance * (max - min)`` of the map on live nodes (the solve's round-off must stay
+        below it: solve to ``rtol`` well under ``tolerance``).
+    successors : ndarray of int64, optional
+        Precomputed :func:`descent_successors` (reuse for many starts).
+
+    Returns
+    -------
+    Path
+    """
+    activity, live, goal_mask, reachable = _map_parts(graph, result, goal)
+    start = _start_node(graph, result, start, live)
+    positions = np.asarray(graph.positions, dtype=float)
+    if not reachable:
+        return Path(positions[[start]], np.array([start]), "unreachable",
+                    "plant and goal are in different components of free space", np.inf, "descent")
+    if not live[start]:
+        return Path(positions[[start]], np.array([start]), "unreachable",
+                    "start is cut off from the goal", np.inf, "descent")
+    if successors is None:
+        span = float(np.ptp(activity[live])) if live.any() else 0.0
+        successors = descent_successors(graph, activity, live, goal_mask, tolerance * span)
+    nodes = [start]
+    node = start
+    for _ in range(graph.n_nodes):
+        if goal_mask[node]:
+            break
+        node = int(successors[node])
+        if node < 0:
+            break
+        nodes.append(node)
+    nodes = np.asarray(nodes, dtype=np.int64)
+    end = int(nodes[-1])
+    if goal_mask[end]:
+        status, message = "reached", f"reached goal node {end} in {len(nodes) - 1} steps"
+    else:
+        status, message = "stuck", f"node {end} has no strictly lower free neighbour"
+    return Path(positions[nodes], nodes, status, message, path_length(graph, nodes), "descent")
+
+
+def _nearest_node(graph):
+    if hasattr(graph, "locate") and hasattr(graph, "shape"):
+        return lambda q: graph.index(graph.locate(q, clip=True))
+    from scipy.spatial import cKDTree
+
+    tree = cKDTree(np.asarray(graph.positions, dtype=float))
+    return lambda q: tree.query(q)[1]
+
+
+def streamline(
+    field,
+    start,
+    *,
+    result=None,
+    goal=None,
+    step=None,
+    goal_radius=None,
+    max_length=None,
+    stall_tolerance=None,
+):
+    """Integrate a streamline of a speed field from a continuous start to the goal.
+
+    Parameters
+    ----------
+    field : SpeedField
+    start : array_like of shape (dim,)
+        Start position (e.g. the plant's node position).
+    result : ActivityResult, optional
+        The map the field came from; its ``reached`` mask tells which cells are free (default:
+        the field's non-blocked nodes) and its sink the goal nodes.
+    goal : int or sequence of int, optional
+        Goal nodes (default: the result's sink; without a result the node nearest the field's
+        goal position).
+    step : float, optional
+        Arc-length step of RK4; default a quarter of the grid spacing (or of the median edge).
+    goal_radius : float, optional
+        Stop when this close to a goal node; default two steps.
+    max_length : float, optional
+        Give up after this arc length; default twice the number of free nodes times the
+        spacing (longer than any path that visits each node once).
+    stall_tolerance : float, optional
+        Stop as "stalled" when the raw field is below this fraction of its largest node value;
+        default the field's ``eps``.
+
+    Returns
+    -------
+    Path
+    """
+    graph = field.graph
+    start = np.asarray(start, dtype=float).reshape(-1)
+    if start.shape != (graph.dim,) or not np.isfinite(start).all():
+        raise ValueError(f"start must be a finite position of shape ({graph.dim},)")
+    if result is not None and not result.reachable:
+        return Path(start[None], None, "unreachable",
+                    "plant and goal are in different components of free space", np.inf,
+                    "streamline")
+    free = ~field.blocked if result is None else np.asarray(result.reached, dtype=bool)
+    is_grid = hasattr(graph, "shape") and hasattr(graph, "axis_conductance")
+    spacing = float(np.min(graph.spacing)) if is_grid else float(np.median(edge_lengths(graph)))
+    step = 0.25 * spacing if step is None else float(step)
+    goal_radius = 2.0 * step if goal_radius is None else float(goal_radius)
+    if max_length is None:
+        max_length = 2.0 * spacing * max(int(free.sum()), 1)
+    stall = field.eps if stall_tolerance is None else float(stall_tolerance)
+    if not (step > 0 and goal_radius > 0 and max_length > 0):
+        raise ValueError("step, goal_radius and max_length must be positive")
+    if goal is None and result is not None:
+        goal = np.flatnonzero(np.asarray(result.sink) > 0)
+    nearest = _nearest_node(graph)
+    if goal is None:
+        goal = np.atleast_1d(nearest(field.goal_position[None]))
+    goal_positions = np.asarray(graph.positions, dtype=float)[np.atleast_1d(goal)]
+    if not free[int(nearest(start[None])[0])]:
+        raise ValueError("start lies in an obstacle (or in a cell cut off from the goal)")
+
+    def direction(q):
+        return field.direction(q[None])[0]
+
+    points = [start.copy()]
+    q = start.copy()
+    length = 0.0
+    status, message = "max_length", f"no goal within arc length {max_length:g}"
+    scale = field.velocity_scale
+    while length < max_length:
+        gap = np.linalg.norm(_wrap_delta(graph, goal_positions - q), axis=1)
+        if gap.min() <= goal_radius:
+            points.append(goal_positions[np.argmin(gap)].copy())
+            length += float(gap.min())
+            status, message = "reached", f"reached the goal after arc length {length:.4g}"
+            break
+        if np.linalg.norm(field.raw(q[None])[0]) <= stall * scale:
+            status, message = "stalled", f"the field vanishes at {np.round(q, 3).tolist()}"
+            break
+        k1 = direction(q)
+        k2 = direction(q + 0.5 * step * k1)
+        k3 = direction(q + 0.5 * step * k2)
+        k4 = direction(q + step * k3)
+        move = step * (k1 + 2 * k2 + 2 * k3 + k4) / 6.0
+        q = q + move
+        length += float(np.linalg.norm(move))
+        points.append(q.copy())
+        if not free[int(nearest(q[None])[0])]:
+            status, message = "collision", f"entered an obstacle cell at {np.round(q, 3).tolist()}"
+            break
+    return Path(np.asarray(points), None, status, message, length, "streamline")

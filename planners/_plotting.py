@@ -1,0 +1,227 @@
+"""Plotting helpers for 2-D grid plans: activity heat map, speed field, paths, re-planning GIF.
+
+Matplotlib is imported only inside these functions; when no backend has been chosen (no
+``MPLBACKEND`` and pyplot not yet imported) the non-interactive Agg backend is selected, so the
+helpers work on headless machines. Nothing here shows a window.
+
+Conventions: a :class:`~planners.GridGraph` of shape (rows, cols) has node positions
+``(row, col) * spacing + origin``; plots put columns on the x axis and rows on the y axis,
+downwards (``imshow(origin="upper")``), so a map image and its plan look alike.
+"""
+
+from __future__ import annotations
+
+import os
+import sys
+
+import numpy as np
+
+__all__ = ["plot_activity", "plot_speed_field", "plot_path", "plot_plan", "animate_replanning"]
+
+
+def _pyplot():
+    import matplotlib
+
+    if "matplotlib.pyplot" not in sys.modules and not os.environ.get("MPLBACKEND"):
+        matplotlib.use("Agg")
+    import matplotlib.pyplot as plt
+
+    return plt
+
+
+def _check_grid2d(graph):
+    if not (hasattr(graph, "shape") and len(graph.shape) == 2):
+        raise ValueError("plotting needs a 2-D GridGraph")
+
+
+def _extent(graph):
+    (r0, c0), (hr, hc) = graph.origin, graph.spacing
+    rows, cols = graph.shape
+    return (c0 - hc / 2, c0 + (cols - 0.5) * hc, r0 + (rows - 0.5) * hr, r0 - hr / 2)
+
+
+def _axes(ax):
+    if ax is None:
+        plt = _pyplot()
+        _, ax = plt.subplots(figsize=(6, 6))
+    return ax
+
+
+def plot_activity(graph, result, blocked=None, *, ax=None, cmap="viridis", colorbar=True,
+                  obstacle_color="0.15"):
+    """Heat map of an activity map on a 2-D grid, obstacles drawn solid.
+
+    Parameters
+    ----------
+    graph : GridGraph (2-D)
+    result : ActivityResult or ndarray of shape (n_nodes,)
+    blocked : ndarray of bool, optional
+        Default: the result's.
+    ax : matplotlib Axes, optional
+
+    Returns
+    -------
+    matplotlib Axes
+    """
+    _check_grid2d(graph)
+    from matplotlib.colors import ListedColormap
+
+    ax = _axes(ax)
+    activity = np.asarray(getattr(result, "activity", result), dtype=float).reshape(graph.shape)
+    if blocked is None:
+        blocked = getattr(result, "blocked", np.zeros(graph.n_nodes, dtype=bool))
+    blocked = np.asarray(blocked, dtype=bool).reshape(graph.shape)
+    live = np.asarray(getattr(result, "reached", ~blocked.reshape(-1))).reshape(graph.shape)
+    shown = np.ma.masked_where(~live, activity)
+    # The point source makes the map logarithmically peaked at the plant; clip the colour
+    # scale at a high percentile so the rest of the map stays readable.
+    values = activity[live]
+    vmax = float(np.percentile(values, 99.5)) if values.size else 1.0
+    vmin = float(values.min()) if values.size else 0.0
+    image = ax.imshow(shown, extent=_extent(graph), origin="upper", cmap=cmap,
+                      vmin=vmin, vmax=max(vmax, vmin + 1e-12), interpolation="nearest")
+    walls = np.ma.masked_where(~blocked, np.ones(graph.shape))
+    ax.imshow(walls, extent=_extent(graph), origin="upper",
+              cmap=ListedColormap([obstacle_color]), interpolation="nearest")
+    if colorbar:
+        ax.figure.colorbar(image, ax=ax, shrink=0.8, label="activity")
+    ax.set_xlabel("column")
+    ax.set_ylabel("row")
+    return ax
+
+
+def plot_speed_field(field, *, ax=None, kind="quiver", stride=None, color="white", density=1.2):
+    """Speed-field directions: arrows at (a subsample of) the nodes, or streamlines.
+
+    Parameters
+    ----------
+    field : SpeedField on a 2-D GridGraph
+    kind : {"quiver", "streamplot"}
+    stride : int, optional
+        Draw every ``stride``-th node per axis (quiver); default about 32 arrows per axis.
+    """
+    graph = field.graph
+    _check_grid2d(graph)
+    if kind not in ("quiver", "streamplot"):
+        raise ValueError(f"kind must be 'quiver' or 'streamplot', got {kind!r}")
+    ax = _axes(ax)
+    rows, cols = graph.shape
+    direction = field._normalise(field.node_velocity).reshape(rows, cols, 2)
+    live = np.linalg.norm(direction, axis=-1) > 0
+    r = graph.origin[0] + graph.spacing[0] * np.arange(rows)
+    c = graph.origin[1] + graph.spacing[1] * np.arange(cols)
+    if kind == "quiver":
+        stride = stride or max(1, int(np.ceil(max(rows, cols) / 32)))
+        sl = (slice(stride // 2, None, stride), slice(stride // 2, None, stride))
+        cc, rr = np.meshgrid(c[sl[1]], r[sl[0]])
+        d = direction[sl]
+        keep = live[sl]
+        ax.quiver(cc[keep], rr[keep], d[..., 1][keep], d[..., 0][keep], color=color,
+                  angles="xy", scale_units="xy", scale=1.0 / (0.8 * stride * graph.spacing[1]),
+                  width=0.004, headwidth=3.5)
+    else:
+        u = np.ma.masked_where(~live, direction[..., 1])
+        v = np.ma.masked_where(~live, direction[..., 0])
+        ax.streamplot(c, r, u, v, color=color, density=density, linewidth=0.6, arrowsize=0.7)
+    return ax
+
+
+def plot_path(path, *, ax=None, color="tab:red", label=None, linewidth=2.0, markers=True):
+    """Draw a :class:`~planners.Path` (columns on x, rows on y), with start and end markers."""
+    ax = _axes(ax)
+    p = np.asarray(path.positions, dtype=float)
+    if p.shape[1] != 2:
+        raise ValueError("plot_path draws 2-D paths")
+    ax.plot(p[:, 1], p[:, 0], color=color, linewidth=linewidth, label=label)
+    if markers and len(p):
+        ax.plot(p[0, 1], p[0, 0], "o", color=color, markersize=7, markeredgecolor="k")
+        ax.plot(p[-1, 1], p[-1, 0], "*", color=color, markersize=12, markeredgecolor="k")
+    return ax
+
+
+def plot_plan(graph, result, *, field=None, paths=(), labels=(), title=None, ax=None,
+              kind="quiver"):
+    """The whole plan on one axes: activity heat map, speed field, paths.
+
+    Returns
+    -------
+    matplotlib Figure
+    """
+    ax = _axes(ax)
+    plot_activity(graph, result, ax=ax)
+    if field is not None:
+        plot_speed_field(field, ax=ax, kind=kind)
+    colors = ["tab:red", "tab:orange", "magenta", "cyan"]
+    labels = list(labels) + [None] * (len(paths) - len(labels))
+    for k, (path, label) in enumerate(zip(paths, labels, strict=True)):
+        plot_path(path, ax=ax, color=colors[k % len(colors)], label=label)
+    if any(labels):
+        ax.legend(loc="lower right", fontsize=8)
+    if title:
+        ax.set_title(title)
+    return ax.figure
+
+
+def animate_replanning(graph, frames, filename, *, fps=8, dpi=80):
+    """Write a GIF of a re-planning run (matplotlib's PillowWriter).
+
+    Parameters
+    ----------
+    graph : GridGraph (2-D)
+    frames : sequence of dict
+        One per control tick, with keys ``"activity"`` (n_nodes,), ``"blocked"`` (n_nodes,)
+        bool, ``"reached"`` (n_nodes,) bool, ``"path"`` (a :class:`~planners.Path`, or None),
+        ``"plant"`` and ``"goal"`` (positions (2,)) and ``"text"`` (a caption).
+    filename : str or os.PathLike
+        Output ``.gif``.
+
+    Returns
+    -------
+    str
+        The file written.
+    """
+    _check_grid2d(graph)
+    if not frames:
+        raise ValueError("frames must not be empty")
+    plt = _pyplot()
+    from matplotlib.animation import FuncAnimation, PillowWriter
+    from matplotlib.colors import ListedColormap
+
+    fig, ax = plt.subplots(figsize=(6, 4.2))
+    extent = _extent(graph)
+    live_values = np.concatenate([np.asarray(f["activity"])[f["reached"]] for f in frames])
+    vmin, vmax = float(live_values.min()), float(np.percentile(live_values, 99.5))
+    first = frames[0]
+    image = ax.imshow(np.zeros(graph.shape), extent=extent, origin="upper", cmap="viridis",
+                      vmin=vmin, vmax=max(vmax, vmin + 1e-12), interpolation="nearest")
+    walls = ax.imshow(np.zeros(graph.shape), extent=extent, origin="upper",
+                      cmap=ListedColormap(["0.15"]), interpolation="nearest")
+    (line,) = ax.plot([], [], color="tab:red", linewidth=2)
+    (plant,) = ax.plot([], [], "o", color="tab:red", markeredgecolor="k", markersize=8)
+    (goal,) = ax.plot([], [], "*", color="gold", markeredgecolor="k", markersize=14)
+    caption = ax.set_title(first.get("text", ""), fontsize=9)
+    ax.set_xlabel("column")
+    ax.set_ylabel("row")
+
+    def draw(k):
+        frame = frames[k]
+        reached = np.asarray(frame["reached"]).reshape(graph.shape)
+        blocked = np.asarray(frame["blocked"]).reshape(graph.shape)
+        activity = np.asarray(frame["activity"]).reshape(graph.shape)
+        image.set_data(np.ma.masked_where(~reached, activity))
+        walls.set_data(np.ma.masked_where(~blocked, np.ones(graph.shape)))
+        path = frame.get("path")
+        if path is not None and len(path.positions):
+            line.set_data(path.positions[:, 1], path.positions[:, 0])
+        else:
+            line.set_data([], [])
+        plant.set_data([frame["plant"][1]], [frame["plant"][0]])
+        goal.set_data([frame["goal"][1]], [frame["goal"][0]])
+        caption.set_text(frame.get("text", ""))
+        return image, walls, line, plant, goal, caption
+
+    animation = FuncAnimation(fig, draw, frames=len(frames), blit=False)
+    filename = os.fspath(filename)
+    animation.save(filename, writer=PillowWriter(fps=fps), dpi=dpi)
+    plt.close(fig)
+    return filename

@@ -1,0 +1,437 @@
+"""The speed field ``v(q)`` read off an equilibrium activity map.
+
+Interneurons sit on the lateral connections and sense activity differences (Section 4). The
+one on the connection from node i to node j carries the outgoing flux
+``f_ij = c_ij (a_i - a_j)``; the speed at node i is the sum of the interneurons' flux vectors,
+
+    V_i = sum_j f_ij (x_j - x_i) / |x_j - x_i|,
+
+i.e. each outgoing flux pointing along its connection. At the plant, where the map has its
+maximum, every flux is outgoing and ``V`` is the net outflow direction (well defined and
+non-zero unless the geometry is exactly symmetric about the plant), where a gradient taken
+from a smooth interpolant of the map would vanish. Away from the plant, on a uniform grid
+with spacing h and conductance c, ``V_i = -2 c h ∇a + O(h^3)`` (the centred difference),
+and across a wall (a blocked neighbour, no connection) there is no flux, so ``V`` is tangent
+to obstacles: the Neumann condition.
+
+Between nodes the field is interpolated:
+
+* on a :class:`~planners.GridGraph`, multilinearly from the 2^d surrounding cells (blocked
+  cells carry ``V = 0``, so the field is Lipschitz and dies out inside obstacles; periodic axes
+  wrap; outside the grid the border value is held);
+* on a general :class:`~planners.Graph`, by inverse-distance weighting of the ``k`` nearest
+  nodes (``k = dim + 1`` by default; ``k = 1`` is the winner-takes-all readout of the
+  discretising layer, piecewise constant).
+
+The raw vector then passes through a speed profile: ``"unit"`` (constant speed
+``max_speed`` along the field's direction), ``"arrive"`` (constant, then slowing linearly to
+zero within ``slow_radius`` of the goal, so that tracking ends at rest on the goal) or
+``"raw"`` (the flux vector itself, scaled so that its largest node value is ``max_speed``), or
+any callable ``profile(distance_to_goal) -> speed``. Normalising uses
+``V / sqrt(|V|^2 + (eps V_max)^2)``, which is smooth where ``V`` vanishes.
+"""
+
+from __future__ import annotations
+
+import numpy as np
+
+from ._baselines import _wrap_delta, as_node_mask, edge_lengths
+
+__all__ = ["SpeedField", "speed_field", "node_velocity", "SPEED_PROFILES"]
+
+
+def _unit(distance, max_speed, slow_radius):
+    return np.full_like(distance, max_speed)
+
+
+def _arrive(distance, max_speed, slow_radius):
+    return max_speed * np.minimum(1.0, distance / slow_radius)
+
+
+#: Speed profiles by name: ``f(distance_to_goal, max_speed, slow_radius) -> speed``.
+SPEED_PROFILES = {"unit": _unit, "arrive": _arrive}
+
+
+def node_velocity(graph, result, blocked=None):
+    """Interneuron speed vectors ``V_i = sum_j f_ij u_ij`` at every node.
+
+    Parameters
+    ----------
+    graph : Graph or GridGraph
+    result : ActivityResult or ndarray of shape (n_nodes,)
+        With a solver result, the fluxes are its :meth:`~planners.ActivityResult.edge_flux`
+        (so the Dirichlet variant's flux off clamped obstacles is included) and nodes outside
+        ``result.reached`` get ``V = 0``. A bare activity map is read with the Neumann rule:
+        edges touching a blocked node carry nothing.
+    blocked : ndarray of bool, shape (n_nodes,) or the grid's shape, optional
+        Only for a bare activity map.
+
+    Returns
+    -------
+    ndarray of shape (n_nodes, dim)
+        Zero at blocked nodes and nodes cut off from the plant and goal.
+    """
+    is_grid = hasattr(graph, "shape") and hasattr(graph, "axis_conductance")
+    if hasattr(result, "activity"):
+        activity = np.asarray(result.activity, dtype=float)
+        live = np.asarray(result.reached, dtype=bool)
+        if not result.reachable:
+            return np.zeros((graph.n_nodes, graph.dim))
+        if is_grid and result.boundary == "neumann":
+            return _grid_velocity(graph, activity, ~live)
+        return _flux_velocity(graph, result.edge_flux(), live)
+    blocked = as_node_mask(graph, blocked)
+    activity = np.asarray(result, dtype=float).reshape(-1)
+    if activity.shape != (graph.n_nodes,):
+        raise ValueError(f"activity must have shape ({graph.n_nodes},), got {activity.shape}")
+    absent = blocked | ~np.isfinite(activity)
+    if is_grid:
+        return _grid_velocity(graph, activity, absent)
+    return _graph_velocity(graph, activity, absent)
+
+
+def _graph_velocity(graph, activity, absent):
+    """Edge-list version for a bare map (Neumann rule); the NumPy twin of the grid version."""
+    edges = np.asarray(graph.edges)
+    a = np.where(absent, 0.0, activity)
+    flux = np.asarray(graph.conductance, dtype=float) * (a[edges[:, 0]] - a[edges[:, 1]])
+    flux[absent[edges[:, 0]] | absent[edges[:, 1]]] = 0.0
+    return _flux_velocity(graph, flux, ~absent)
+
+
+def _flux_velocity(graph, flux, live):
+    """Sum of edge flux vectors at both ends of every edge; zero at nodes not ``live``."""
+    edges = np.asarray(graph.edges)
+    i, j = edges[:, 0], edges[:, 1]
+    positions = np.asarray(graph.positions, dtype=float)
+    delta = _wrap_delta(graph, positions[j] - positions[i])
+    unit = delta / np.linalg.norm(delta, axis=1, keepdims=True)
+    velocity = np.zeros((graph.n_nodes, graph.dim))
+    for axis in range(graph.dim):
+        # f_ij u_ij at i, and f_ji u_ji = (-f_ij)(-u_ij) = f_ij u_ij at j.
+        contribution = flux * unit[:, axis]
+        velocity[:, axis] = np.bincount(i, contribution, graph.n_nodes) + np.bincount(
+            j, contribution, graph.n_nodes
+        )
+    velocity[~live] = 0.0
+    return velocity
+
+
+def _grid_velocity(graph, activity, absent):
+    """Structured version on a grid: shifts along each axis instead of an edge list."""
+    shape = tuple(graph.shape)
+    a = np.where(absent, 0.0, activity).reshape(shape)
+    present = ~absent.reshape(shape)
+    velocity = np.zeros(shape + (len(shape),))
+    for axis, (c, periodic) in enumerate(zip(graph.axis_conductance, graph.periodic, strict=True)):
+        if shape[axis] == 1:
+            continue
+        if periodic:
+            a_next, p_next = np.roll(a, -1, axis), np.roll(present, -1, axis)
+            a_prev, p_prev = np.roll(a, 1, axis), np.roll(present, 1, axis)
+        else:
+            a_next, p_next = _shift(a, -1, axis, 0.0), _shift(present, -1, axis, False)
+            a_prev, p_prev = _shift(a, 1, axis, 0.0), _shift(present, 1, axis, False)
+        forward = np.where(present & p_next, c * (a - a_next), 0.0)  # flux towards +axis
+        backward = np.where(present & p_prev, c * (a - a_prev), 0.0)  # flux towards -axis
+        velocity[..., axis] = forward - backward
+    return velocity.reshape(-1, len(shape))
+
+
+def _shift(array, step, axis, fill):
+    """``np.roll`` without wrap-around: entries shifted in from the border are ``fill``."""
+    out = np.full_like(array, fill)
+    source = [slice(None)] * array.ndim
+    target = [slice(None)] * array.ndim
+    if step > 0:
+        source[axis], target[axis] = slice(0, -step), slice(step, None)
+    else:
+        source[axis], target[axis] = slice(-step, None), slice(0, step)
+    out[tuple(target)] = array[tuple(source)]
+    return out
+
+
+class SpeedField:
+    """A speed field ``v(q)`` over a graph, callable at any continuous position.
+
+    Build it with :func:`speed_field`. See the module docstring for the definition.
+
+    Attributes
+    ----------
+    graph : Graph or GridGraph
+    node_velocity : ndarray of shape (n_nodes, dim)
+        Raw interneuron flux vectors ``V_i``.
+    blocked : ndarray of bool, shape (n_nodes,)
+    goal_position : ndarray of shape (dim,)
+        Weighted centre of the goal nodes (for the speed profile).
+    profile, max_speed, slow_radius, eps, interpolation, k_neighbors
+        The settings.
+    """
+
+    def __init__(
+        self,
+        graph,
+        node_velocity,
+        blocked,
+        goal_position,
+        *,
+        profile="unit",
+        max_speed=1.0,
+        slow_radius=None,
+        eps=1e-6,
+        interpolation="auto",
+        k_neighbors=None,
+    ):
+        self.graph = graph
+        self.node_velocity = node_velocity
+        self.blocked = blocked
+        self.goal_position = goal_position
+        self.profile = profile
+        self.max_speed = float(max_speed)
+        self.slow_radius = float(slow_radius)
+        self.eps = float(eps)
+        self.interpolation = interpolation
+        self.k_neighbors = k_neighbors
+        norms = np.linalg.norm(node_velocity, axis=1)
+        self.velocity_scale = float(norms.max()) if norms.size else 0.0
+        self._tree = None
+
+    # -- raw field ---------------------------------------------------------------------------
+    def raw(self, q):
+        """Interpolated raw flux vector at positions ``q`` (..., dim) -> (..., dim)."""
+        q = self._check_points(q)
+        flat = q.reshape(-1, self.graph.dim)
+        if self.interpolation == "multilinear":
+            out = _multilinear(self.graph, self.node_velocity, flat)
+        else:
+            out = self._idw(flat)
+        return out.reshape(q.shape)
+
+    def direction(self, q):
+        """Unit direction of the field (smoothly zero where the raw field vanishes)."""
+        raw = self.raw(q)
+        return self._normalise(raw)
+
+    def __call__(self, q):
+        """Speed vector ``v(q)``, ndarray of shape (..., dim), for positions (..., dim)."""
+        raw = self.raw(q)
+        if self.profile == "raw":
+            if self.velocity_scale == 0.0:
+                return np.zeros_like(raw)
+            return raw * (self.max_speed / self.velocity_scale)
+        speed = self.speed(np.asarray(q, dtype=float))
+        return self._normalise(raw) * speed[..., None]
+
+    def speed(self, q):
+        """Speed magnitude the profile prescribes at positions (..., dim) -> (...)."""
+        distance = self.distance_to_goal(q)
+        if callable(self.profile):
+            return np.asarray(self.profile(distance), dtype=float) * np.ones_like(distance)
+        if self.profile == "raw":
+            return np.linalg.norm(self(q), axis=-1)
+        return SPEED_PROFILES[self.profile](distance, self.max_speed, self.slow_radius)
+
+    def distance_to_goal(self, q):
+        q = np.asarray(q, dtype=float)
+        flat = q.reshape(-1, self.graph.dim)
+        delta = _wrap_delta(self.graph, flat - self.goal_position)
+        distance = np.linalg.norm(delta, axis=1).reshape(q.shape[:-1])
+        return np.nan_to_num(distance, nan=np.inf)  # no goal (unreachable map): far away
+
+    def at_nodes(self):
+        """``v`` at the node positions, ndarray of shape (n_nodes, dim) (no interpolation)."""
+        raw = self.node_velocity
+        if self.profile == "raw":
+            scale = self.max_speed / self.velocity_scale if self.velocity_scale else 0.0
+            return raw * scale
+        speed = self.speed(np.asarray(self.graph.positions, dtype=float))
+        return self._normalise(raw) * speed[:, None]
+
+    def plot(self, ax=None, **kwargs):
+        """Quiver plot of the field (see :func:`planners.plot_speed_field`)."""
+        from ._plotting import plot_speed_field
+
+        return plot_speed_field(self, ax=ax, **kwargs)
+
+    # -- helpers -----------------------------------------------------------------------------
+    def _normalise(self, raw):
+        floor = (self.eps * self.velocity_scale) ** 2
+        norm = np.sqrt(np.einsum("...i,...i->...", raw, raw) + floor)
+        with np.errstate(invalid="ignore", divide="ignore"):
+            out = raw / norm[..., None]
+        return np.nan_to_num(out)
+
+    def _check_points(self, q):
+        q = np.asarray(q, dtype=float)
+        if q.ndim < 1 or q.shape[-1] != self.graph.dim:
+            raise ValueError(f"q must have shape (..., {self.graph.dim}), got {q.shape}")
+        if not np.all(np.isfinite(q)):
+            raise ValueError("q must be finite")
+        return q
+
+    def _idw(self, points):
+        from scipy.spatial import cKDTree
+
+        if self._tree is None:
+            self._tree = cKDTree(np.asarray(self.graph.positions, dtype=float))
+        k = min(self.k_neighbors or self.graph.dim + 1, self.graph.n_nodes)
+        distance, index = self._tree.query(points, k=k)
+        if k == 1:
+            return self.node_velocity[index]
+        # Inverse-distance weights; a point on a node takes that node's value exactly.
+        weight = 1.0 / np.maximum(distance, 1e-12) ** 2
+        weight /= weight.sum(axis=1, keepdims=True)
+        return np.einsum("pk,pkd->pd", weight, self.node_velocity[index])
+
+
+def _multilinear(graph, values, points):
+    """Multilinear interpolation of node values (n_nodes, m) on a grid at points (p, dim)."""
+    shape = np.asarray(graph.shape)
+    dim = len(shape)
+    t = (points - graph.origin) / graph.spacing
+    periodic = np.asarray(graph.periodic, dtype=bool)
+    lower = np.empty(t.shape, dtype=np.int64)
+    frac = np.empty(t.shape)
+    for axis in range(dim):
+        n = int(shape[axis])
+        if periodic[axis]:
+            base = np.floor(t[:, axis])
+            frac[:, axis] = t[:, axis] - base
+            lower[:, axis] = np.mod(base.astype(np.int64), n)
+        else:
+            # Outside the grid the border value is held.
+            clipped = np.clip(t[:, axis], 0.0, n - 1.0)
+            lower[:, axis] = np.minimum(np.floor(clipped), max(n - 2, 0)).astype(np.int64)
+            frac[:, axis] = clipped - lower[:, axis]
+    strides = np.array([int(np.prod(shape[axis + 1 :])) for axis in range(dim)])
+    out = np.zeros((points.shape[0],) + values.shape[1:])
+    for corner in range(2**dim):
+        bits = [(corner >> axis) & 1 for axis in range(dim)]
+        weight = np.ones(points.shape[0])
+        index = np.zeros(points.shape[0], dtype=np.int64)
+        for axis, bit in enumerate(bits):
+            cell = lower[:, axis] + bit
+            if periodic[axis]:
+                cell %= shape[axis]
+            else:
+                cell = np.minimum(cell, shape[axis] - 1)
+            weight *= frac[:, axis] if bit else 1.0 - frac[:, axis]
+            index += cell * strides[axis]
+        out += weight.reshape((-1,) + (1,) * (values.ndim - 1)) * values[index]
+    return out
+
+
+def _goal_weights(graph, goal, result):
+    """Goal (sink) weights of unit total from an explicit spec or the solver's result."""
+    from ._sources import node_weights
+
+    if goal is None:
+        goal = getattr(result, "sink", None)
+        if goal is None:
+            raise ValueError("goal is required (the result does not record its sink)")
+        if not np.any(np.asarray(goal) > 0):  # an unreachable result has no goal weight
+            return np.zeros(graph.n_nodes)
+    return node_weights(goal, graph.n_nodes, "goal")
+
+
+def speed_field(
+    graph,
+    result,
+    *,
+    goal=None,
+    blocked=None,
+    profile="unit",
+    max_speed=1.0,
+    slow_radius=None,
+    interpolation="auto",
+    k_neighbors=None,
+    eps=1e-6,
+):
+    """The speed field of an equilibrium activity map.
+
+    Parameters
+    ----------
+    graph : Graph or GridGraph
+        The graph the map was computed on.
+    result : ActivityResult or ndarray of shape (n_nodes,)
+        The solver's result (its ``activity``, ``blocked`` and ``sink`` are used) or an
+        activity map.
+    goal : int, sequence of int or weights of shape (n_nodes,), optional
+        The goal (sink) nodes; default: the result's sink.
+    blocked : ndarray of bool, optional
+        Obstacle mask; default: the result's.
+    profile : {"unit", "arrive", "raw"} or callable, default "unit"
+        Speed profile (module docstring); a callable maps distance to goal (...,) to speed.
+    max_speed : float, default 1.0
+        Cruise speed (units of position per unit time).
+    slow_radius : float, optional
+        Radius of the slow-down of ``"arrive"``; default 5 grid spacings (or 5 median edge
+        lengths on a graph).
+    interpolation : {"auto", "multilinear", "idw"}, default "auto"
+        ``"multilinear"`` needs a grid; ``"auto"`` picks it on grids and ``"idw"`` otherwise.
+    k_neighbors : int, optional
+        Nodes used by ``"idw"`` (default dim + 1; 1 is winner-takes-all).
+    eps : float, default 1e-6
+        Relative regularisation of the normalisation.
+
+    Returns
+    -------
+    SpeedField
+    """
+    activity = getattr(result, "activity", result)
+    activity = np.asarray(activity, dtype=float).reshape(-1)
+    if activity.shape != (graph.n_nodes,):
+        raise ValueError(f"activity must have shape ({graph.n_nodes},), got {activity.shape}")
+    if blocked is None:
+        blocked = getattr(result, "blocked", None)
+    blocked = as_node_mask(graph, blocked)
+    if not (callable(profile) or profile == "raw" or profile in SPEED_PROFILES):
+        names = sorted([*SPEED_PROFILES, "raw"])
+        raise ValueError(f"profile must be one of {names} or a callable, got {profile!r}")
+    if not (np.isfinite(max_speed) and max_speed > 0):
+        raise ValueError(f"max_speed must be positive, got {max_speed!r}")
+    is_grid = hasattr(graph, "shape") and hasattr(graph, "axis_conductance")
+    if interpolation == "auto":
+        interpolation = "multilinear" if is_grid else "idw"
+    if interpolation not in ("multilinear", "idw"):
+        raise ValueError(
+            f"interpolation must be 'auto', 'multilinear' or 'idw', got {interpolation!r}"
+        )
+    if interpolation == "multilinear" and not is_grid:
+        raise ValueError("interpolation='multilinear' needs a GridGraph")
+    if k_neighbors is not None and int(k_neighbors) < 1:
+        raise ValueError(f"k_neighbors must be >= 1, got {k_neighbors!r}")
+    if slow_radius is None:
+        if is_grid:
+            step = float(np.min(graph.spacing))
+        else:
+            step = float(np.median(edge_lengths(graph))) if graph.n_edges else 1.0
+        slow_radius = 5.0 * step
+    if not (np.isfinite(slow_radius) and slow_radius > 0):
+        raise ValueError(f"slow_radius must be positive, got {slow_radius!r}")
+    weights = _goal_weights(graph, goal, result)
+    goal_position = _weighted_centre(graph, weights)
+    velocity = node_velocity(graph, result if hasattr(result, "activity") else activity, blocked)
+    return SpeedField(
+        graph,
+        velocity,
+        blocked,
+        goal_position,
+        profile=profile,
+        max_speed=max_speed,
+        slow_radius=slow_radius,
+        eps=eps,
+        interpolation=interpolation,
+        k_neighbors=k_neighbors,
+    )
+
+
+def _weighted_centre(graph, weights):
+    nodes = np.flatnonzero(weights)
+    if nodes.size == 0:
+        return np.full(graph.dim, np.nan)
+    positions = np.asarray(graph.positions, dtype=float)[nodes]
+    # Wrap around periodic seams relative to the heaviest node before averaging.
+    anchor = positions[np.argmax(weights[nodes])]
+    delta = _wrap_delta(graph, positions - anchor)
+    return anchor + weights[nodes] @ delta / weights[nodes].sum()
