@@ -330,3 +330,14 @@ def solve_activity(
         return unreachable_result(problem, cls.name, time.perf_counter() - start)
     solver = cls(problem.operator)
     return run_solver(solver, problem, initial, rtol, max_iter, time_budget, start)
+
+
+def _register_builtin():
+    from ._graph_solver import AMGSolver
+    from ._multigrid import GridMultigridSolver
+
+    register_solver(AMGSolver)
+    register_solver(GridMultigridSolver)
+
+
+_register_builtin()

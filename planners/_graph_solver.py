@@ -1,0 +1,525 @@
+"""Aggregation multigrid as a preconditioner for conjugate gradients, on any graph.
+
+Design (why this method)
+------------------------
+The operator is a weighted graph Laplacian (an M-matrix) restricted to the free nodes, often of
+mazes: long corridors, thin walls. Naive geometric multigrid couples cells across walls and
+stalls there. *Aggregation* multigrid builds each coarse level from groups of connected fine
+nodes ("aggregates") with piecewise-constant interpolation ``P``; the coarse operator is the
+Galerkin product ``P^T A P``, which for a Laplacian is again a Laplacian whose conductances are
+the sums of the fine conductances between aggregates. Because an aggregate is always
+*connected* (it never straddles a wall), the coarse levels see the maze's topology exactly.
+Unsmoothed aggregation is not an h-independent solver on its own; used as the preconditioner
+of conjugate gradients with a W-cycle (cheap: each level has far fewer nodes) the iteration
+count grows only slowly with size. It is symmetric (forward Gauss-Seidel before, backward
+after, exact coarsest solve), so plain CG applies.
+
+Two ways to form aggregates:
+
+* ``"blocks"`` (grids, and any graph with a natural cell coordinate): the nodes of one
+  ``2 x 2 (x 2)`` block of cells, split into their connected pieces; the block coordinate is
+  halved at every level.
+* ``"greedy"`` (general graphs): the standard greedy scheme -- a node whose neighbours are all
+  free becomes a seed and takes them all; leftovers join the neighbouring aggregate they are
+  most strongly connected to. Aggregates are connected by construction.
+
+The pure-Neumann operator is singular (constants per component); the right-hand side is
+consistent, CG never sees the null space in the residual, and the coarsest level is solved
+with the pseudo-inverse.
+
+Every kernel here has a slow NumPy/scipy twin in :mod:`planners._kernels_reference`.
+"""
+
+import time
+
+import numpy as np
+
+from ._jit import njit
+from ._solver_base import ActivitySolver
+
+__all__ = ["AggregationHierarchy", "AMGSolver", "pcg"]
+
+COARSEST_SIZE = 200
+MIN_COARSENING = 1.3
+
+
+# ---------------------------------------------------------------------------------------
+# CSR kernels
+# ---------------------------------------------------------------------------------------
+@njit
+def csr_matvec(indptr, indices, data, x, out):
+    """out = A x."""
+    n = indptr.size - 1
+    for i in range(n):
+        s = 0.0
+        for k in range(indptr[i], indptr[i + 1]):
+            s += data[k] * x[indices[k]]
+        out[i] = s
+
+
+@njit
+def csr_residual(indptr, indices, data, x, b, out):
+    """out = b - A x."""
+    n = indptr.size - 1
+    for i in range(n):
+        s = b[i]
+        for k in range(indptr[i], indptr[i + 1]):
+            s -= data[k] * x[indices[k]]
+        out[i] = s
+
+
+@njit
+def csr_gauss_seidel(indptr, indices, data, inv_diag, x, b, reverse):
+    """One Gauss-Seidel sweep in place, forward or backward (its adjoint)."""
+    n = indptr.size - 1
+    for ii in range(n):
+        i = n - 1 - ii if reverse else ii
+        s = b[i]
+        for k in range(indptr[i], indptr[i + 1]):
+            s -= data[k] * x[indices[k]]
+        x[i] += s * inv_diag[i]
+
+
+@njit
+def restrict_sum(aggregate, fine, coarse):
+    """coarse[I] = sum of fine[i] over i in aggregate I (P^T fine); aggregate -1 is skipped."""
+    coarse[:] = 0.0
+    for i in range(aggregate.size):
+        a = aggregate[i]
+        if a >= 0:
+            coarse[a] += fine[i]
+
+
+@njit
+def prolong_add(aggregate, coarse, fine, scale):
+    """fine += scale * P coarse."""
+    for i in range(aggregate.size):
+        a = aggregate[i]
+        if a >= 0:
+            fine[i] += scale * coarse[a]
+
+
+@njit
+def members_of(aggregate, n_aggregates):
+    """Counting sort of nodes by aggregate: (pointer (n_agg+1,), members (n_assigned,))."""
+    count = np.zeros(n_aggregates + 1, dtype=np.int64)
+    for i in range(aggregate.size):
+        if aggregate[i] >= 0:
+            count[aggregate[i] + 1] += 1
+    for a in range(n_aggregates):
+        count[a + 1] += count[a]
+    fill = count[:-1].copy()
+    members = np.empty(count[n_aggregates], dtype=np.int64)
+    for i in range(aggregate.size):
+        a = aggregate[i]
+        if a >= 0:
+            members[fill[a]] = i
+            fill[a] += 1
+    return count, members
+
+
+@njit
+def csr_galerkin(indptr, indices, data, aggregate, n_aggregates):
+    """Coarse operator P^T A P for piecewise-constant P, as CSR (sorted columns)."""
+    ptr, members = members_of(aggregate, n_aggregates)
+    marker = np.full(n_aggregates, -1, dtype=np.int64)
+    row_nnz = np.zeros(n_aggregates + 1, dtype=np.int64)
+    for big in range(n_aggregates):
+        cnt = 0
+        for m in range(ptr[big], ptr[big + 1]):
+            i = members[m]
+            for k in range(indptr[i], indptr[i + 1]):
+                other = aggregate[indices[k]]
+                if other >= 0 and marker[other] != big:
+                    marker[other] = big
+                    cnt += 1
+        row_nnz[big + 1] = row_nnz[big] + cnt
+    c_indices = np.empty(row_nnz[n_aggregates], dtype=np.int64)
+    c_data = np.zeros(row_nnz[n_aggregates])
+    marker[:] = -1
+    position = np.zeros(n_aggregates, dtype=np.int64)
+    for big in range(n_aggregates):
+        nxt = row_nnz[big]
+        for m in range(ptr[big], ptr[big + 1]):
+            i = members[m]
+            for k in range(indptr[i], indptr[i + 1]):
+                other = aggregate[indices[k]]
+                if other < 0:
+                    continue
+                if marker[other] != big:
+                    marker[other] = big
+                    position[other] = nxt
+                    c_indices[nxt] = other
+                    nxt += 1
+                c_data[position[other]] += data[k]
+        # sort the row by column (insertion sort; rows are short)
+        lo = row_nnz[big]
+        for a in range(lo + 1, nxt):
+            col = c_indices[a]
+            val = c_data[a]
+            b = a - 1
+            while b >= lo and c_indices[b] > col:
+                c_indices[b + 1] = c_indices[b]
+                c_data[b + 1] = c_data[b]
+                b -= 1
+            c_indices[b + 1] = col
+            c_data[b + 1] = val
+    return row_nnz, c_indices, c_data
+
+
+@njit
+def _find(parent, i):
+    root = i
+    while parent[root] != root:
+        root = parent[root]
+    while parent[i] != root:  # path compression
+        nxt = parent[i]
+        parent[i] = root
+        i = nxt
+    return root
+
+
+@njit
+def csr_block_aggregate(indptr, indices, data, key):
+    """Aggregates = connected pieces of the nodes sharing a key (a block of cells).
+
+    Nodes with key -1 are left out (aggregate -1). Aggregates are numbered by first
+    appearance, which keeps the memory order of blocks. Returns (aggregate, n_aggregates).
+    """
+    n = indptr.size - 1
+    parent = np.arange(n)
+    for i in range(n):
+        if key[i] < 0:
+            continue
+        for k in range(indptr[i], indptr[i + 1]):
+            j = indices[k]
+            if j != i and key[j] == key[i] and data[k] != 0.0:
+                ri = _find(parent, i)
+                rj = _find(parent, j)
+                if ri != rj:
+                    if ri < rj:
+                        parent[rj] = ri
+                    else:
+                        parent[ri] = rj
+    aggregate = np.full(n, -1, dtype=np.int64)
+    count = 0
+    for i in range(n):
+        if key[i] < 0:
+            continue
+        r = _find(parent, i)
+        if aggregate[r] < 0:
+            aggregate[r] = count
+            count += 1
+        aggregate[i] = aggregate[r]
+    return aggregate, count
+
+
+@njit
+def csr_greedy_aggregate(indptr, indices, data):
+    """Greedy aggregation (Vanek et al.): seeds take all their free neighbours, leftovers join
+    the neighbouring aggregate with the strongest connection. Returns (aggregate, n_agg)."""
+    n = indptr.size - 1
+    aggregate = np.full(n, -1, dtype=np.int64)
+    count = 0
+    for i in range(n):
+        if aggregate[i] >= 0:
+            continue
+        free = True
+        for k in range(indptr[i], indptr[i + 1]):
+            j = indices[k]
+            if j != i and aggregate[j] >= 0:
+                free = False
+                break
+        if not free:
+            continue
+        aggregate[i] = count
+        for k in range(indptr[i], indptr[i + 1]):
+            j = indices[k]
+            if j != i and data[k] != 0.0:
+                aggregate[j] = count
+        count += 1
+    first_pass = aggregate.copy()
+    for i in range(n):
+        if aggregate[i] >= 0:
+            continue
+        best = -1
+        strongest = 0.0
+        for k in range(indptr[i], indptr[i + 1]):
+            j = indices[k]
+            if j != i and first_pass[j] >= 0 and -data[k] > strongest:
+                strongest = -data[k]
+                best = first_pass[j]
+        if best >= 0:
+            aggregate[i] = best
+        else:  # no aggregated neighbour: an isolated node
+            aggregate[i] = count
+            count += 1
+    return aggregate, count
+
+
+# ---------------------------------------------------------------------------------------
+# vector kernels of conjugate gradients
+# ---------------------------------------------------------------------------------------
+@njit
+def dot(x, y):
+    s = 0.0
+    for i in range(x.size):
+        s += x[i] * y[i]
+    return s
+
+
+@njit
+def cg_step(x, r, p, q, alpha):
+    """x += alpha p; r -= alpha q; returns r.r"""
+    s = 0.0
+    for i in range(x.size):
+        x[i] += alpha * p[i]
+        r[i] -= alpha * q[i]
+        s += r[i] * r[i]
+    return s
+
+
+@njit
+def cg_direction(p, z, beta):
+    """p = z + beta p"""
+    for i in range(p.size):
+        p[i] = z[i] + beta * p[i]
+
+
+# ---------------------------------------------------------------------------------------
+# levels
+# ---------------------------------------------------------------------------------------
+class CSRLevel:
+    """A level whose operator is a CSR matrix (int64 indices, sorted rows, diagonal included)."""
+
+    def __init__(self, indptr, indices, data):
+        self.indptr = np.ascontiguousarray(indptr, dtype=np.int64)
+        self.indices = np.ascontiguousarray(indices, dtype=np.int64)
+        self.data = np.ascontiguousarray(data, dtype=np.float64)
+        self.n = self.indptr.size - 1
+        diag = np.zeros(self.n)
+        rows = np.repeat(np.arange(self.n), np.diff(self.indptr))
+        on = rows == self.indices
+        diag[rows[on]] = self.data[on]
+        self.diagonal = diag
+        self.inv_diag = np.where(diag > 0, 1.0 / np.where(diag > 0, diag, 1.0), 0.0)
+
+    @classmethod
+    def from_scipy(cls, matrix):
+        m = matrix.tocsr()
+        m.sort_indices()
+        return cls(m.indptr, m.indices, m.data)
+
+    def to_scipy(self):
+        import scipy.sparse as sp
+
+        return sp.csr_matrix((self.data, self.indices, self.indptr), shape=(self.n, self.n))
+
+    def matvec(self, x, out):
+        csr_matvec(self.indptr, self.indices, self.data, x, out)
+
+    def residual(self, x, b, out):
+        csr_residual(self.indptr, self.indices, self.data, x, b, out)
+
+    def smooth(self, x, b, reverse):
+        csr_gauss_seidel(self.indptr, self.indices, self.data, self.inv_diag, x, b, reverse)
+
+    def galerkin(self, aggregate, n_aggregates):
+        indptr, indices, data = csr_galerkin(
+            self.indptr, self.indices, self.data, aggregate, n_aggregates
+        )
+        return CSRLevel(indptr, indices, data)
+
+
+class DenseCoarsest:
+    """Exact (pseudo-)inverse of the coarsest operator; symmetric, so the cycle stays so."""
+
+    def __init__(self, level):
+        a = level.to_scipy().toarray()
+        w, v = np.linalg.eigh(a)
+        scale = max(float(np.abs(w).max()), 1e-300)
+        keep = w > 1e-10 * scale  # the null space of a Neumann Laplacian: constants
+        self.inverse = (v[:, keep] / w[keep]) @ v[:, keep].T
+
+    def solve(self, b, out):
+        out[:] = self.inverse @ b
+
+
+class AggregationHierarchy:
+    """Levels, aggregates and work vectors of an aggregation multigrid.
+
+    Parameters
+    ----------
+    finest : level object (``CSRLevel`` or a structured grid level)
+        Has ``n``, ``matvec``, ``residual``, ``smooth`` and ``galerkin``.
+    first_aggregate : (aggregate, n_agg) for the first coarsening (from the finest level's own
+        rule, e.g. blocks of grid cells), or None to use ``rule`` on it (CSR only).
+    keys : ndarray of int64 (n_agg, 3) or None
+        Block coordinates of the first coarse level's nodes for the ``"blocks"`` rule.
+    rule : {"blocks", "greedy"}
+    cycle : {"W", "V"}
+    """
+
+    def __init__(
+        self,
+        finest,
+        first_aggregate=None,
+        keys=None,
+        rule="greedy",
+        cycle="W",
+        pre_smooth=1,
+        post_smooth=1,
+    ):
+        self.levels = [finest]
+        self.aggregates = []
+        self.cycle = cycle
+        self.pre_smooth = pre_smooth
+        self.post_smooth = post_smooth
+        level = finest
+        coords = keys  # block coordinates of the nodes of the level being aggregated next
+        if first_aggregate is not None:
+            self.aggregates.append(first_aggregate[0])
+            level = finest.galerkin(*first_aggregate)
+            self.levels.append(level)
+        while level.n > COARSEST_SIZE:
+            if rule == "blocks":
+                coords = coords // 2
+                dims = coords.max(axis=0) + 1
+                key = np.ravel_multi_index(tuple(coords.T), tuple(dims)).astype(np.int64)
+                aggregate, n_agg = csr_block_aggregate(level.indptr, level.indices, level.data, key)
+                coords_next = np.zeros((n_agg, coords.shape[1]), dtype=np.int64)
+                coords_next[aggregate] = coords
+                if n_agg == 0 or level.n / n_agg < MIN_COARSENING:
+                    rule = "greedy"  # blocks have stopped shrinking the level: go topological
+                    continue
+                coords = coords_next
+            else:
+                aggregate, n_agg = csr_greedy_aggregate(level.indptr, level.indices, level.data)
+                if n_agg == 0 or level.n / n_agg < MIN_COARSENING:
+                    break
+            self.aggregates.append(aggregate)
+            level = level.galerkin(aggregate, n_agg)
+            self.levels.append(level)
+        self.coarsest = DenseCoarsest(level) if level.n <= 4000 else None
+        if self.coarsest is None:
+            raise RuntimeError("multigrid: coarsening stalled above 4000 nodes")
+        # work vectors per level: x, b, r
+        self.work = [(np.zeros(lv.n), np.zeros(lv.n), np.zeros(lv.n)) for lv in self.levels]
+
+    @property
+    def n_levels(self):
+        return len(self.levels)
+
+    def operator_complexity(self):
+        """Sum of all levels' sizes over the finest size (cost of one V-cycle in fine sweeps)."""
+        return sum(lv.n for lv in self.levels) / self.levels[0].n
+
+    def precondition(self, r, z):
+        """z = B r: one cycle from zero (B symmetric positive definite on the range)."""
+        z[:] = 0.0
+        self._cycle(0, z, r)
+
+    def _cycle(self, lev, x, b):
+        levels = self.levels
+        if lev == len(levels) - 1:
+            self.coarsest.solve(b, x)
+            return
+        level = levels[lev]
+        _, _, r = self.work[lev]
+        for _ in range(self.pre_smooth):
+            level.smooth(x, b, False)
+        xc, bc, _ = self.work[lev + 1]
+        aggregate = self.aggregates[lev]
+        level.residual(x, b, r)
+        restrict_sum(aggregate, r, bc)
+        xc[:] = 0.0
+        # W-cycle: two coarse iterations (the coarsest solve is exact, one suffices there)
+        repeats = 2 if (self.cycle == "W" and lev + 1 < len(levels) - 1) else 1
+        for _ in range(repeats):
+            self._cycle(lev + 1, xc, bc)
+        prolong_add(aggregate, xc, x, 1.0)
+        for _ in range(self.post_smooth):
+            level.smooth(x, b, True)
+
+
+def pcg(level, hierarchy, b, x, rtol, max_iter, deadline):
+    """Preconditioned conjugate gradients on ``level`` (the finest), in place on ``x``.
+
+    Returns (iterations, status, relative residual of the final x).
+    """
+    n = b.size
+    r = np.empty(n)
+    z = np.empty(n)
+    q = np.empty(n)
+    level.residual(x, b, r)
+    bnorm = np.sqrt(dot(b, b))
+    if bnorm == 0.0:
+        return 0, "converged", 0.0
+    rr = dot(r, r)
+    target = (rtol * bnorm) ** 2
+    status = "converged"
+    iterations = 0
+    if rr > target:
+        hierarchy.precondition(r, z)
+        p = z.copy()
+        rz = dot(r, z)
+        while True:
+            if max_iter is not None and iterations >= max_iter:
+                status = "max_iter"
+                break
+            if deadline is not None and time.perf_counter() > deadline:
+                status = "time_budget"
+                break
+            level.matvec(p, q)
+            pq = dot(p, q)
+            if pq <= 0.0:  # breakdown: p in the null space (only by round-off)
+                break
+            alpha = rz / pq
+            rr = cg_step(x, r, p, q, alpha)
+            iterations += 1
+            if rr <= target:
+                break
+            hierarchy.precondition(r, z)
+            rz_new = dot(r, z)
+            cg_direction(p, z, rz_new / rz)
+            rz = rz_new
+    level.residual(x, b, r)
+    residual = float(np.sqrt(dot(r, r)) / bnorm)
+    if status == "converged" and residual > rtol * 10:
+        status = "max_iter"  # round-off stagnation; reported honestly
+    return iterations, status, residual
+
+
+class AMGSolver(ActivitySolver):
+    """Greedy-aggregation multigrid preconditioned CG on a general graph.
+
+    The hierarchy depends only on the operator (obstacles), so an :class:`OnlinePlanner`
+    reuses it when only plant or goal move.
+    """
+
+    name = "amg"
+    warm_startable = True
+    rule = "greedy"
+
+    def _setup_impl(self):
+        op = self.operator
+        self._nodes = op.nodes
+        self._finest = CSRLevel.from_scipy(op.csr())
+        self.hierarchy = AggregationHierarchy(self._finest, rule=self.rule)
+
+    def _solve_impl(self, rhs, x0, rtol, max_iter, deadline):
+        nodes = self._nodes
+        b = np.ascontiguousarray(rhs[nodes])
+        x = np.zeros(nodes.size) if x0 is None else np.ascontiguousarray(x0[nodes], dtype=float)
+        start = time.perf_counter()
+        iterations, status, residual = pcg(
+            self._finest, self.hierarchy, b, x, rtol, max_iter, deadline
+        )
+        out = np.zeros_like(rhs)
+        out[nodes] = x
+        info = {
+            "levels": self.hierarchy.n_levels,
+            "operator_complexity": self.hierarchy.operator_complexity(),
+            "cycle_seconds": time.perf_counter() - start,
+        }
+        return out, iterations, status, residual, info
