@@ -252,7 +252,7 @@ def streamline(
         return Path(start[None], None, "unreachable",
                     "plant and goal are in different components of free space", np.inf,
                     "streamline")
-    free = ~field.blocked if result is None else np.asarray(result.reached, dtype=bool)
+    free = field.live if result is None else np.asarray(result.reached, dtype=bool)
     is_grid = hasattr(graph, "shape") and hasattr(graph, "axis_conductance")
     spacing = float(np.min(graph.spacing)) if is_grid else float(np.median(edge_lengths(graph)))
     step = 0.25 * spacing if step is None else float(step)

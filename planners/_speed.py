@@ -10,15 +10,20 @@ i.e. each outgoing flux pointing along its connection. At the plant, where the m
 maximum, every flux is outgoing and ``V`` is the net outflow direction (well defined and
 non-zero unless the geometry is exactly symmetric about the plant), where a gradient taken
 from a smooth interpolant of the map would vanish. Away from the plant, on a uniform grid
-with spacing h and conductance c, ``V_i = -2 c h ∇a + O(h^3)`` (the centred difference),
-and across a wall (a blocked neighbour, no connection) there is no flux, so ``V`` is tangent
-to obstacles: the Neumann condition.
+with spacing h and conductance c, ``V_i = -2 c h ∇a + O(h^3)`` (the centred difference).
+No flux crosses a wall (a blocked neighbour has no connection: the Neumann condition), so
+next to an obstacle ``V`` is made of the remaining connections only and never points into it
+through the missing one.
 
 Between nodes the field is interpolated:
 
-* on a :class:`~planners.GridGraph`, multilinearly from the 2^d surrounding cells (blocked
-  cells carry ``V = 0``, so the field is Lipschitz and dies out inside obstacles; periodic axes
-  wrap; outside the grid the border value is held);
+* on a :class:`~planners.GridGraph`, multilinearly from the 2^d surrounding cells; periodic
+  axes wrap and outside the grid the border value is held. Blocked cells next to free ones
+  carry *ghost* values, the standard finite-volume treatment of a Neumann wall: the mirror
+  image of the free neighbour's vector, with the component normal to the wall reversed
+  (averaged over the free axis neighbours; zero with none). The interpolated normal component
+  then vanishes exactly on the wall face, half-way between a free and a blocked cell centre,
+  and points back out beyond it, so streamlines cannot cross a straight wall;
 * on a general :class:`~planners.Graph`, by inverse-distance weighting of the ``k`` nearest
   nodes (``k = dim + 1`` by default; ``k = 1`` is the winner-takes-all readout of the
   discretising layer, piecewise constant).
@@ -151,6 +156,49 @@ def _shift(array, step, axis, fill):
     return out
 
 
+def ghost_velocity(graph, velocity, absent):
+    """Node vectors with Neumann ghost values in absent cells next to present ones (grids).
+
+    Parameters
+    ----------
+    graph : GridGraph
+    velocity : ndarray of shape (n_nodes, dim)
+    absent : ndarray of bool, shape (n_nodes,)
+        Cells that are walls (blocked, or cut off from the plant and the goal).
+
+    Returns
+    -------
+    ndarray of shape (n_nodes, dim)
+        ``velocity`` at present cells; at an absent cell the mean over its present axis
+        neighbours of their vector with the component along that axis negated; zero if it has
+        none.
+    """
+    shape = tuple(graph.shape)
+    dim = len(shape)
+    v = velocity.reshape(shape + (dim,))
+    present = ~absent.reshape(shape)
+    total = np.zeros_like(v)
+    count = np.zeros(shape)
+    for axis, periodic in enumerate(graph.periodic):
+        if shape[axis] == 1:
+            continue
+        mirror = v.copy()
+        mirror[..., axis] *= -1.0
+        mirror[~present] = 0.0
+        for step in (-1, 1):
+            if periodic:
+                m, p = np.roll(mirror, step, axis), np.roll(present, step, axis)
+            else:
+                m, p = _shift(mirror, step, axis, 0.0), _shift(present, step, axis, False)
+            total += m
+            count += p
+    out = v.copy()
+    ghost = ~present & (count > 0)
+    out[ghost] = total[ghost] / count[ghost][:, None]
+    out[~present & (count == 0)] = 0.0
+    return out.reshape(-1, dim)
+
+
 class SpeedField:
     """A speed field ``v(q)`` over a graph, callable at any continuous position.
 
@@ -162,6 +210,8 @@ class SpeedField:
     node_velocity : ndarray of shape (n_nodes, dim)
         Raw interneuron flux vectors ``V_i``.
     blocked : ndarray of bool, shape (n_nodes,)
+    live : ndarray of bool, shape (n_nodes,)
+        Nodes that take part in spreading (the result's ``reached``; else the free nodes).
     goal_position : ndarray of shape (dim,)
         Weighted centre of the goal nodes (for the speed profile).
     profile, max_speed, slow_radius, eps, interpolation, k_neighbors
@@ -181,6 +231,7 @@ class SpeedField:
         eps=1e-6,
         interpolation="auto",
         k_neighbors=None,
+        live=None,
     ):
         self.graph = graph
         self.node_velocity = node_velocity
@@ -195,6 +246,10 @@ class SpeedField:
         norms = np.linalg.norm(node_velocity, axis=1)
         self.velocity_scale = float(norms.max()) if norms.size else 0.0
         self._tree = None
+        self._interpolated = node_velocity
+        self.live = ~blocked if live is None else live
+        if interpolation == "multilinear":
+            self._interpolated = ghost_velocity(graph, node_velocity, ~self.live)
 
     # -- raw field ---------------------------------------------------------------------------
     def raw(self, q):
@@ -202,7 +257,7 @@ class SpeedField:
         q = self._check_points(q)
         flat = q.reshape(-1, self.graph.dim)
         if self.interpolation == "multilinear":
-            out = _multilinear(self.graph, self.node_velocity, flat)
+            out = _multilinear(self.graph, self._interpolated, flat)
         else:
             out = self._idw(flat)
         return out.reshape(q.shape)
@@ -423,6 +478,7 @@ def speed_field(
         eps=eps,
         interpolation=interpolation,
         k_neighbors=k_neighbors,
+        live=np.asarray(result.reached, dtype=bool) if hasattr(result, "reached") else None,
     )
 
 
