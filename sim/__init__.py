@@ -16,6 +16,7 @@ The public surface of the package; the machinery lives in the underscore modules
 * Stability conditions: :func:`check_sign_properness` → :class:`SignPropernessResult`.
 """
 
+from sim._adaptation import AdaptivePhiHat
 from sim._analytic import ArmPhiHat, BioreactorPhiHat
 from sim._arm import (
     ArmParams,
@@ -29,6 +30,7 @@ from sim._arm import (
     arm_inverse_dynamics,
     arm_simplified_inverse_dynamics,
 )
+from sim._batch import parameter_grid, run_batch
 from sim._bioreactor import (
     BioreactorParams,
     bioreactor_drift,
@@ -57,12 +59,14 @@ from sim._protocol import PhiHat
 from sim._result import SimulationResult
 from sim._sensors import SENSORS, Sensor, make_sensor
 from sim._speed_fields import ArmAccelerationField, LinearSpeedField, PDAccelerationField
+from sim._stability import SignPropernessResult, check_sign_properness
 
 __all__ = [
     "CONTROLLERS",
     "INTEGRATORS",
     "PLANTS",
     "SENSORS",
+    "AdaptivePhiHat",
     "AnyOrderSDS",
     "Arm",
     "ArmAccelerationField",
@@ -84,6 +88,7 @@ __all__ = [
     "PhiHat",
     "Plant",
     "Sensor",
+    "SignPropernessResult",
     "SimulationResult",
     "arm_bias",
     "arm_coriolis",
@@ -101,8 +106,11 @@ __all__ = [
     "bioreactor_inverse_dynamics",
     "bioreactor_jacobian",
     "bioreactor_rhs",
+    "check_sign_properness",
     "make_controller",
     "make_plant",
     "make_sensor",
+    "parameter_grid",
+    "run_batch",
     "simulate",
 ]
