@@ -291,7 +291,7 @@ def occupy_obstacle(nodes, shape, *, clearance=0.0, spacing=None):
         Also occupy nodes whose cells come within this distance of the obstacle (so every
         point of a free node's cell keeps at least this distance from it).
     spacing : float, optional
-        Covering radius ρ of the boundary samples; default a quarter of the median distance
+        Covering radius ρ of the boundary samples; default a tenth of the median distance
         between neighbouring nodes (ρ only affects how many extra nodes are marked, never
         the guarantee).
 
@@ -311,7 +311,7 @@ def occupy_obstacle(nodes, shape, *, clearance=0.0, spacing=None):
     clearance = _check_positive_float(clearance, "clearance", allow_zero=True)
     tree = cKDTree(nodes)
     if spacing is None:
-        spacing = 0.25 * _median_spacing(nodes, tree)
+        spacing = 0.1 * _median_spacing(nodes, tree)
     else:
         spacing = _check_positive_float(spacing, "spacing")
     mask = np.asarray(shape.contains(nodes), dtype=bool).copy()
