@@ -167,11 +167,15 @@ def descent_path(graph, result, start=None, *, goal=None, tolerance=1e-9, succes
     Path
     """
     activity, live, goal_mask, reachable = _map_parts(graph, result, goal)
-    start = _start_node(graph, result, start, live)
     positions = np.asarray(graph.positions, dtype=float)
     if not reachable:
-        return Path(positions[[start]], np.array([start]), "unreachable",
+        # An unreachable result carries no plant weight: the path is empty without a start.
+        nodes = np.zeros(0, dtype=np.int64)
+        if start is not None:
+            nodes = np.array([_start_node(graph, result, start, live)])
+        return Path(positions[nodes], nodes, "unreachable",
                     "plant and goal are in different components of free space", np.inf, "descent")
+    start = _start_node(graph, result, start, live)
     if not live[start]:
         return Path(positions[[start]], np.array([start]), "unreachable",
                     "start is cut off from the goal", np.inf, "descent")

@@ -1,0 +1,192 @@
+"""Paths from activity maps (descent, streamlines) and the shortest-path baselines."""
+
+from collections import deque
+
+import numpy as np
+import pytest
+
+from planners import (
+    GridGraph,
+    bfs_reachable,
+    descent_path,
+    dfs_maze,
+    distance_map,
+    path_length,
+    random_blocks,
+    serpentine_maze,
+    shortest_path,
+    solve_activity,
+    speed_field,
+    streamline,
+)
+
+
+def _plan(blocked, start, goal, **grid):
+    graph = GridGraph(blocked.shape, **grid)
+    s, t = graph.index(np.array(start)), graph.index(np.array(goal))
+    return graph, s, t, solve_activity(graph, s, t, blocked, method="direct")
+
+
+def _bfs_hops(blocked, start):
+    """Plain breadth-first search on the 4-connected free cells: hop counts (oracle)."""
+    hops = np.full(blocked.shape, -1)
+    hops[start] = 0
+    queue = deque([start])
+    while queue:
+        r, c = queue.popleft()
+        for dr, dc in ((1, 0), (-1, 0), (0, 1), (0, -1)):
+            nr, nc = r + dr, c + dc
+            inside = 0 <= nr < blocked.shape[0] and 0 <= nc < blocked.shape[1]
+            if inside and not blocked[nr, nc] and hops[nr, nc] < 0:
+                hops[nr, nc] = hops[r, c] + 1
+                queue.append((nr, nc))
+    return hops
+
+
+MAPS = {
+    "serpentine": (serpentine_maze(15, corridor=1), (0, 0), (14, 14)),
+    "dfs-maze": (dfs_maze(17, seed=4), (1, 1), (15, 15)),
+    "blocks": (random_blocks(18, 0.3, seed=2, keep_free=[(0, 0), (17, 17)]), (0, 0), (17, 17)),
+}
+
+
+@pytest.mark.parametrize("name", list(MAPS))
+def test_descent_path_is_a_free_strictly_descending_walk_to_the_goal(name):
+    blocked, start, goal = MAPS[name]
+    graph, s, t, result = _plan(blocked, start, goal)
+    path = descent_path(graph, result)
+    assert path.reached, path.message
+    assert path.nodes[0] == s and path.nodes[-1] == t
+    assert not blocked.ravel()[path.nodes].any()
+    steps = np.abs(np.diff(graph.cell(path.nodes), axis=0)).sum(axis=1)
+    assert np.all(steps == 1)  # every step is one lateral connection
+    assert np.all(np.diff(result.activity[path.nodes]) < 0)
+    assert path.length == pytest.approx(len(path.nodes) - 1)
+
+
+@pytest.mark.parametrize("name", list(MAPS))
+def test_shortest_path_length_equals_bfs_hops_and_bounds_descent(name):
+    blocked, start, goal = MAPS[name]
+    graph, s, t, result = _plan(blocked, start, goal)
+    best = shortest_path(graph, s, t, blocked)
+    assert best.reachable
+    assert best.length == _bfs_hops(blocked, start)[goal]  # unit spacing: length = hops
+    assert best.nodes[0] == s and best.nodes[-1] == t
+    assert path_length(graph, best.nodes) == pytest.approx(best.length)
+    assert descent_path(graph, result).length >= best.length
+
+
+@pytest.mark.parametrize("name", ["serpentine", "dfs-maze"])
+def test_descent_in_a_perfect_maze_is_the_unique_path(name):
+    # A perfect maze has one simple path between two cells, so descent = shortest.
+    blocked, start, goal = MAPS[name]
+    graph, s, t, result = _plan(blocked, start, goal)
+    np.testing.assert_array_equal(descent_path(graph, result).nodes,
+                                  shortest_path(graph, s, t, blocked).nodes)
+
+
+def test_distance_map_matches_bfs():
+    blocked, start, goal = MAPS["blocks"]
+    graph = GridGraph(blocked.shape)
+    distance = distance_map(graph, graph.index(np.array(goal)), blocked).reshape(blocked.shape)
+    hops = _bfs_hops(blocked, goal).astype(float)
+    hops[hops < 0] = np.inf
+    np.testing.assert_array_equal(distance, hops)
+
+
+def test_anisotropic_spacing_lengths_are_euclidean():
+    blocked = np.zeros((4, 6), dtype=bool)
+    graph = GridGraph(blocked.shape, spacing=(2.0, 0.5))
+    best = shortest_path(graph, graph.index(np.array([0, 0])), graph.index(np.array([3, 5])))
+    assert best.length == pytest.approx(3 * 2.0 + 5 * 0.5)
+
+
+def test_periodic_seam_is_used_when_shorter():
+    blocked = np.zeros((3, 12), dtype=bool)
+    graph, s, t, result = _plan(blocked, (1, 1), (1, 10), periodic=(False, True))
+    path = descent_path(graph, result)
+    best = shortest_path(graph, s, t, blocked)
+    assert best.length == 3.0  # 1 -> 0 -> 11 -> 10 across the seam
+    assert path.reached and path.length == pytest.approx(3.0)
+
+
+def test_unreachable_goal_everywhere_agrees():
+    blocked = np.zeros((7, 9), dtype=bool)
+    blocked[:, 4] = True
+    graph, s, t, result = _plan(blocked, (3, 0), (3, 8))
+    assert not result.reachable
+    assert not bfs_reachable(graph, s, t, blocked)
+    assert descent_path(graph, result).status == "unreachable"
+    assert not shortest_path(graph, s, t, blocked).reachable
+    assert streamline(speed_field(graph, result, goal=t), graph.positions[s],
+                      result=result).status == "unreachable"
+
+
+def test_straight_streamline_on_a_symmetry_axis():
+    # Plant and goal on the mirror line of a room: the field has no row component there, so
+    # the streamline is the straight segment (length = distance, up to round-off).
+    blocked = np.zeros((21, 31), dtype=bool)
+    graph, s, t, result = _plan(blocked, (10, 4), (10, 26))
+    line = streamline(speed_field(graph, result), graph.positions[s], result=result)
+    assert line.reached
+    np.testing.assert_allclose(line.positions[:, 0], 10.0, atol=1e-9)
+    assert line.length == pytest.approx(22.0, abs=1e-9)
+
+
+@pytest.mark.parametrize("corridor", [1, 3], ids=["corridor1", "corridor3"])
+def test_streamline_threads_a_serpentine_maze(corridor):
+    blocked = serpentine_maze(9 * corridor, corridor=corridor, wall=corridor)
+    free = np.argwhere(~blocked)
+    graph, s, t, result = _plan(blocked, tuple(free[0]), tuple(free[-1]))
+    line = streamline(speed_field(graph, result), graph.positions[s], result=result)
+    assert line.reached, line.message
+    cells = graph.locate(line.positions, clip=True)
+    assert not blocked[cells[:, 0], cells[:, 1]].any()
+    # A continuous path can cut corners but is never shorter than the straight distance and
+    # never longer than the 4-connected unique corridor path.
+    best = shortest_path(graph, s, t, blocked).length
+    assert np.linalg.norm(graph.positions[t] - graph.positions[s]) <= line.length <= best
+
+
+def test_streamline_stalls_in_a_flat_pocket():
+    # A dead-end pocket carries no current: starting there, the field vanishes.
+    blocked = np.ones((5, 12), dtype=bool)
+    blocked[2, :] = False
+    blocked[1:4, 8:11] = False
+    blocked[2, 8] = False
+    blocked[1:4, 7] = True
+    blocked[2, 7] = False
+    graph, s, t, result = _plan(blocked, (2, 0), (2, 6))
+    field = speed_field(graph, result)
+    line = streamline(field, graph.positions[graph.index(np.array([3, 10]))], result=result)
+    assert line.status == "stalled"
+
+
+@pytest.mark.parametrize(
+    ("call", "error", "fragment"),
+    [
+        (lambda g, r: descent_path(g, r, start=10_000), ValueError, "start must be in"),
+        (lambda g, r: descent_path(g, r, start=1.5), TypeError, "start must be a node index"),
+        (lambda g, r: descent_path(g, r, start=int(np.flatnonzero(r.blocked)[0])), ValueError,
+         "obstacle"),
+        (lambda g, r: descent_path(g, r.activity), ValueError, "goal is required"),
+        (lambda g, r: shortest_path(g, int(np.flatnonzero(r.blocked)[0]), 0, r.blocked),
+         ValueError, "obstacle"),
+        (lambda g, r: shortest_path(g, [], 0), ValueError, "at least one node"),
+        (lambda g, r: shortest_path(g, 0, g.n_nodes), ValueError, "out of range"),
+        (lambda g, r: shortest_path(g, 0.0, 1), TypeError, "integers"),
+        (lambda g, r: shortest_path(g, 0, 1, np.zeros(4, dtype=bool)), ValueError, "blocked"),
+        (lambda g, r: streamline(speed_field(g, r), [0.0], result=r), ValueError, "start"),
+        (lambda g, r: streamline(speed_field(g, r), g.positions[np.flatnonzero(r.blocked)[0]],
+                                 result=r), ValueError, "obstacle"),
+        (lambda g, r: streamline(speed_field(g, r), g.positions[0], step=-1.0, result=r),
+         ValueError, "positive"),
+    ],
+    ids=["start-range", "start-type", "start-blocked", "bare-map-no-goal", "sp-blocked",
+         "sp-empty", "sp-range", "sp-type", "sp-mask", "sl-shape", "sl-blocked", "sl-step"],
+)
+def test_path_functions_reject_bad_input(call, error, fragment):
+    blocked, start, goal = MAPS["blocks"]
+    graph, _, _, result = _plan(blocked, start, goal)
+    with pytest.raises(error, match=fragment):
+        call(graph, result)
