@@ -8,6 +8,19 @@
 ``pda-net reproduce`` and ``demos/reproduce_section3.py`` call exactly these functions.
 """
 
+from sim.experiments._arm import (
+    ARM_HORIZON,
+    ARM_START,
+    ARM_TARGET,
+    ARM_TOLERANCE,
+    CONTROL_PERIODS,
+    GAINS,
+    ArmExperiment,
+    ArmRun,
+    arm_controller,
+    run_arm_case,
+    run_arm_experiment,
+)
 from sim.experiments._bioreactor import (
     BIOREACTOR_CASES,
     BioreactorCaseRun,
@@ -20,16 +33,55 @@ from sim.experiments._bioreactor import (
     run_bioreactor_case,
     run_bioreactor_experiment,
 )
+from sim.experiments._figures import (
+    plot_arm_runs,
+    plot_bioreactor_controls,
+    plot_bioreactor_errors,
+    plot_bioreactor_open_loop,
+    plot_lambda_sweep,
+    plot_overview,
+    save_figures,
+)
+from sim.experiments._lambda_sweep import (
+    LambdaSweep,
+    LambdaSweepSettings,
+    OrbitSpeedField,
+    run_lambda_sweep,
+    tracking_error_for_gain,
+)
 
 __all__ = [
+    "ARM_HORIZON",
+    "ARM_START",
+    "ARM_TARGET",
+    "ARM_TOLERANCE",
     "BIOREACTOR_CASES",
+    "CONTROL_PERIODS",
+    "GAINS",
+    "ArmExperiment",
+    "ArmRun",
     "BioreactorCaseRun",
     "BioreactorExperiment",
     "BioreactorProtocol",
+    "LambdaSweep",
+    "LambdaSweepSettings",
     "OpenLoopRun",
+    "OrbitSpeedField",
+    "arm_controller",
     "bioreactor_open_loop",
     "hopf_control",
     "open_loop_eigenvalues",
+    "plot_arm_runs",
+    "plot_bioreactor_controls",
+    "plot_bioreactor_errors",
+    "plot_bioreactor_open_loop",
+    "plot_lambda_sweep",
+    "plot_overview",
+    "run_arm_case",
+    "run_arm_experiment",
     "run_bioreactor_case",
     "run_bioreactor_experiment",
+    "run_lambda_sweep",
+    "save_figures",
+    "tracking_error_for_gain",
 ]
