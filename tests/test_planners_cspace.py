@@ -1,0 +1,191 @@
+"""Configuration-space obstacles of the 3-joint arm."""
+
+import subprocess
+import sys
+
+import numpy as np
+import pytest
+
+from planners import Box, Floor, Sphere, cspace_occupancy
+
+L1, L2 = 0.6, 0.8
+
+
+def kinematics(theta):
+    """The arm of Section 3.2 written out independently: θ3 is the absolute forearm elevation."""
+    t1, t2, t3 = theta[..., 0], theta[..., 1], theta[..., 2]
+    elbow = L1 * np.stack([np.cos(t2) * np.cos(t1), np.cos(t2) * np.sin(t1), np.sin(t2)], -1)
+    hand = elbow + L2 * np.stack([np.cos(t3) * np.cos(t1), np.cos(t3) * np.sin(t1),
+                                  np.sin(t3)], -1)
+    return elbow, hand
+
+
+OBSTACLES = [
+    Floor(-0.05),
+    Box((0.45, -0.25, -0.1), (0.9, 0.15, 0.5)),
+    Sphere((-0.3, 0.6, 0.7), 0.25),
+    Sphere((0.2, -0.9, 0.1), 0.3),
+]
+
+
+def _slow_point_check(m, obstacles, n, inflate=0.0):
+    """One configuration at a time, one point at a time, plain Python geometry (oracle)."""
+    out = np.zeros(m.shape, dtype=bool)
+    for cell in np.ndindex(*m.shape):
+        theta = m.origin + np.array(cell) * m.spacing
+        elbow, hand = (np.asarray(p) for p in kinematics(theta))
+        points = [k / n * elbow for k in range(1, n + 1)]
+        points += [elbow + k / n * (hand - elbow) for k in range(1, n + 1)]
+        for p in points:
+            for o in obstacles:
+                if isinstance(o, Floor):
+                    hit = p[2] < o.height + inflate
+                elif isinstance(o, Sphere):
+                    hit = np.sqrt(np.sum((p - np.array(o.center)) ** 2)) <= o.radius + inflate
+                else:
+                    hit = all(lo - inflate <= x <= hi + inflate
+                              for x, lo, hi in zip(p, o.lower, o.upper, strict=True))
+                out[cell] |= hit
+    return out
+
+
+def _segment_hits(a, b, o):
+    """Exact: does the segment a-b meet obstacle o? (distance / slab clipping)."""
+    if isinstance(o, Floor):
+        return min(a[2], b[2]) < o.height
+    if isinstance(o, Sphere):
+        d = b - a
+        t = np.clip(np.dot(np.array(o.center) - a, d) / np.dot(d, d), 0.0, 1.0)
+        return np.linalg.norm(a + t * d - np.array(o.center)) <= o.radius
+    lo_t, hi_t = 0.0, 1.0
+    for x0, dx, lo, hi in zip(a, b - a, o.lower, o.upper, strict=True):
+        if abs(dx) < 1e-15:
+            if not lo <= x0 <= hi:
+                return False
+            continue
+        t0, t1 = sorted(((lo - x0) / dx, (hi - x0) / dx))
+        lo_t, hi_t = max(lo_t, t0), min(hi_t, t1)
+        if lo_t > hi_t:
+            return False
+    return True
+
+
+def _exact(m, obstacles):
+    out = np.zeros(m.shape, dtype=bool)
+    for cell in np.ndindex(*m.shape):
+        elbow, hand = kinematics(m.origin + np.array(cell) * m.spacing)
+        out[cell] = any(_segment_hits(a, b, o) for a, b in ((np.zeros(3), elbow), (elbow, hand))
+                        for o in obstacles)
+    return out
+
+
+@pytest.mark.parametrize("link_radius", [0.0, 0.05], ids=["thin", "capsule"])
+def test_vectorised_occupancy_equals_per_configuration_check(link_radius):
+    m = cspace_occupancy(OBSTACLES, (7, 6, 8), kinematics=kinematics, samples_per_link=5,
+                         link_radius=link_radius, chunk_points=500)
+    assert 0.05 < m.occupied.mean() < 0.95  # the scene exercises both outcomes
+    np.testing.assert_array_equal(m.occupied, _slow_point_check(m, OBSTACLES, 5, link_radius))
+
+
+def test_sampled_is_inside_exact_is_inside_conservative():
+    shape = (9, 7, 9)
+    sampled = cspace_occupancy(OBSTACLES, shape, kinematics=kinematics, samples_per_link=6)
+    exact = _exact(sampled, OBSTACLES)
+    conservative = cspace_occupancy(OBSTACLES, shape, kinematics=kinematics,
+                                    samples_per_link=6, conservative=True)
+    assert not np.any(sampled.occupied & ~exact)  # sample points lie on the links
+    assert not np.any(exact & ~conservative.occupied)  # no colliding configuration missed
+    assert np.any(conservative.occupied & ~exact)  # and the inflation is not vacuous
+
+
+def test_floor_only_depends_on_elevations_not_on_base_rotation():
+    m = cspace_occupancy([Floor(0.0)], (8, 9, 10), kinematics=kinematics)
+    assert np.all(m.occupied == m.occupied[:1])
+    theta2, theta3 = m.axes[1], m.axes[2]
+    # Upper arm below the floor whenever θ2 < 0; with θ2, θ3 >= 0 every point is above it.
+    assert m.occupied[0][theta2 < 0].all()
+    assert not m.occupied[0][np.ix_(theta2 >= 0, theta3 >= 0)].any()
+
+
+def test_rotating_an_obstacle_about_the_base_axis_shifts_theta1():
+    shape = (12, 6, 8)
+    ball = np.array([0.7, 0.2, 0.4])
+    m = cspace_occupancy([Sphere(tuple(ball), 0.3)], shape, kinematics=kinematics)
+    k = 3
+    phi = k * m.spacing[0]
+    rotation = np.array([[np.cos(phi), -np.sin(phi), 0], [np.sin(phi), np.cos(phi), 0], [0, 0, 1]])
+    turned = cspace_occupancy([Sphere(tuple(rotation @ ball), 0.3)], shape, kinematics=kinematics)
+    np.testing.assert_array_equal(turned.occupied, np.roll(m.occupied, k, axis=0))
+
+
+def test_sphere_at_the_hand_blocks_that_configuration():
+    m = cspace_occupancy([], 10, kinematics=kinematics)
+    assert not m.occupied.any()
+    cell = (3, 6, 2)
+    _, hand = kinematics(m.angles(cell))
+    hit = cspace_occupancy([Sphere(tuple(hand), 0.05)], 10, kinematics=kinematics)
+    assert hit.occupied[cell]
+    far = cspace_occupancy([Sphere((5.0, 5.0, 5.0), 1.0)], 10, kinematics=kinematics)
+    assert not far.occupied.any()
+
+
+def test_default_kinematics_is_the_nominal_sim_arm():
+    m_default = cspace_occupancy(OBSTACLES, (6, 5, 6), samples_per_link=4)
+    m_own = cspace_occupancy(OBSTACLES, (6, 5, 6), samples_per_link=4, kinematics=kinematics)
+    np.testing.assert_array_equal(m_default.occupied, m_own.occupied)
+
+
+def test_grid_geometry_and_graph():
+    m = cspace_occupancy([Floor(0.0)], (16, 9, 12), kinematics=kinematics)
+    assert m.periodic == (True, False, True)
+    np.testing.assert_allclose(m.spacing, [2 * np.pi / 16, np.pi / 8, 2 * np.pi / 12])
+    np.testing.assert_allclose(m.axes[1][[0, -1]], [-np.pi / 2, np.pi / 2])
+    np.testing.assert_array_equal(m.cell(m.angles((15, 4, 0)) + [2 * np.pi, 0, 0]), [15, 4, 0])
+    graph = m.grid_graph()
+    assert graph.shape == m.shape and tuple(graph.periodic) == m.periodic
+
+
+def test_importing_planners_does_not_import_sim():
+    code = (
+        "import planners, sys; "
+        "assert 'sim' not in sys.modules; assert 'matplotlib' not in sys.modules"
+    )
+    subprocess.run([sys.executable, "-c", code], check=True)
+
+
+@pytest.mark.parametrize(
+    ("kwargs", "error", "fragment"),
+    [
+        ({"obstacles": ["wall"]}, TypeError, "must be Box, Sphere or Floor"),
+        ({"shape": (4, 4)}, ValueError, "shape"),
+        ({"shape": 1}, ValueError, "shape"),
+        ({"bounds": [(0, 1)] * 2}, ValueError, "bounds"),
+        ({"bounds": [(1, 0)] * 3}, ValueError, "high > low"),
+        ({"samples_per_link": 0}, ValueError, "samples_per_link"),
+        ({"link_radius": -0.1}, ValueError, "link_radius"),
+        ({"kinematics": 3}, TypeError, "callable"),
+        ({"kinematics": lambda t: (t[..., :2], t)}, ValueError, "same shape"),
+    ],
+    ids=["type", "shape-2d", "shape-1", "bounds-shape", "bounds-order", "samples", "radius",
+         "kin-type", "kin-shape"],
+)
+def test_cspace_rejects_bad_arguments(kwargs, error, fragment):
+    arguments = {"obstacles": OBSTACLES, "shape": 4, "kinematics": kinematics, **kwargs}
+    with pytest.raises(error, match=fragment):
+        cspace_occupancy(**arguments)
+
+
+@pytest.mark.parametrize(
+    ("make", "fragment"),
+    [
+        (lambda: Box((0, 0, 0), (1, -1, 1)), "upper"),
+        (lambda: Box((0, 0), (1, 1)), "3-vectors"),
+        (lambda: Sphere((0, 0, 0), 0.0), "radius"),
+        (lambda: Sphere((0, np.nan, 0), 1.0), "finite"),
+        (lambda: Floor(np.inf), "finite"),
+    ],
+    ids=["box-order", "box-dim", "sphere-radius", "sphere-nan", "floor-inf"],
+)
+def test_obstacles_validate(make, fragment):
+    with pytest.raises(ValueError, match=fragment):
+        make()
