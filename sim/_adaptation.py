@@ -12,14 +12,14 @@ held during the last period produced the measured q̇, so ``r = u_held − Φ̂_
 the model's error at that point, and the parameters take a normalised-LMS step
 ``[K W] += η r zᵀ / (ε + zᵀz)`` with ``z = (q̇, φ(q))``.
 
-To keep the conditions of the corollary *uniformly* over the domain, ``K_t`` is projected onto
-the ball ``‖K‖₂ ≤ ρ``: with ``s0 = min_D σ_min(Â_0)`` and ``μ0 = min_D λ_min(sym(AᵀÂ_0))``,
-
-    λ_min(sym(Â_tᵀÂ_t)) ≥ (s0 − ρ)² > 0   and   λ_min(sym(AᵀÂ_t)) ≥ μ0 − ‖A‖ ρ > 0
-
-for ``ρ = margin_fraction · min(s0, μ0 / max_D ‖A‖)``, computed once over sampled domain
-states (the "projection method" the paper mentions for keeping the controls bounded). Without
-``domain_states`` only ``b̂`` adapts (``ρ = 0``), which needs no condition at all.
+To keep the conditions of the corollary *uniformly* over the domain, an update of ``K`` is
+accepted only if, at every sampled domain state, ``λ_min(sym(AᵀÂ_t))`` and
+``λ_min(Â_tᵀÂ_t)`` stay above ``margin_fraction`` times their values for the base model;
+otherwise the step is halved (up to four times) and, failing that, ``K`` is kept. This is a
+projection onto a set where the conditions hold by construction (the "projection method" the
+paper mentions). Because ``K`` does not depend on ``q``, the check is one stacked eigenvalue
+computation over the samples. Without ``domain_states`` only ``b̂`` adapts, which needs no
+condition at all (in the any-order scheme it even cancels).
 
 The margins at the current state are recorded at every tick (:attr:`AdaptivePhiHat.history_`).
 """
@@ -52,8 +52,8 @@ class AdaptivePhiHat:
     domain_states : array_like of shape (n, state_dim), optional
         Samples of the domain D over which the conditions must hold; without them ``K`` stays 0.
     margin_fraction : float, default 0.5
-        The fraction in (0, 1) of the distance to the boundary of the conditions that ``K`` may
-        use.
+        The adapted model must keep at least this fraction in (0, 1) of the base model's
+        margins over ``domain_states``.
 
     Attributes
     ----------
@@ -61,11 +61,13 @@ class AdaptivePhiHat:
         Correction of Â.
     W_ : ndarray of shape (control_dim, 1 + state_dim)
         Correction of b̂ (coefficients of φ(q) = (1, q)).
-    radius_ : float
-        ρ, the bound on ‖K‖₂.
+    floors_ : (float, float) or None
+        The lower bounds kept on ``min_D λ_min(sym(AᵀÂ_t))`` (inf without ``A``) and
+        ``min_D λ_min(Â_tᵀÂ_t)``; None without ``domain_states``.
     history_ : dict of str -> list
         Per observed tick: ``"q"``, ``"AhattAhat"`` and ``"AtAhat"`` (margins at q; the latter
-        NaN-free only when ``A`` is given, else omitted), ``"K_norm"``, ``"residual_norm"``.
+        only when ``A`` is given), ``"K"`` (a copy of ``K_``), ``"K_norm"`` and
+        ``"residual_norm"`` (``‖r‖`` before the step).
     """
 
     def __init__(self, base, *, learning_rate: float = 0.05, A=None, domain_states=None,
@@ -84,34 +86,48 @@ class AdaptivePhiHat:
         self.margin_fraction = as_real(margin_fraction, "margin_fraction", positive=True)
         if not self.margin_fraction < 1.0:
             raise ValueError(f"margin_fraction must be < 1, got {self.margin_fraction}")
-        self.radius_ = 0.0
+        self.floors_ = None
         if domain_states is not None:
-            self.radius_ = self._projection_radius(np.asarray(domain_states, dtype=float))
+            self._prepare_domain(np.asarray(domain_states, dtype=float))
         self.reset()
 
-    def _projection_radius(self, states):
+    def _prepare_domain(self, states):
         if states.ndim != 2 or states.shape[1] != self.state_dim or states.shape[0] == 0:
             raise ValueError(
                 f"domain_states must have shape (n, {self.state_dim}), got {states.shape}"
             )
-        s0 = min(np.linalg.svd(self.base.A_hat(q), compute_uv=False)[-1] for q in states)
-        bound = s0
-        if self.A is not None:
-            mu0 = min(sym_min_eigenvalue(self.A(q).T @ self.base.A_hat(q)) for q in states)
-            norm_a = max(np.linalg.norm(self.A(q), 2) for q in states)
-            if mu0 <= 0.0:
-                raise ValueError(
-                    "domain_states: the base model is not sign-proper (min λ(sym(AᵀÂ)) = "
-                    f"{mu0:.3g} <= 0), no adaptation of Â can be guaranteed"
-                )
-            bound = min(s0, mu0 / norm_a)
-        return float(self.margin_fraction * bound)
+        self._A0_stack = np.array([self.base.A_hat(q) for q in states])
+        self._A_stack = None if self.A is None else np.array([self.A(q) for q in states])
+        margins = self._domain_margins(np.zeros((self.control_dim, self.state_dim)))
+        if self.A is not None and margins[0] <= 0.0:
+            raise ValueError(
+                "domain_states: the base model is not sign-proper there (min λ(sym(AᵀÂ)) = "
+                f"{margins[0]:.3g} <= 0); no adaptation of Â can keep Corollary 2.5"
+            )
+        if margins[1] <= 0.0:
+            raise ValueError("domain_states: the base model's ÂᵀÂ is singular there")
+        self.floors_ = tuple(self.margin_fraction * m for m in margins)
+
+    def _domain_margins(self, K):
+        """(min_D λ_min(sym(AᵀÂ)), min_D λ_min(ÂᵀÂ)) for Â = Â_0 + K (first: inf without A)."""
+        A_hat = self._A0_stack + K
+        gram = np.einsum("nki,nkj->nij", A_hat, A_hat)
+        second = float(np.linalg.eigvalsh(gram)[:, 0].min())
+        if self._A_stack is None:
+            return np.inf, second
+        X = np.einsum("nki,nkj->nij", self._A_stack, A_hat)
+        first = float(np.linalg.eigvalsh(0.5 * (X + np.swapaxes(X, 1, 2)))[:, 0].min())
+        return first, second
+
+    def _admissible(self, K):
+        first, second = self._domain_margins(K)
+        return first >= self.floors_[0] and second >= self.floors_[1]
 
     def reset(self) -> None:
         """Forget what was learned (K = W = 0) and clear the history."""
         self.K_ = np.zeros((self.control_dim, self.state_dim))
         self.W_ = np.zeros((self.control_dim, 1 + self.state_dim))
-        self.history_ = {"q": [], "AhattAhat": [], "K_norm": [], "residual_norm": []}
+        self.history_ = {"q": [], "AhattAhat": [], "K": [], "K_norm": [], "residual_norm": []}
         if self.A is not None:
             self.history_["AtAhat"] = []
 
@@ -149,17 +165,19 @@ class AdaptivePhiHat:
         z_phi = self._phi_features(q)
         scale = self.learning_rate / (_EPS + qdot_measured @ qdot_measured + z_phi @ z_phi)
         self.W_ = self.W_ + scale * np.outer(residual, z_phi)
-        if self.radius_ > 0.0:
-            K = self.K_ + scale * np.outer(residual, qdot_measured)
-            norm = np.linalg.norm(K, 2)
-            if norm > self.radius_:  # projection onto the ball that keeps the conditions
-                K *= self.radius_ / norm
-            self.K_ = K
+        if self.floors_ is not None:
+            step = scale * np.outer(residual, qdot_measured)
+            for _ in range(5):  # the step, then four halvings
+                if self._admissible(self.K_ + step):
+                    self.K_ = self.K_ + step
+                    break
+                step = 0.5 * step
         A_hat = self.A_hat(q)
         h = self.history_
         h["q"].append(np.array(q, dtype=float))
         h["AhattAhat"].append(sym_min_eigenvalue(A_hat.T @ A_hat))
         if self.A is not None:
             h["AtAhat"].append(sym_min_eigenvalue(self.A(q).T @ A_hat))
+        h["K"].append(self.K_.copy())
         h["K_norm"].append(float(np.linalg.norm(self.K_, 2)))
         h["residual_norm"].append(float(np.linalg.norm(residual)))
