@@ -6,7 +6,7 @@ region, applying a random action, and measuring the plant's response:
 
 * **bioreactor** (2-D state space): position ``c``, direction of motion ``ċ`` (measured over
   one Euler step of the plant, exactly what the protocol's simulator does), action
-  ``(u, feed)``;
+  ``(u, feed)`` drawn around the hold-still (equilibrium) control at ``c``;
 * **arm** (3-D configuration space, the simplified inverse dynamics Ψ0): position θ at rest
   (θ̇ = 0), "direction of motion" the measured acceleration θ̈, action a torque drawn around
   the arm's gravity-compensating (holding) torque. At rest the Coriolis, centrifugal and
@@ -102,15 +102,21 @@ def default_region(plant):
     raise ValueError(f"plant must be 'bioreactor' or 'arm', got {plant!r}")
 
 
-# Action ranges. Bioreactor: the flow rate spans both equilibrium controls 0.8012 and 1.0652
-# with room on each side; the feed spans [0, 1] so that its effect on ċ is not drowned by the
-# flow rate's (B's second column is ~5x smaller than the first near the set points), which
-# keeps the learning problem well conditioned. Arm: torque offsets around the holding torque
-# that give accelerations of a few rad/s², the size the SDS acceleration field asks for; the
-# base joint gets as much torque as the shoulder because its inertia M11 ≈ 12-20 kg m² is
-# 2-3x the others', and a weakly excited direction is learned slowly by the delta rule.
-_BIOREACTOR_ACTION_LOW = np.array([0.5, 0.0])
-_BIOREACTOR_ACTION_HIGH = np.array([1.4, 1.0])
+# Action ranges, as half-widths of a uniform distribution around the hold-still action (the
+# action under which the plant does not move: the bioreactor's equilibrium control at c, the
+# arm's gravity torque at θ). Centring the excitation there makes the measured velocities
+# symmetric about zero, so Φ̂(q, 0) = b̂(q) - what SDS uses at a set point - is interpolated,
+# not extrapolated from velocities far from zero: A(q) changes quickly with q (A21 = −c2/c1),
+# and a velocity offset would leak that change into the slope of b̂, the very slope that
+# decides whether the loop is stable at the unstable set point. Bioreactor: ±0.3 on both the
+# flow rate and the feed (the feed's column of B is ~5x weaker near the set points, so it
+# gets the same range, not a smaller one, to keep the learning problem conditioned; the feed
+# may go negative here - Eq. 9 is only used as a model). Arm: torque offsets around the
+# holding torque that give accelerations of a few rad/s², the size the SDS acceleration
+# field asks for; the base joint gets as much torque as the shoulder because its inertia
+# M11 ≈ 12-20 kg m² is 2-3x the others', and a weakly excited direction is learned slowly
+# by the delta rule.
+_BIOREACTOR_ACTION_HALF_RANGE = np.array([0.3, 0.3])
 _ARM_TORQUE_HALF_RANGE = np.array([60.0, 60.0, 30.0])
 
 
@@ -124,8 +130,8 @@ class Exploration:
         The explored plant's physical parameters (default: the paper's nominal plant).
     region : OperatingRegion, optional
         Where positions are drawn (default: :func:`default_region`).
-    random_state : int or None
-        Seed of the generator.
+    random_state : int, tuple of int, or None
+        Seed (entropy of a :class:`numpy.random.SeedSequence`) of the generator.
 
     Attributes
     ----------
@@ -153,10 +159,7 @@ class Exploration:
         if self.region.dim != want_dim:
             raise ValueError(f"region must be {want_dim}-D for the {plant}, got "
                              f"{self.region.dim}-D")
-        if random_state is not None and (isinstance(random_state, bool)
-                                         or not isinstance(random_state, numbers.Integral)):
-            raise TypeError(f"random_state must be an int or None, got {random_state!r}")
-        self.random_state = random_state
+        self.random_state = _check_seed(random_state)
         self.rng_ = np.random.default_rng(random_state)
         self.n_samples_drawn_ = 0
 
@@ -187,9 +190,7 @@ class Exploration:
         q = self.region.scale(unit[:, : self.state_dim])
         action_unit = unit[:, self.state_dim:]
         if self.plant == "bioreactor":
-            u = _BIOREACTOR_ACTION_LOW + (_BIOREACTOR_ACTION_HIGH
-                                          - _BIOREACTOR_ACTION_LOW) * action_unit
-            qdot = _measure_bioreactor(q, u, self.params)
+            u, qdot = _explore_bioreactor(q, action_unit, self.params)
         else:
             u, qdot = _explore_arm(q, action_unit, self.params)
         self.n_samples_drawn_ += n
@@ -218,15 +219,34 @@ class Exploration:
         return self
 
 
-def _measure_bioreactor(c, control, params, dt=0.01):
-    """ċ measured over one Euler step of the plant, (c(t + dt) − c(t))/dt, shape (n, 2)."""
-    from sim import bioreactor_rhs
+def _check_seed(seed):
+    if seed is None:
+        return None
+    words = seed if isinstance(seed, (tuple, list)) else (seed,)
+    for word in words:
+        if isinstance(word, bool) or not isinstance(word, numbers.Integral):
+            raise TypeError(f"random_state must be an int, a tuple of ints or None, got "
+                            f"{seed!r}")
+        if word < 0:
+            raise ValueError(f"random_state must be non-negative, got {seed!r}")
+    return tuple(int(w) for w in seed) if isinstance(seed, (tuple, list)) else int(seed)
 
-    out = np.empty_like(c)
+
+def _explore_bioreactor(c, action_unit, params, dt=0.01):
+    """Actions around the hold-still control and the velocities they cause.
+
+    ċ is measured over one Euler step of the plant, (c(t + dt) − c(t))/dt.
+    """
+    from sim import bioreactor_equilibrium_control, bioreactor_rhs
+
+    control = np.empty_like(c)
+    cdot = np.empty_like(c)
     for i in range(c.shape[0]):
+        hold = bioreactor_equilibrium_control(c[i], params)
+        control[i] = hold + _BIOREACTOR_ACTION_HALF_RANGE * (2.0 * action_unit[i] - 1.0)
         after = c[i] + dt * bioreactor_rhs(c[i], control[i], params)
-        out[i] = (after - c[i]) / dt
-    return out
+        cdot[i] = (after - c[i]) / dt
+    return control, cdot
 
 
 def _explore_arm(theta, action_unit, params, dt=0.01):

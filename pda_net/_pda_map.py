@@ -41,7 +41,7 @@ from sim._jit import njit
 
 __all__ = ["PDAMap", "coarse_code", "directed_connections_csr"]
 
-_RULES = ("nlms", "lms")
+_RULES = {"lms": 0, "nlms": 1, "local": 2}
 
 
 # ---------------------------------------------------------------------------------------
@@ -152,7 +152,7 @@ def directed_connections_csr(nodes, edges):
 
 @njit
 def _delta_rule_kernel(gate_index, gate_weight, x, r, u, indptr, directions,
-                       connection_weights, bias_weights, eta, floor, normalized, residual):
+                       connection_weights, bias_weights, node_activity, rates, residual):
     """Sequential delta-rule updates of the PDA map, one sample at a time (in place).
 
     gate_index, gate_weight : (N, k) active nodes and their coarse-coding weights
@@ -160,19 +160,29 @@ def _delta_rule_kernel(gate_index, gate_weight, x, r, u, indptr, directions,
     u : (N, m) taught actions;  indptr, directions : the CSR connections of the nodes
     connection_weights : (n_connections, 2, m) [velocity, position] synapses, updated
     bias_weights : (n_nodes, m) bias synapses, updated
-    residual : (N, m) output, u − û before each update
+    node_activity : (n_nodes,) accumulated coarse-coding weight of each node, updated
+    rates : (4,) [η, ε, rule (0 lms, 1 nlms, 2 local), annealing τ (0: none)]
+    residual : (N, m) output, u − û (the whole map's error) before each update
     """
+    eta = rates[0]
+    floor = rates[1]
+    rule = int(rates[2])
+    annealing = rates[3]
     n_samples, k = gate_index.shape
     dim = x.shape[1]
     m = u.shape[1]
-    max_feat = 0
+    max_deg = 0
     for i in range(indptr.shape[0] - 1):
         deg = indptr[i + 1] - indptr[i]
-        if deg > max_feat:
-            max_feat = deg
-    yv = np.empty((k, max_feat))
-    yp = np.empty((k, max_feat))
+        if deg > max_deg:
+            max_deg = deg
+    # Ungated interneuron responses ⟨d, x⟩ and ⟨d, r⟩ of the active nodes' connections.
+    fv = np.empty((k, max_deg))
+    fp = np.empty((k, max_deg))
+    local_prediction = np.empty((k, m))
+    local_energy = np.empty(k)
     prediction = np.empty(m)
+    error = np.empty(m)
     for t in range(n_samples):
         for c in range(m):
             prediction[c] = 0.0
@@ -181,65 +191,92 @@ def _delta_rule_kernel(gate_index, gate_weight, x, r, u, indptr, directions,
             node = gate_index[t, a]
             g = gate_weight[t, a]
             start = indptr[node]
-            stop = indptr[node + 1]
-            for e in range(start, stop):
+            local_energy[a] = 1.0
+            for c in range(m):
+                local_prediction[a, c] = bias_weights[node, c]
+            for e in range(start, indptr[node + 1]):
                 pv = 0.0
                 pp = 0.0
                 for d in range(dim):
                     pv += directions[e, d] * x[t, d]
                     pp += directions[e, d] * r[t, a, d]
-                yv[a, e - start] = g * pv
-                yp[a, e - start] = g * pp
-                energy += g * pv * g * pv + g * pp * g * pp
+                fv[a, e - start] = pv
+                fp[a, e - start] = pp
+                local_energy[a] += pv * pv + pp * pp
                 for c in range(m):
-                    prediction[c] += connection_weights[e, 0, c] * g * pv
-                    prediction[c] += connection_weights[e, 1, c] * g * pp
-            energy += g * g
+                    local_prediction[a, c] += (connection_weights[e, 0, c] * pv
+                                               + connection_weights[e, 1, c] * pp)
+            energy += g * g * local_energy[a]
             for c in range(m):
-                prediction[c] += bias_weights[node, c] * g
-        step = eta / (floor + energy) if normalized else eta
+                prediction[c] += g * local_prediction[a, c]
         for c in range(m):
             residual[t, c] = u[t, c] - prediction[c]
         for a in range(k):
             node = gate_index[t, a]
             g = gate_weight[t, a]
-            start = indptr[node]
-            stop = indptr[node + 1]
-            for e in range(start, stop):
+            # Presynaptic activity of node a's interneurons is g·f; the postsynaptic error is
+            # the control neuron's (network rules) or that of node a's input compartment.
+            if rule == 2:
+                step = eta * g / (floor + local_energy[a])
                 for c in range(m):
-                    connection_weights[e, 0, c] += step * residual[t, c] * yv[a, e - start]
-                    connection_weights[e, 1, c] += step * residual[t, c] * yp[a, e - start]
+                    error[c] = u[t, c] - local_prediction[a, c]
+            else:
+                step = eta * g / (floor + energy) if rule == 1 else eta * g
+                for c in range(m):
+                    error[c] = residual[t, c]
+            if annealing > 0.0:
+                step = step / (1.0 + node_activity[node] / annealing)
+            node_activity[node] += g
+            start = indptr[node]
+            for e in range(start, indptr[node + 1]):
+                for c in range(m):
+                    connection_weights[e, 0, c] += step * error[c] * fv[a, e - start]
+                    connection_weights[e, 1, c] += step * error[c] * fp[a, e - start]
             for c in range(m):
-                bias_weights[node, c] += step * residual[t, c] * g
+                bias_weights[node, c] += step * error[c]
 
 
 def _delta_rule_numpy(gate_index, gate_weight, x, r, u, indptr, directions,
-                      connection_weights, bias_weights, eta, floor, normalized, residual):
+                      connection_weights, bias_weights, node_activity, rates, residual):
     """Slow, obvious NumPy twin of :func:`_delta_rule_kernel` (for the tests)."""
+    eta, floor, rule, annealing = rates[0], rates[1], int(rates[2]), rates[3]
     for t in range(gate_index.shape[0]):
-        features = []  # (kind, index, activity)
-        for a in range(gate_index.shape[1]):
-            node = gate_index[t, a]
-            g = gate_weight[t, a]
-            conns = np.arange(indptr[node], indptr[node + 1])
-            for e in conns:
-                features.append(("v", e, g * directions[e] @ x[t]))
-                features.append(("p", e, g * directions[e] @ r[t, a]))
-            features.append(("b", node, g))
+        nodes = gate_index[t]
+        g = gate_weight[t]
+        # Each active node's input vector: ungated [⟨d, x⟩ per connection, ⟨d, r⟩ per
+        # connection, 1] and the synapses they meet (views into the weight arrays).
+        features, synapses = [], []
+        for a, node in enumerate(nodes):
+            conns = slice(indptr[node], indptr[node + 1])
+            dirs = directions[conns]
+            features.append(np.concatenate([dirs @ x[t], dirs @ r[t, a], [1.0]]))
+            synapses.append((conns, node))
 
-        def weight_of(kind, idx):
-            if kind == "v":
-                return connection_weights[idx, 0]
-            if kind == "p":
-                return connection_weights[idx, 1]
-            return bias_weights[idx]
+        def weights_of(a, synapses=synapses):
+            conns, node = synapses[a]
+            return np.concatenate([connection_weights[conns, 0], connection_weights[conns, 1],
+                                   bias_weights[node][None, :]])
 
-        prediction = sum(weight_of(kind, idx) * y for kind, idx, y in features)
-        energy = sum(y * y for _, _, y in features)
-        step = eta / (floor + energy) if normalized else eta
+        local = [features[a] @ weights_of(a) for a in range(len(nodes))]
+        prediction = sum(g[a] * local[a] for a in range(len(nodes)))
+        energy = sum(g[a] ** 2 * features[a] @ features[a] for a in range(len(nodes)))
         residual[t] = u[t] - prediction
-        for kind, idx, y in features:
-            weight_of(kind, idx)[...] += step * residual[t] * y
+        for a, node in enumerate(nodes):
+            if rule == 2:
+                step = eta * g[a] / (floor + features[a] @ features[a])
+                error = u[t] - local[a]
+            else:
+                step = eta * g[a] / (floor + energy) if rule == 1 else eta * g[a]
+                error = residual[t]
+            if annealing > 0:
+                step /= 1.0 + node_activity[node] / annealing
+            node_activity[node] += g[a]
+            delta = step * np.outer(features[a], error)
+            conns, _ = synapses[a]
+            deg = conns.stop - conns.start
+            connection_weights[conns, 0] += delta[:deg]
+            connection_weights[conns, 1] += delta[deg:2 * deg]
+            bias_weights[node] += delta[-1]
 
 
 # ---------------------------------------------------------------------------------------
@@ -308,7 +345,7 @@ class PDAMap:
         Coarse-coding kernel width in units of the typical node spacing ``h``.
     learning_rate : float, default 1.0
         η of the delta rule (``0 < η < 2`` for ``rule="nlms"``).
-    rule : {"nlms", "lms"}, default "nlms"
+    rule : {"local", "nlms", "lms"}, default "local"
         Normalised (divisive normalisation at the control neuron) or plain Widrow-Hoff.
     normalization_floor : float, default 1e-3
         ε in the normalised rule's ``η/(ε + Σ y²)``.
@@ -318,6 +355,11 @@ class PDAMap:
     position_terms : bool, default True
         Use the position interneurons (a local linear model of b̂ around each node) besides
         the bias units.
+    annealing : float or None, default None
+        τ of a per-node learning-rate decay: the synapses of node ``i`` learn at
+        ``η / (1 + a_i/τ)``, ``a_i`` the node's accumulated coarse-coding activity (a local
+        quantity), so late samples average the map instead of overwriting it. ``None``: a
+        constant rate (tracks a changing plant).
 
     Attributes
     ----------
@@ -331,12 +373,15 @@ class PDAMap:
     connection_weights_ : ndarray of shape (n_connections, 2, control_dim)
         Interneuron → control synapses ([:, 0] velocity, [:, 1] position interneurons).
     bias_weights_ : ndarray of shape (n_nodes, control_dim)
+    node_activity_ : ndarray of shape (n_nodes,)
+        Accumulated coarse-coding weight of each node over the training samples.
     n_samples_seen_ : int
     state_dim, control_dim : int
     """
 
-    def __init__(self, *, n_active=5, width=1.0, learning_rate=1.0, rule="nlms",
-                 normalization_floor=1e-3, velocity_scale=None, position_terms=True):
+    def __init__(self, *, n_active=5, width=1.0, learning_rate=1.0, rule="local",
+                 normalization_floor=1e-3, velocity_scale=None, position_terms=True,
+                 annealing=None):
         self.n_active = n_active
         self.width = width
         self.learning_rate = learning_rate
@@ -344,6 +389,7 @@ class PDAMap:
         self.normalization_floor = normalization_floor
         self.velocity_scale = velocity_scale
         self.position_terms = position_terms
+        self.annealing = annealing
 
     # -- hyperparameters -------------------------------------------------------------
     def get_params(self):
@@ -356,18 +402,21 @@ class PDAMap:
             "normalization_floor": self.normalization_floor,
             "velocity_scale": self.velocity_scale,
             "position_terms": self.position_terms,
+            "annealing": self.annealing,
         }
 
     def _check_hyperparameters(self):
         _positive(self.n_active, "n_active", integer=True)
         _positive(self.width, "width")
         if self.rule not in _RULES:
-            raise ValueError(f"rule must be one of {_RULES}, got {self.rule!r}")
+            raise ValueError(f"rule must be one of {tuple(_RULES)}, got {self.rule!r}")
         _positive(self.learning_rate, "learning_rate",
-                  upper=2.0 if self.rule == "nlms" else None)
+                  upper=None if self.rule == "lms" else 2.0)
         _positive(self.normalization_floor, "normalization_floor")
         if self.velocity_scale is not None:
             _positive(self.velocity_scale, "velocity_scale")
+        if self.annealing is not None:
+            _positive(self.annealing, "annealing")
         if not isinstance(self.position_terms, (bool, np.bool_)):
             raise TypeError(f"position_terms must be a bool, got {self.position_terms!r}")
 
@@ -410,7 +459,7 @@ class PDAMap:
         positive = nearest[nearest > 0]
         self.spacing_ = float(np.median(positive)) if positive.size else 1.0
         for name in ("connection_weights_", "bias_weights_", "velocity_scale_",
-                     "n_samples_seen_"):
+                     "n_samples_seen_", "node_activity_"):
             self.__dict__.pop(name, None)
         self._cache = None
         return self
@@ -438,6 +487,7 @@ class PDAMap:
             self.velocity_scale_ = float(self.velocity_scale)
         self.connection_weights_ = np.zeros((self.n_connections, 2, self.control_dim))
         self.bias_weights_ = np.zeros((self.nodes_.shape[0], self.control_dim))
+        self.node_activity_ = np.zeros(self.nodes_.shape[0])
         self.n_samples_seen_ = 0
 
     def _gate(self, q):
@@ -494,9 +544,12 @@ class PDAMap:
             return residual
         index, weight, x, r = self._inputs(q, qdot)
         core = _delta_rule_kernel if kernel == "numba" else _delta_rule_numpy
+        rates = np.array([float(self.learning_rate), float(self.normalization_floor),
+                          float(_RULES[self.rule]),
+                          0.0 if self.annealing is None else float(self.annealing)])
         core(index, weight, x, r, u, self.indptr_, self.directions_,
-             self.connection_weights_, self.bias_weights_, float(self.learning_rate),
-             float(self.normalization_floor), self.rule == "nlms", residual)
+             self.connection_weights_, self.bias_weights_, self.node_activity_, rates,
+             residual)
         self.n_samples_seen_ += q.shape[0]
         self._cache = None
         return residual
