@@ -28,7 +28,7 @@ import math
 import numpy as np
 
 from sim._analytic import ArmPhiHat, BioreactorPhiHat
-from sim._arm import _arm_forward_into, _arm_simplified_inverse_into
+from sim._arm import _arm_forward_into, _arm_inertia_into, _arm_simplified_inverse_into
 from sim._bioreactor import _bioreactor_inverse_into, _bioreactor_rhs_into
 from sim._controllers import (
     LAW_CONSTANT,
@@ -68,14 +68,14 @@ _CONTROLLER_TYPES = (GenericSDS, FirstOrderSDS, AnyOrderSDS, ArmSDS, FeedForward
 
 
 @njit
-def _plant_rhs(plant, x, u, p, out, tmp3):
-    """ẋ = F(x, u) into ``out``."""
+def _plant_rhs(plant, x, x_lo, x_hi, u, p, out, tmp3):
+    """ẋ = F(x, u) into ``out``; ``x_lo``, ``x_hi`` are the views x[:3], x[3:] (arm)."""
     if plant == PLANT_BIOREACTOR:
         _bioreactor_rhs_into(x, u, p, out)
     else:
-        _arm_forward_into(x[:3], x[3:], u, p, tmp3)
+        _arm_forward_into(x_lo, x_hi, u, p, tmp3)
         for i in range(3):
-            out[i] = x[3 + i]
+            out[i] = x_hi[i]
             out[3 + i] = tmp3[i]
 
 
@@ -147,6 +147,7 @@ def _closed_loop(codes, reals, plant_params, change_steps, phi_params, sf_target
     w = vectors[1].copy()
     w_used = w.copy()
     ff = np.empty(m)
+    M_hat = np.empty((3, 3))
     u_new = np.empty(m)
     w_new = np.empty(m)
     e_new = np.empty(nq)
@@ -160,6 +161,12 @@ def _closed_loop(codes, reals, plant_params, change_steps, phi_params, sf_target
         for j in range(m):
             held[j] = vectors[4, j]
 
+    # views made once (x and xt are updated in place, never rebound)
+    half = 3 if plant == PLANT_ARM else nx
+    x_lo, x_hi = x[:half], x[half:]
+    xt_lo, xt_hi = xt[:half], xt[half:]
+    q = x[:nq]
+    p = plant_params[0]
     prow = 0
     ci = 0
     n_rec = 0
@@ -168,10 +175,11 @@ def _closed_loop(codes, reals, plant_params, change_steps, phi_params, sf_target
     status = STATUS_COMPLETED
     steps_done = n_steps
     for i in range(n_steps):
-        while ci < n_changes and change_steps[ci] <= i:
-            ci += 1
+        if ci < n_changes and change_steps[ci] <= i:
+            while ci < n_changes and change_steps[ci] <= i:
+                ci += 1
             prow = ci
-        p = plant_params[prow]
+            p = plant_params[prow]
         if i % substeps == 0:
             k = i // substeps
             # measurement of q̇ (ċ or θ̈)
@@ -181,7 +189,7 @@ def _closed_loop(codes, reals, plant_params, change_steps, phi_params, sf_target
                     qdot[j] = (y - y_prev[j]) / T if k > 0 else 0.0
             else:
                 if has_held:
-                    _plant_rhs(plant, x, held, p, k1, tmp3)
+                    _plant_rhs(plant, x, x_lo, x_hi, held, p, k1, tmp3)
                     for j in range(nq):
                         qdot[j] = k1[j] if plant == PLANT_BIOREACTOR else k1[3 + j]
                 else:
@@ -196,19 +204,31 @@ def _closed_loop(codes, reals, plant_params, change_steps, phi_params, sf_target
                     w_new[j] = w[j]
             else:
                 _speed(sf_code, x, sf_target, sf_gain, sf_kv, v)
-                _phi(phi_code, x[:nq], v, phi_params, ff)
-                if law == LAW_FIRST_ORDER:
-                    _phi(phi_code, x[:nq], qdot, phi_params, fb)
+                if law == LAW_DIFFERENCE and phi_code == 1:
+                    # Ψ̂0(θ, a) − Ψ̂0(θ, θ̈) = M̂(θ)(a − θ̈): one inertia evaluation instead of
+                    # two Ψ̂0 calls (equal up to round-off, Φ̂ being linear in its velocity)
+                    _arm_inertia_into(q, phi_params, M_hat)
+                    for j in range(m):
+                        d = 0.0
+                        for c in range(nq):
+                            d += M_hat[j, c] * (v[c] - qdot[c])
+                        u_new[j] = lam_f * d + w[j]
+                        w_new[j] = w[j] + lam_T * d
+                elif law == LAW_FIRST_ORDER:
+                    _phi(phi_code, q, v, phi_params, ff)
+                    _phi(phi_code, q, qdot, phi_params, fb)
                     for j in range(m):
                         u_new[j] = ff[j] + w[j]
                         w_new[j] = w[j] + lam_T * (ff[j] - fb[j])
                 elif law == LAW_DIFFERENCE:
-                    _phi(phi_code, x[:nq], qdot, phi_params, fb)
+                    _phi(phi_code, q, v, phi_params, ff)
+                    _phi(phi_code, q, qdot, phi_params, fb)
                     for j in range(m):
                         d = ff[j] - fb[j]
                         u_new[j] = lam_f * d + w[j]
                         w_new[j] = w[j] + lam_T * d
                 else:
+                    _phi(phi_code, q, v, phi_params, ff)
                     for j in range(m):
                         u_new[j] = lam_f * ff[j]
                         w_new[j] = w[j]
@@ -249,20 +269,20 @@ def _closed_loop(codes, reals, plant_params, change_steps, phi_params, sf_target
             last_recorded = i
         # one integration step with u held
         if rk4:
-            _plant_rhs(plant, x, u, p, k1, tmp3)
+            _plant_rhs(plant, x, x_lo, x_hi, u, p, k1, tmp3)
             for j in range(nx):
                 xt[j] = x[j] + 0.5 * h * k1[j]
-            _plant_rhs(plant, xt, u, p, k2, tmp3)
+            _plant_rhs(plant, xt, xt_lo, xt_hi, u, p, k2, tmp3)
             for j in range(nx):
                 xt[j] = x[j] + 0.5 * h * k2[j]
-            _plant_rhs(plant, xt, u, p, k3, tmp3)
+            _plant_rhs(plant, xt, xt_lo, xt_hi, u, p, k3, tmp3)
             for j in range(nx):
                 xt[j] = x[j] + h * k3[j]
-            _plant_rhs(plant, xt, u, p, k4, tmp3)
+            _plant_rhs(plant, xt, xt_lo, xt_hi, u, p, k4, tmp3)
             for j in range(nx):
                 x_new[j] = x[j] + (h / 6.0) * (k1[j] + 2.0 * k2[j] + 2.0 * k3[j] + k4[j])
         else:
-            _plant_rhs(plant, x, u, p, k1, tmp3)
+            _plant_rhs(plant, x, x_lo, x_hi, u, p, k1, tmp3)
             for j in range(nx):
                 x_new[j] = x[j] + h * k1[j]
         diverged = False
