@@ -54,8 +54,8 @@ def _print_bioreactor(experiment, out):
     print(f"bioreactor: Hopf bifurcation at u = {experiment.hopf_u:.5f} (paper 0.829)", file=out)
     for run in experiment.open_loop:
         print(f"  open loop (u, feed) = ({run.control[0]:.4f}, {run.control[1]:.4f}): "
-              f"max Re λ = {run.eigenvalues.real.max():+.4f} 1/s, distance from equilibrium "
-              f"{run.initial_distance:.1e} -> {run.final_distance:.2e}", file=out)
+              f"max Re λ = {run.eigenvalues.real.max():+.4f} 1/s, amplitude "
+              f"{run.initial_amplitude:.1e} -> {run.final_amplitude:.2e}", file=out)
     for name, case in experiment.cases.items():
         phases = "; ".join(f"phase {k + 1}: e = ({e[0]:+.3g}, {e[1]:+.3g}) %"
                            for k, e in enumerate(case.final_error_percent()))

@@ -40,9 +40,11 @@ __all__ = [
     "BioreactorCaseRun",
     "BioreactorExperiment",
     "BioreactorProtocol",
+    "HopfScan",
     "OpenLoopRun",
     "bioreactor_open_loop",
     "hopf_control",
+    "hopf_scan",
     "open_loop_eigenvalues",
     "run_bioreactor_case",
     "run_bioreactor_experiment",
@@ -149,16 +151,23 @@ def open_loop_eigenvalues(u: float, feed: float = 0.0004,
 
 
 def hopf_control(feed: float = 0.0004, params: sim.BioreactorParams | None = None,
-                 bracket: tuple = (0.75, 1.0)) -> float:
+                 bracket: tuple = (0.75, 1.0), step: float | None = None) -> float:
     """The flow rate ``u`` of the Hopf bifurcation: where the focus changes stability.
 
-    The largest real part of :func:`open_loop_eigenvalues` is found to cross zero inside
-    ``bracket`` (Brent's method on the analytic Jacobian, to 1e-12).
+    Without ``step``: where the largest real part of :func:`open_loop_eigenvalues` crosses
+    zero (the ODE's bifurcation, the paper's u = 0.829). With ``step = h``: where the explicit
+    Euler map ``c ← c + h ċ`` changes stability, ``max |1 + h λ| = 1``. Euler amplifies an
+    oscillation by ``|1 + h λ| ≈ 1 + h (Re λ + h |λ|²/2)`` per step, so with h = 0.01 and
+    ``|λ| ≈ 1.75`` the simulated bifurcation moves down to ``Re λ ≈ −0.015``, u ≈ 0.81.
+    Brent's method on the analytic Jacobian, to 1e-12.
     """
     params = sim.BioreactorParams() if params is None else params
 
     def growth(u):
-        return float(np.max(open_loop_eigenvalues(u, feed, params).real))
+        eigenvalues = open_loop_eigenvalues(u, feed, params)
+        if step is None:
+            return float(np.max(eigenvalues.real))
+        return float(np.max(np.abs(1.0 + step * eigenvalues)) - 1.0)
 
     lo, hi = bracket
     if not growth(lo) < 0.0 < growth(hi):
@@ -179,21 +188,28 @@ class OpenLoopRun:
     eigenvalues : ndarray of shape (2,), complex
         Of the Jacobian there.
     result : SimulationResult
-    initial_distance, final_distance : float
-        ``‖c − c_eq‖`` at the start and the largest over the last tenth of the run.
+    initial_amplitude, final_amplitude : float
+        The largest ``‖c − c_eq‖`` over the first and over the last revolution
+        (``2π/|Im λ|``). Taking the maximum over a revolution makes the measure independent
+        of where on its (very elongated) ellipse the orbit happens to be.
     """
 
     control: np.ndarray
     equilibrium: np.ndarray
     eigenvalues: np.ndarray
     result: sim.SimulationResult
-    initial_distance: float
-    final_distance: float
+    initial_amplitude: float
+    final_amplitude: float
 
     @property
     def growth(self) -> float:
-        """``final_distance / initial_distance``: < 1 for a stable focus, ≫ 1 near a cycle."""
-        return self.final_distance / self.initial_distance
+        """``final_amplitude / initial_amplitude``: < 1 for a stable focus, ≫ 1 near a cycle."""
+        return self.final_amplitude / self.initial_amplitude
+
+    @property
+    def period(self) -> float:
+        """``2π/|Im λ|`` of the linearisation, s."""
+        return float(2.0 * np.pi / np.max(np.abs(self.eigenvalues.imag)))
 
     def summary(self) -> dict:
         return {
@@ -201,39 +217,92 @@ class OpenLoopRun:
             "equilibrium": self.equilibrium.tolist(),
             "eigenvalues_real": self.eigenvalues.real.tolist(),
             "eigenvalues_imag": self.eigenvalues.imag.tolist(),
-            "initial_distance": self.initial_distance,
-            "final_distance": self.final_distance,
+            "initial_amplitude": self.initial_amplitude,
+            "final_amplitude": self.final_amplitude,
             "growth": self.growth,
+            "duration": float(self.result.t_final),
             "status": self.result.status,
         }
 
 
 def bioreactor_open_loop(control, protocol: BioreactorProtocol | None = None,
-                         duration: float | None = None) -> OpenLoopRun:
+                         duration: float | None = None,
+                         integrator: str = "euler") -> OpenLoopRun:
     """Run Eq. 9 at a constant control from ``c_eq + offset (1, 1)/√2``.
 
     Parameters
     ----------
     control : array_like of shape (2,)
-        ``(u, feed)``.
+        ``(u, feed)``; the equilibrium it holds must be a focus (complex eigenvalues).
     protocol : BioreactorProtocol, optional
     duration : float, optional
-        Default ``protocol.open_loop_duration``.
+        Default ``protocol.open_loop_duration``; at least two revolutions.
+    integrator : {"euler", "rk4"}
+        Euler as in the paper (Fig. 4); RK4 to see the ODE's own bifurcation (the Euler
+        step moves it, see :func:`hopf_control`).
     """
     protocol = BioreactorProtocol() if protocol is None else protocol
     control = np.asarray(control, dtype=float)
-    duration = protocol.open_loop_duration if duration is None else duration
+    duration = protocol.open_loop_duration if duration is None else float(duration)
     equilibrium = sim.bioreactor_equilibrium(control, protocol.params)
     eigenvalues = np.linalg.eigvals(sim.bioreactor_jacobian(equilibrium, control,
                                                             protocol.params))
+    if np.max(np.abs(eigenvalues.imag)) == 0.0:
+        raise ValueError(f"control {control.tolist()} holds a node, not a focus")
+    period = 2.0 * np.pi / np.max(np.abs(eigenvalues.imag))
+    if duration < 2.0 * period:
+        raise ValueError(f"duration must cover two revolutions ({2 * period:.3g} s), "
+                         f"got {duration}")
     start = equilibrium + protocol.open_loop_offset * np.array([1.0, 1.0]) / np.sqrt(2.0)
     result = sim.simulate(sim.Bioreactor(protocol.params), sim.ConstantControl(control),
                           start, duration, step=protocol.step,
-                          control_period=protocol.control_period)
+                          control_period=protocol.control_period, integrator=integrator,
+                          record_every=5)
     distance = np.linalg.norm(result.state - equilibrium, axis=1)
-    tail = result.t >= 0.9 * result.t[-1]
+    first = result.t <= period
+    last = result.t >= result.t[-1] - period
     return OpenLoopRun(control, equilibrium, eigenvalues, result,
-                       float(distance[0]), float(distance[tail].max()))
+                       float(distance[first].max()), float(distance[last].max()))
+
+
+@dataclass
+class HopfScan:
+    """Limit-cycle amplitude against the flow rate u (RK4, from a 1e-4 neighbourhood).
+
+    A supercritical Hopf bifurcation has a cycle of amplitude ∝ √(u − u_H) just above u_H:
+    ``amplitude²`` is linear in u and vanishes at u_H; :attr:`fitted_hopf_u` is the root of
+    the least-squares line through the points above the bifurcation.
+    """
+
+    controls: np.ndarray
+    amplitudes: np.ndarray
+    fitted_hopf_u: float
+
+    def summary(self) -> dict:
+        return {"u": self.controls.tolist(), "amplitude": self.amplitudes.tolist(),
+                "fitted_hopf_u": self.fitted_hopf_u, "integrator": "rk4"}
+
+
+def hopf_scan(controls=(0.82, 0.84, 0.845, 0.85, 0.855, 0.86), feed: float = 0.0004,
+              protocol: BioreactorProtocol | None = None, duration: float = 1000.0
+              ) -> HopfScan:
+    """Settle the open loop (RK4) at each ``u`` and measure the cycle's amplitude.
+
+    ``duration`` must let the slowest growth (Re λ ≈ +0.010 1/s at u = 0.84) carry the orbit
+    from 1e-4 to the cycle (~5 e-foldings, ~500 s) and then settle: 1000 s.
+    """
+    protocol = BioreactorProtocol() if protocol is None else protocol
+    controls = np.asarray(controls, dtype=float)
+    amplitudes = np.array([
+        bioreactor_open_loop([u, feed], protocol, duration, integrator="rk4").final_amplitude
+        for u in controls])
+    u_hopf = hopf_control(feed, protocol.params)
+    above = controls > u_hopf
+    fitted = np.nan
+    if above.sum() >= 2:
+        slope, intercept = np.polyfit(controls[above], amplitudes[above] ** 2, 1)
+        fitted = -intercept / slope
+    return HopfScan(controls, amplitudes, float(fitted))
 
 
 # ---------------------------------------------------------------------------------------
@@ -381,6 +450,8 @@ class BioreactorExperiment:
 
     protocol: BioreactorProtocol
     hopf_u: float
+    euler_hopf_u: float
+    scan: HopfScan
     open_loop: list
     cases: dict
 
@@ -390,8 +461,10 @@ class BioreactorExperiment:
             "protocol": self.protocol.as_dict(),
             "hopf": {
                 "u": self.hopf_u,
+                "euler_map_u": self.euler_hopf_u,
                 "feed": self.protocol.feed,
                 "paper_u": 0.829,
+                "cycle_amplitudes": self.scan.summary(),
                 "open_loop": [run.summary() for run in self.open_loop],
             },
             "cases": {name: case.summary() for name, case in self.cases.items()},
@@ -405,6 +478,10 @@ def run_bioreactor_experiment(quick: bool = False,
     if protocol is None:
         protocol = BioreactorProtocol.quick() if quick else BioreactorProtocol()
     open_loop = [bioreactor_open_loop(c, protocol) for c in protocol.open_loop_controls]
+    scan = hopf_scan(feed=protocol.feed, protocol=protocol,
+                     duration=1000.0)
     cases = {name: run_bioreactor_case(name, protocol) for name in BIOREACTOR_CASES}
-    return BioreactorExperiment(protocol, hopf_control(protocol.feed, protocol.params),
-                                open_loop, cases)
+    return BioreactorExperiment(
+        protocol, hopf_control(protocol.feed, protocol.params),
+        hopf_control(protocol.feed, protocol.params, step=protocol.step), scan, open_loop,
+        cases)

@@ -50,9 +50,9 @@ def _pyplot():
 def plot_bioreactor_open_loop(experiment):
     """Fig. 4: the open-loop state (c2, c1) against time at the two constant controls."""
     plt = _pyplot()
-    fig = plt.figure(figsize=(11, 4.8))
+    fig = plt.figure(figsize=(15, 4.8))
     for k, run in enumerate(experiment.open_loop):
-        ax = fig.add_subplot(1, 2, k + 1, projection="3d")
+        ax = fig.add_subplot(1, 3, k + 1, projection="3d")
         result = run.result
         ax.plot(result.state[:, 1], result.state[:, 0], result.t, lw=0.7)
         ax.scatter([run.equilibrium[1]], [run.equilibrium[0]], [0.0], color="k", s=12)
@@ -62,10 +62,23 @@ def plot_bioreactor_open_loop(experiment):
         kind = "stable focus" if np.max(run.eigenvalues.real) < 0 else "limit cycle"
         ax.set_title(f"(u, feed) = ({run.control[0]:.4f}, {run.control[1]:.4f}): {kind}\n"
                      f"Re λ = {np.max(run.eigenvalues.real):+.4f} 1/s, "
-                     f"|c − c_eq| {run.initial_distance:.0e} → {run.final_distance:.1e}",
+                     f"amplitude {run.initial_amplitude:.1e} → {run.final_amplitude:.1e}",
                      fontsize=9)
+    ax = fig.add_subplot(1, 3, 3)
+    scan = experiment.scan
+    ax.plot(scan.controls, scan.amplitudes, "o-", label="cycle amplitude (RK4)")
+    ax.axvline(experiment.hopf_u, color="k", ls="--", lw=0.8,
+               label=f"Hopf point of the ODE, u = {experiment.hopf_u:.4f}")
+    ax.axvline(experiment.euler_hopf_u, color="C3", ls=":", lw=0.8,
+               label=f"Hopf point of Euler h = {experiment.protocol.step:g}, "
+                     f"u = {experiment.euler_hopf_u:.4f}")
+    ax.set_xlabel("flow rate u (feed = 0.0004)")
+    ax.set_ylabel("max ‖c − c_eq‖ on the attractor")
+    ax.set_title(f"supercritical Hopf: amplitude² ∝ u − u_H (fit: u_H = "
+                 f"{scan.fitted_hopf_u:.4f})", fontsize=9)
+    ax.legend(fontsize=7)
     fig.suptitle(f"Fig. 4 — open-loop bioreactor (Hopf bifurcation at u = "
-                 f"{experiment.hopf_u:.4f})")
+                 f"{experiment.hopf_u:.4f}; paper: 0.829)")
     return fig
 
 
