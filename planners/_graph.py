@@ -144,6 +144,14 @@ class Graph:
         vals = np.concatenate([c, c])
         return sp.csr_matrix((vals, (rows, cols)), shape=(n, n))
 
+    def degree(self, blocked=None):
+        """Weighted degree (sum of conductances per node), edges to blocked nodes removed."""
+        return np.asarray(self.adjacency(blocked).sum(axis=1)).ravel()
+
+    def adjacency_matvec(self, values, blocked=None):
+        """``W @ values`` with edges to blocked nodes removed, ndarray of shape (n_nodes,)."""
+        return self.adjacency(blocked) @ np.asarray(values, dtype=float)
+
     def laplacian(self, blocked=None):
         """Graph Laplacian ``L = D - W`` as a scipy CSR matrix of shape (n_nodes, n_nodes).
 

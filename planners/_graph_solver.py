@@ -44,28 +44,54 @@ MIN_COARSENING = 1.3
 
 
 # ---------------------------------------------------------------------------------------
-# CSR kernels
+# CSR kernels. A level stores its operator as A = diag(diagonal) + offdiag, the off-diagonal
+# part in CSR (entries -conductance), plus ``excess`` = row sums of A (zero for a pure Neumann
+# Laplacian, the conductance to clamped nodes with Dirichlet). Products are evaluated in
+# difference form, (A x)_i = excess_i x_i + sum_j c_ij (x_i - x_j): neighbouring activities are
+# close, so their difference is exact in floating point and the residual keeps its accuracy
+# when the map itself is large (long mazes), where D x - W x would cancel catastrophically.
 # ---------------------------------------------------------------------------------------
 @njit
-def csr_matvec(indptr, indices, data, x, out):
-    """out = A x."""
+def csr_matvec(indptr, indices, data, excess, x, out):
+    """out = A x (difference form); returns x . out."""
+    n = indptr.size - 1
+    acc = 0.0
+    for i in range(n):
+        xi = x[i]
+        s = excess[i] * xi
+        for k in range(indptr[i], indptr[i + 1]):
+            s -= data[k] * (xi - x[indices[k]])
+        out[i] = s
+        acc += s * xi
+    return acc
+
+
+@njit
+def csr_residual(indptr, indices, data, excess, x, b, out):
+    """out = b - A x (difference form)."""
     n = indptr.size - 1
     for i in range(n):
-        s = 0.0
+        xi = x[i]
+        s = b[i] - excess[i] * xi
         for k in range(indptr[i], indptr[i + 1]):
-            s += data[k] * x[indices[k]]
+            s += data[k] * (xi - x[indices[k]])
         out[i] = s
 
 
 @njit
-def csr_residual(indptr, indices, data, x, b, out):
-    """out = b - A x."""
+def csr_residual_restrict(indptr, indices, data, excess, x, b, aggregate, coarse):
+    """coarse = P^T (b - A x) without storing the fine residual."""
+    coarse[:] = 0.0
     n = indptr.size - 1
     for i in range(n):
-        s = b[i]
+        a = aggregate[i]
+        if a < 0:
+            continue
+        xi = x[i]
+        s = b[i] - excess[i] * xi
         for k in range(indptr[i], indptr[i + 1]):
-            s -= data[k] * x[indices[k]]
-        out[i] = s
+            s += data[k] * (xi - x[indices[k]])
+        coarse[a] += s
 
 
 @njit
@@ -77,7 +103,7 @@ def csr_gauss_seidel(indptr, indices, data, inv_diag, x, b, reverse):
         s = b[i]
         for k in range(indptr[i], indptr[i + 1]):
             s -= data[k] * x[indices[k]]
-        x[i] += s * inv_diag[i]
+        x[i] = s * inv_diag[i]
 
 
 @njit
@@ -119,32 +145,58 @@ def members_of(aggregate, n_aggregates):
 
 
 @njit
-def csr_galerkin(indptr, indices, data, aggregate, n_aggregates):
-    """Coarse operator P^T A P for piecewise-constant P, as CSR (sorted columns)."""
+def _sort_row(indices, data, lo, hi):
+    for a in range(lo + 1, hi):  # insertion sort; rows are short
+        col = indices[a]
+        val = data[a]
+        b = a - 1
+        while b >= lo and indices[b] > col:
+            indices[b + 1] = indices[b]
+            data[b + 1] = data[b]
+            b -= 1
+        indices[b + 1] = col
+        data[b + 1] = val
+
+
+@njit
+def csr_galerkin(indptr, indices, data, diagonal, excess, aggregate, n_aggregates):
+    """Coarse operator P^T A P for piecewise-constant P.
+
+    Returns (indptr, indices (int32), data, diagonal, excess) of the coarse level: coarse
+    off-diagonals are the summed conductances between aggregates, coarse diagonals the summed
+    fine diagonals minus twice the conductance inside the aggregate.
+    """
     ptr, members = members_of(aggregate, n_aggregates)
     marker = np.full(n_aggregates, -1, dtype=np.int64)
-    row_nnz = np.zeros(n_aggregates + 1, dtype=np.int64)
-    for big in range(n_aggregates):
+    position = np.zeros(n_aggregates, dtype=np.int64)
+    c_diag = np.zeros(n_aggregates)
+    c_excess = np.zeros(n_aggregates)
+    c_indptr = np.zeros(n_aggregates + 1, dtype=np.int64)
+    for big in range(n_aggregates):  # pass 1: count distinct coarse neighbours
         cnt = 0
         for m in range(ptr[big], ptr[big + 1]):
             i = members[m]
             for k in range(indptr[i], indptr[i + 1]):
                 other = aggregate[indices[k]]
-                if other >= 0 and marker[other] != big:
+                if other >= 0 and other != big and marker[other] != big:
                     marker[other] = big
                     cnt += 1
-        row_nnz[big + 1] = row_nnz[big] + cnt
-    c_indices = np.empty(row_nnz[n_aggregates], dtype=np.int64)
-    c_data = np.zeros(row_nnz[n_aggregates])
+        c_indptr[big + 1] = c_indptr[big] + cnt
+    c_indices = np.empty(c_indptr[n_aggregates], dtype=np.int32)
+    c_data = np.zeros(c_indptr[n_aggregates])
     marker[:] = -1
-    position = np.zeros(n_aggregates, dtype=np.int64)
-    for big in range(n_aggregates):
-        nxt = row_nnz[big]
+    for big in range(n_aggregates):  # pass 2: accumulate
+        nxt = c_indptr[big]
         for m in range(ptr[big], ptr[big + 1]):
             i = members[m]
+            c_diag[big] += diagonal[i]
+            c_excess[big] += excess[i]
             for k in range(indptr[i], indptr[i + 1]):
                 other = aggregate[indices[k]]
                 if other < 0:
+                    continue
+                if other == big:
+                    c_diag[big] += data[k]
                     continue
                 if marker[other] != big:
                     marker[other] = big
@@ -152,19 +204,8 @@ def csr_galerkin(indptr, indices, data, aggregate, n_aggregates):
                     c_indices[nxt] = other
                     nxt += 1
                 c_data[position[other]] += data[k]
-        # sort the row by column (insertion sort; rows are short)
-        lo = row_nnz[big]
-        for a in range(lo + 1, nxt):
-            col = c_indices[a]
-            val = c_data[a]
-            b = a - 1
-            while b >= lo and c_indices[b] > col:
-                c_indices[b + 1] = c_indices[b]
-                c_data[b + 1] = c_data[b]
-                b -= 1
-            c_indices[b + 1] = col
-            c_data[b + 1] = val
-    return row_nnz, c_indices, c_data
+        _sort_row(c_indices, c_data, c_indptr[big], nxt)
+    return c_indptr, c_indices, c_data, c_diag, c_excess
 
 
 @njit
@@ -290,45 +331,63 @@ def cg_direction(p, z, beta):
 # levels
 # ---------------------------------------------------------------------------------------
 class CSRLevel:
-    """A level whose operator is a CSR matrix (int64 indices, sorted rows, diagonal included)."""
+    """A level whose operator is ``diag(diagonal) + offdiag`` (see the CSR kernels' notes)."""
 
-    def __init__(self, indptr, indices, data):
+    def __init__(self, indptr, indices, data, diagonal, excess):
         self.indptr = np.ascontiguousarray(indptr, dtype=np.int64)
-        self.indices = np.ascontiguousarray(indices, dtype=np.int64)
+        self.indices = np.ascontiguousarray(indices, dtype=np.int32)
         self.data = np.ascontiguousarray(data, dtype=np.float64)
+        self.diagonal = np.ascontiguousarray(diagonal, dtype=np.float64)
+        self.excess = np.ascontiguousarray(excess, dtype=np.float64)
         self.n = self.indptr.size - 1
-        diag = np.zeros(self.n)
-        rows = np.repeat(np.arange(self.n), np.diff(self.indptr))
-        on = rows == self.indices
-        diag[rows[on]] = self.data[on]
-        self.diagonal = diag
-        self.inv_diag = np.where(diag > 0, 1.0 / np.where(diag > 0, diag, 1.0), 0.0)
+        pos = self.diagonal > 0
+        self.inv_diag = np.where(pos, 1.0 / np.where(pos, self.diagonal, 1.0), 0.0)
 
     @classmethod
-    def from_scipy(cls, matrix):
-        m = matrix.tocsr()
+    def from_scipy(cls, matrix, excess=None):
+        """From a symmetric CSR matrix; ``excess`` (row sums) is computed if not given."""
+        m = matrix.tocsr().copy()
         m.sort_indices()
-        return cls(m.indptr, m.indices, m.data)
+        diagonal = m.diagonal()
+        if excess is None:
+            excess = np.asarray(m.sum(axis=1)).ravel()
+        m.setdiag(0.0)
+        m.eliminate_zeros()
+        return cls(m.indptr, m.indices, m.data, diagonal, excess)
 
     def to_scipy(self):
         import scipy.sparse as sp
 
-        return sp.csr_matrix((self.data, self.indices, self.indptr), shape=(self.n, self.n))
+        off = sp.csr_matrix((self.data, self.indices, self.indptr), shape=(self.n, self.n))
+        return (off + sp.diags(self.diagonal)).tocsr()
 
     def matvec(self, x, out):
-        csr_matvec(self.indptr, self.indices, self.data, x, out)
+        """out = A x; returns x . A x."""
+        return csr_matvec(self.indptr, self.indices, self.data, self.excess, x, out)
 
     def residual(self, x, b, out):
-        csr_residual(self.indptr, self.indices, self.data, x, b, out)
+        csr_residual(self.indptr, self.indices, self.data, self.excess, x, b, out)
+
+    def residual_restrict(self, x, b, aggregate, coarse):
+        csr_residual_restrict(
+            self.indptr, self.indices, self.data, self.excess, x, b, aggregate, coarse
+        )
 
     def smooth(self, x, b, reverse):
         csr_gauss_seidel(self.indptr, self.indices, self.data, self.inv_diag, x, b, reverse)
 
     def galerkin(self, aggregate, n_aggregates):
-        indptr, indices, data = csr_galerkin(
-            self.indptr, self.indices, self.data, aggregate, n_aggregates
+        return CSRLevel(
+            *csr_galerkin(
+                self.indptr,
+                self.indices,
+                self.data,
+                self.diagonal,
+                self.excess,
+                aggregate,
+                n_aggregates,
+            )
         )
-        return CSRLevel(indptr, indices, data)
 
 
 class DenseCoarsest:
@@ -375,6 +434,7 @@ class AggregationHierarchy:
         self.cycle = cycle
         self.pre_smooth = pre_smooth
         self.post_smooth = post_smooth
+        self.scale = 1.0
         level = finest
         coords = keys  # block coordinates of the nodes of the level being aggregated next
         if first_aggregate is not None:
@@ -403,8 +463,12 @@ class AggregationHierarchy:
         self.coarsest = DenseCoarsest(level) if level.n <= 4000 else None
         if self.coarsest is None:
             raise RuntimeError("multigrid: coarsening stalled above 4000 nodes")
-        # work vectors per level: x, b, r
-        self.work = [(np.zeros(lv.n), np.zeros(lv.n), np.zeros(lv.n)) for lv in self.levels]
+        # work vectors per level: x, b, and for the K-cycle c1, c2, v1, v2, r~
+        self.work = [(np.zeros(lv.n), np.zeros(lv.n)) for lv in self.levels]
+        self.kwork = [
+            tuple(np.zeros(lv.n) for _ in range(5)) if 0 < i < len(self.levels) - 1 else None
+            for i, lv in enumerate(self.levels)
+        ]
 
     @property
     def n_levels(self):
@@ -425,21 +489,65 @@ class AggregationHierarchy:
             self.coarsest.solve(b, x)
             return
         level = levels[lev]
-        _, _, r = self.work[lev]
         for _ in range(self.pre_smooth):
             level.smooth(x, b, False)
-        xc, bc, _ = self.work[lev + 1]
+        xc, bc = self.work[lev + 1]
         aggregate = self.aggregates[lev]
-        level.residual(x, b, r)
-        restrict_sum(aggregate, r, bc)
+        level.residual_restrict(x, b, aggregate, bc)
         xc[:] = 0.0
-        # W-cycle: two coarse iterations (the coarsest solve is exact, one suffices there)
-        repeats = 2 if (self.cycle == "W" and lev + 1 < len(levels) - 1) else 1
-        for _ in range(repeats):
-            self._cycle(lev + 1, xc, bc)
-        prolong_add(aggregate, xc, x, 1.0)
+        inner = lev + 1 < len(levels) - 1  # the coarsest solve is exact: once suffices
+        if self.cycle == "K" and inner:
+            self._krylov_correction(lev + 1, bc, xc)
+        else:
+            # W-cycle: two coarse iterations
+            for _ in range(2 if (self.cycle == "W" and inner) else 1):
+                self._cycle(lev + 1, xc, bc)
+        prolong_add(aggregate, xc, x, self.scale)
         for _ in range(self.post_smooth):
             level.smooth(x, b, True)
+
+    def _krylov_correction(self, lev, r, out):
+        """K-cycle (Notay & Vassilevski): two flexible-CG steps on level ``lev`` preconditioned
+        by one cycle each; the energy-optimal combination of the two corrections. It replaces
+        the fixed over-correction that unsmoothed aggregation needs."""
+        level = self.levels[lev]
+        c1, c2, v1, v2, rt = self.kwork[lev]
+        c1[:] = 0.0
+        self._cycle(lev, c1, r)
+        rho1 = level.matvec(c1, v1)
+        alpha1 = dot(c1, r)
+        if not rho1 > 0.0:
+            out[:] = c1
+            return
+        rr = dot(r, r)
+        residual_update(rt, r, v1, alpha1 / rho1)
+        if dot(rt, rt) <= 0.0625 * rr:  # one step already reduced the residual 4-fold
+            combine(out, c1, alpha1 / rho1, c2, 0.0)
+            return
+        c2[:] = 0.0
+        self._cycle(lev, c2, rt)
+        beta = level.matvec(c2, v2)
+        gamma = dot(c2, v1)
+        alpha2 = dot(c2, rt)
+        rho2 = beta - gamma * gamma / rho1
+        if not rho2 > 0.0:
+            combine(out, c1, alpha1 / rho1, c2, 0.0)
+            return
+        combine(out, c1, alpha1 / rho1 - gamma * alpha2 / (rho1 * rho2), c2, alpha2 / rho2)
+
+
+@njit
+def residual_update(out, r, v, alpha):
+    """out = r - alpha v"""
+    for i in range(out.size):
+        out[i] = r[i] - alpha * v[i]
+
+
+@njit
+def combine(out, a, alpha, b, beta):
+    """out = alpha a + beta b"""
+    for i in range(out.size):
+        out[i] = alpha * a[i] + beta * b[i]
 
 
 def pcg(level, hierarchy, b, x, rtol, max_iter, deadline):
@@ -459,6 +567,8 @@ def pcg(level, hierarchy, b, x, rtol, max_iter, deadline):
     target = (rtol * bnorm) ** 2
     status = "converged"
     iterations = 0
+    flexible = hierarchy.cycle == "K"  # nonlinear preconditioner: flexible CG
+    r_old = np.empty(n) if flexible else None
     if rr > target:
         hierarchy.precondition(r, z)
         p = z.copy()
@@ -470,18 +580,20 @@ def pcg(level, hierarchy, b, x, rtol, max_iter, deadline):
             if deadline is not None and time.perf_counter() > deadline:
                 status = "time_budget"
                 break
-            level.matvec(p, q)
-            pq = dot(p, q)
+            pq = level.matvec(p, q)
             if pq <= 0.0:  # breakdown: p in the null space (only by round-off)
                 break
             alpha = rz / pq
+            if flexible:
+                r_old[:] = r
             rr = cg_step(x, r, p, q, alpha)
             iterations += 1
             if rr <= target:
                 break
             hierarchy.precondition(r, z)
             rz_new = dot(r, z)
-            cg_direction(p, z, rz_new / rz)
+            beta = (rz_new - dot(z, r_old)) / rz if flexible else rz_new / rz
+            cg_direction(p, z, beta)
             rz = rz_new
     level.residual(x, b, r)
     residual = float(np.sqrt(dot(r, r)) / bnorm)
@@ -504,7 +616,7 @@ class AMGSolver(ActivitySolver):
     def _setup_impl(self):
         op = self.operator
         self._nodes = op.nodes
-        self._finest = CSRLevel.from_scipy(op.csr())
+        self._finest = CSRLevel.from_scipy(op.csr(), op.excess()[op.nodes])
         self.hierarchy = AggregationHierarchy(self._finest, rule=self.rule)
 
     def _solve_impl(self, rhs, x0, rtol, max_iter, deadline):

@@ -192,6 +192,42 @@ class GridGraph(Graph):
         cols = np.concatenate([e[:, 1], e[:, 0]])
         return sp.csr_matrix((np.concatenate([c, c]), (rows, cols)), shape=(n, n))
 
+    def _axis_views(self, values, blocked):
+        """Per axis: (forward neighbour values, backward neighbour values, conductance masks)."""
+        shape = self._shape
+        v = np.asarray(values, dtype=float).reshape(shape)
+        free = (
+            None
+            if blocked is None
+            else ~check_blocked(blocked, self.n_nodes, shape=shape).reshape(shape)
+        )
+        for k in range(self.dim):
+            fwd = np.ones(shape, dtype=bool)  # an edge (cell, cell + e_k) exists
+            if not self._periodic[k]:
+                idx = [slice(None)] * self.dim
+                idx[k] = -1
+                fwd[tuple(idx)] = False
+            if free is not None:
+                fwd &= free & np.roll(free, -1, axis=k)
+            bwd = np.roll(fwd, 1, axis=k)
+            yield k, v, fwd, bwd
+
+    def degree(self, blocked=None):
+        out = np.zeros(self._shape)
+        for k, _, fwd, bwd in self._axis_views(np.zeros(self._shape), blocked):
+            out += self._axis_conductance[k] * (fwd.astype(float) + bwd)
+        return out.reshape(-1)
+
+    def adjacency_matvec(self, values, blocked=None):
+        out = np.zeros(self._shape)
+        for k, v, fwd, bwd in self._axis_views(values, blocked):
+            c = self._axis_conductance[k]
+            out += c * (
+                np.where(fwd, np.roll(v, -1, axis=k), 0.0)
+                + np.where(bwd, np.roll(v, 1, axis=k), 0.0)
+            )
+        return out.reshape(-1)
+
     def neighbors(self, i):
         i = _check_node(i, self.n_nodes, "i")
         cell = np.array(np.unravel_index(i, self._shape))
@@ -217,7 +253,7 @@ class GridGraph(Graph):
         free = ~blocked.reshape(self._shape)
         structure = ndi.generate_binary_structure(self.dim, 1)
         labels, n_labels = ndi.label(free, structure=structure)
-        labels = labels.astype(np.int64)
+        table = np.arange(n_labels + 1, dtype=np.int64)  # ndimage labels are 1..n_labels
         if n_labels and any(self._periodic):
             pairs = []
             for k in range(self.dim):
@@ -232,14 +268,11 @@ class GridGraph(Graph):
                 m = n_labels + 1
                 g = sp.csr_matrix((np.ones(len(pairs)), (pairs[:, 0], pairs[:, 1])), shape=(m, m))
                 _, merged = csgraph.connected_components(g, directed=False)
-                labels = np.where(labels > 0, merged[labels] + 1, 0)
-        flat = labels.reshape(-1) - 1
-        out = np.full(self.n_nodes, -1, dtype=np.int64)
-        if (flat >= 0).any():
-            unique, inverse = np.unique(flat[flat >= 0], return_inverse=True)
-            out[flat >= 0] = inverse
-            return int(unique.size), out
-        return 0, out
+                _, compact = np.unique(merged[1:], return_inverse=True)
+                table[1:] = compact + 1
+                n_labels = int(compact.max()) + 1
+        out = table[labels.reshape(-1)] - 1
+        return int(n_labels), out
 
     # -- cells and positions ---------------------------------------------------------------
     def index(self, cell):

@@ -14,7 +14,7 @@ import time
 
 import numpy as np
 
-from ._graph_solver import AggregationHierarchy, CSRLevel, members_of, pcg
+from ._graph_solver import AggregationHierarchy, CSRLevel, _sort_row, members_of, pcg
 from ._grid import GridGraph
 from ._jit import njit
 from ._solver_base import ActivitySolver
@@ -23,64 +23,229 @@ __all__ = ["GridMultigridSolver", "grid_conductances"]
 
 
 # ---------------------------------------------------------------------------------------
-# structured kernels (shape (n0, n1, n2); per-axis conductance c_a[i] couples cell i with
-# its +1 neighbour along axis a, wrapped at the end; zero where there is no such edge)
+# structured kernels. Per-axis conductance c_a[cell] couples the cell with its +1 neighbour
+# along axis a, wrapped at the end; it is zero where there is no such edge (obstacle, border
+# of a non-periodic axis, outside the solved region), so one code path serves all cases and
+# the wrap indices below are harmless on non-periodic axes. The innermost axis has its two
+# border cells peeled off so that the interior loop is branch-free (and vectorises).
 # ---------------------------------------------------------------------------------------
+@njit(inline="always")
+def _nsum2(x, c0, c1, i, im, ip, j, jm, jp):
+    return c0[i, j] * x[ip, j] + c0[im, j] * x[im, j] + c1[i, j] * x[i, jp] + c1[i, jm] * x[i, jm]
+
+
+@njit(inline="always")
+def _dsum2(x, c0, c1, i, im, ip, j, jm, jp):
+    xi = x[i, j]
+    return (
+        c0[i, j] * (xi - x[ip, j])
+        + c0[im, j] * (xi - x[im, j])
+        + c1[i, j] * (xi - x[i, jp])
+        + c1[i, jm] * (xi - x[i, jm])
+    )
+
+
+@njit(inline="always")
+def _dsum3(x, c0, c1, c2, i, im, ip, j, jm, jp, k, km, kp):
+    xi = x[i, j, k]
+    return (
+        c0[i, j, k] * (xi - x[ip, j, k])
+        + c0[im, j, k] * (xi - x[im, j, k])
+        + c1[i, j, k] * (xi - x[i, jp, k])
+        + c1[i, jm, k] * (xi - x[i, jm, k])
+        + c2[i, j, k] * (xi - x[i, j, kp])
+        + c2[i, j, km] * (xi - x[i, j, km])
+    )
+
+
+@njit(inline="always")
+def _nsum3(x, c0, c1, c2, i, im, ip, j, jm, jp, k, km, kp):
+    return (
+        c0[i, j, k] * x[ip, j, k]
+        + c0[im, j, k] * x[im, j, k]
+        + c1[i, j, k] * x[i, jp, k]
+        + c1[i, jm, k] * x[i, jm, k]
+        + c2[i, j, k] * x[i, j, kp]
+        + c2[i, j, km] * x[i, j, km]
+    )
+
+
 @njit
-def grid_matvec(x, diag, c0, c1, c2, out):
-    """out = A x with A = D - W."""
-    n0, n1, n2 = x.shape
+def grid2_matvec(x, excess, c0, c1, out):
+    """out = A x (2-D); returns x . out (the CG curvature p.Ap for free)."""
+    n0, n1 = x.shape
+    acc = 0.0
+    for i in range(n0):
+        im = i - 1 if i > 0 else n0 - 1
+        ip = i + 1 if i < n0 - 1 else 0
+        v = excess[i, 0] * x[i, 0] + _dsum2(x, c0, c1, i, im, ip, 0, n1 - 1, 1 % n1)
+        out[i, 0] = v
+        acc += v * x[i, 0]
+        for j in range(1, n1 - 1):
+            v = excess[i, j] * x[i, j] + _dsum2(x, c0, c1, i, im, ip, j, j - 1, j + 1)
+            out[i, j] = v
+            acc += v * x[i, j]
+        if n1 > 1:
+            j = n1 - 1
+            v = excess[i, j] * x[i, j] + _dsum2(x, c0, c1, i, im, ip, j, j - 1, 0)
+            out[i, j] = v
+            acc += v * x[i, j]
+    return acc
+
+
+@njit
+def grid2_residual(x, b, excess, c0, c1, out):
+    """out = b - A x (2-D)."""
+    n0, n1 = x.shape
+    for i in range(n0):
+        im = i - 1 if i > 0 else n0 - 1
+        ip = i + 1 if i < n0 - 1 else 0
+        out[i, 0] = (
+            b[i, 0] - excess[i, 0] * x[i, 0] - _dsum2(x, c0, c1, i, im, ip, 0, n1 - 1, 1 % n1)
+        )
+        for j in range(1, n1 - 1):
+            out[i, j] = (
+                b[i, j] - excess[i, j] * x[i, j] - _dsum2(x, c0, c1, i, im, ip, j, j - 1, j + 1)
+            )
+        if n1 > 1:
+            j = n1 - 1
+            out[i, j] = b[i, j] - excess[i, j] * x[i, j] - _dsum2(x, c0, c1, i, im, ip, j, j - 1, 0)
+
+
+@njit
+def grid2_residual_restrict(x, b, excess, c0, c1, aggregate, coarse):
+    """coarse = P^T (b - A x) (2-D), without storing the fine residual."""
+    n0, n1 = x.shape
+    coarse[:] = 0.0
     for i in range(n0):
         im = i - 1 if i > 0 else n0 - 1
         ip = i + 1 if i < n0 - 1 else 0
         for j in range(n1):
             jm = j - 1 if j > 0 else n1 - 1
             jp = j + 1 if j < n1 - 1 else 0
-            for k in range(n2):
-                km = k - 1 if k > 0 else n2 - 1
-                kp = k + 1 if k < n2 - 1 else 0
-                s = (
-                    c0[i, j, k] * x[ip, j, k]
-                    + c0[im, j, k] * x[im, j, k]
-                    + c1[i, j, k] * x[i, jp, k]
-                    + c1[i, jm, k] * x[i, jm, k]
-                    + c2[i, j, k] * x[i, j, kp]
-                    + c2[i, j, km] * x[i, j, km]
+            a = aggregate[i, j]
+            if a >= 0:
+                coarse[a] += (
+                    b[i, j] - excess[i, j] * x[i, j] - _dsum2(x, c0, c1, i, im, ip, j, jm, jp)
                 )
-                out[i, j, k] = diag[i, j, k] * x[i, j, k] - s
 
 
 @njit
-def grid_residual(x, b, diag, c0, c1, c2, out):
-    """out = b - A x."""
-    n0, n1, n2 = x.shape
-    for i in range(n0):
-        im = i - 1 if i > 0 else n0 - 1
-        ip = i + 1 if i < n0 - 1 else 0
-        for j in range(n1):
-            jm = j - 1 if j > 0 else n1 - 1
-            jp = j + 1 if j < n1 - 1 else 0
-            for k in range(n2):
-                km = k - 1 if k > 0 else n2 - 1
-                kp = k + 1 if k < n2 - 1 else 0
-                s = (
-                    c0[i, j, k] * x[ip, j, k]
-                    + c0[im, j, k] * x[im, j, k]
-                    + c1[i, j, k] * x[i, jp, k]
-                    + c1[i, jm, k] * x[i, jm, k]
-                    + c2[i, j, k] * x[i, j, kp]
-                    + c2[i, j, km] * x[i, j, km]
-                )
-                out[i, j, k] = b[i, j, k] - diag[i, j, k] * x[i, j, k] + s
+def grid2_red_black(x, b, inv_diag, c0, c1, reverse):
+    """Red-black Gauss-Seidel in place (2-D): red then black, or (reverse) its exact adjoint.
 
-
-@njit
-def grid_red_black(x, b, inv_diag, c0, c1, c2, reverse):
-    """Red-black Gauss-Seidel in place: red then black, or (reverse) its exact adjoint.
-
-    On an odd periodic axis two neighbours share a colour; the reverse sweep also reverses the
-    order inside each colour, so the pair of sweeps stays symmetric.
+    On an odd periodic axis two wrap neighbours share a colour; the reverse sweep also reverses
+    the order of rows and of the two border cells, so the pair of sweeps stays symmetric.
     """
+    n0, n1 = x.shape
+    for half in range(2):
+        colour = 1 - half if reverse else half
+        for ii in range(n0):
+            i = n0 - 1 - ii if reverse else ii
+            im = i - 1 if i > 0 else n0 - 1
+            ip = i + 1 if i < n0 - 1 else 0
+            first = (colour + i) % 2
+            last = n1 - 1 if (n1 - 1 - first) % 2 == 0 else n1 - 2
+            lo = first if first > 0 else 2  # interior cells: skip the border j = 0 ...
+            hi = last if last < n1 - 1 else last - 2  # ... and j = n1 - 1
+            do_first = first == 0
+            do_last = last == n1 - 1 and n1 > 1
+            if reverse and do_last:
+                j = n1 - 1
+                x[i, j] = (b[i, j] + _nsum2(x, c0, c1, i, im, ip, j, j - 1, 0)) * inv_diag[i, j]
+            if not reverse and do_first:
+                x[i, 0] = (b[i, 0] + _nsum2(x, c0, c1, i, im, ip, 0, n1 - 1, 1 % n1)) * inv_diag[
+                    i, 0
+                ]
+            for j in range(lo, hi + 1, 2):
+                x[i, j] = (b[i, j] + _nsum2(x, c0, c1, i, im, ip, j, j - 1, j + 1)) * inv_diag[i, j]
+            if reverse and do_first:
+                x[i, 0] = (b[i, 0] + _nsum2(x, c0, c1, i, im, ip, 0, n1 - 1, 1 % n1)) * inv_diag[
+                    i, 0
+                ]
+            if not reverse and do_last:
+                j = n1 - 1
+                x[i, j] = (b[i, j] + _nsum2(x, c0, c1, i, im, ip, j, j - 1, 0)) * inv_diag[i, j]
+
+
+@njit
+def grid3_matvec(x, excess, c0, c1, c2, out):
+    """out = A x (3-D); returns x . out."""
+    n0, n1, n2 = x.shape
+    acc = 0.0
+    for i in range(n0):
+        im = i - 1 if i > 0 else n0 - 1
+        ip = i + 1 if i < n0 - 1 else 0
+        for j in range(n1):
+            jm = j - 1 if j > 0 else n1 - 1
+            jp = j + 1 if j < n1 - 1 else 0
+            for k in range(n2):
+                km = k - 1 if k > 0 else n2 - 1
+                kp = k + 1 if k < n2 - 1 else 0
+                v = excess[i, j, k] * x[i, j, k] + _dsum3(
+                    x, c0, c1, c2, i, im, ip, j, jm, jp, k, km, kp
+                )
+                out[i, j, k] = v
+                acc += v * x[i, j, k]
+    return acc
+
+
+@njit
+def grid3_residual(x, b, excess, c0, c1, c2, out):
+    """out = b - A x (3-D)."""
+    n0, n1, n2 = x.shape
+    for i in range(n0):
+        im = i - 1 if i > 0 else n0 - 1
+        ip = i + 1 if i < n0 - 1 else 0
+        for j in range(n1):
+            jm = j - 1 if j > 0 else n1 - 1
+            jp = j + 1 if j < n1 - 1 else 0
+            out[i, j, 0] = (
+                b[i, j, 0]
+                - excess[i, j, 0] * x[i, j, 0]
+                - _dsum3(x, c0, c1, c2, i, im, ip, j, jm, jp, 0, n2 - 1, 1 % n2)
+            )
+            for k in range(1, n2 - 1):
+                out[i, j, k] = (
+                    b[i, j, k]
+                    - excess[i, j, k] * x[i, j, k]
+                    - _dsum3(x, c0, c1, c2, i, im, ip, j, jm, jp, k, k - 1, k + 1)
+                )
+            if n2 > 1:
+                k = n2 - 1
+                out[i, j, k] = (
+                    b[i, j, k]
+                    - excess[i, j, k] * x[i, j, k]
+                    - _dsum3(x, c0, c1, c2, i, im, ip, j, jm, jp, k, k - 1, 0)
+                )
+
+
+@njit
+def grid3_residual_restrict(x, b, excess, c0, c1, c2, aggregate, coarse):
+    """coarse = P^T (b - A x) (3-D), without storing the fine residual."""
+    n0, n1, n2 = x.shape
+    coarse[:] = 0.0
+    for i in range(n0):
+        im = i - 1 if i > 0 else n0 - 1
+        ip = i + 1 if i < n0 - 1 else 0
+        for j in range(n1):
+            jm = j - 1 if j > 0 else n1 - 1
+            jp = j + 1 if j < n1 - 1 else 0
+            for k in range(n2):
+                km = k - 1 if k > 0 else n2 - 1
+                kp = k + 1 if k < n2 - 1 else 0
+                a = aggregate[i, j, k]
+                if a >= 0:
+                    coarse[a] += (
+                        b[i, j, k]
+                        - excess[i, j, k] * x[i, j, k]
+                        - _dsum3(x, c0, c1, c2, i, im, ip, j, jm, jp, k, km, kp)
+                    )
+
+
+@njit
+def grid3_red_black(x, b, inv_diag, c0, c1, c2, reverse):
+    """Red-black Gauss-Seidel in place (3-D); see :func:`grid2_red_black`."""
     n0, n1, n2 = x.shape
     for half in range(2):
         colour = 1 - half if reverse else half
@@ -98,16 +263,9 @@ def grid_red_black(x, b, inv_diag, c0, c1, c2, reverse):
                     k = first + 2 * (count - 1 - kk) if reverse else first + 2 * kk
                     km = k - 1 if k > 0 else n2 - 1
                     kp = k + 1 if k < n2 - 1 else 0
-                    s = (
-                        b[i, j, k]
-                        + c0[i, j, k] * x[ip, j, k]
-                        + c0[im, j, k] * x[im, j, k]
-                        + c1[i, j, k] * x[i, jp, k]
-                        + c1[i, jm, k] * x[i, jm, k]
-                        + c2[i, j, k] * x[i, j, kp]
-                        + c2[i, j, km] * x[i, j, km]
-                    )
-                    x[i, j, k] = s * inv_diag[i, j, k]
+                    x[i, j, k] = (
+                        b[i, j, k] + _nsum3(x, c0, c1, c2, i, im, ip, j, jm, jp, k, km, kp)
+                    ) * inv_diag[i, j, k]
 
 
 @njit
@@ -180,10 +338,15 @@ def grid_block_aggregate(active, c0, c1, c2):
 
 
 @njit
-def grid_galerkin(shape, diag, c0, c1, c2, aggregate, n_aggregates):
-    """P^T A P of the stencil operator for piecewise-constant P, as CSR (sorted columns)."""
+def grid_galerkin(shape, diag, excess, c0, c1, c2, aggregate, n_aggregates):
+    """P^T A P of the stencil operator for piecewise-constant P.
+
+    Returns the coarse CSR level arrays (indptr, indices (int32), off-diagonal data, diagonal,
+    excess) with sorted rows.
+    """
     n0, n1, n2 = shape[0], shape[1], shape[2]
     d = diag.ravel()
+    ex = excess.ravel()
     f0 = c0.ravel()
     f1 = c1.ravel()
     f2 = c2.ravel()
@@ -192,10 +355,11 @@ def grid_galerkin(shape, diag, c0, c1, c2, aggregate, n_aggregates):
     position = np.zeros(n_aggregates, dtype=np.int64)
     nbr = np.empty(6, dtype=np.int64)
     cond = np.empty(6)
-    # upper bound: each member contributes at most 7 distinct coarse columns
-    cap = 7 * members.size + n_aggregates
-    indices = np.empty(cap, dtype=np.int64)
+    cap = 6 * members.size  # each member has at most 6 neighbours
+    indices = np.empty(cap, dtype=np.int32)
     data = np.zeros(cap)
+    c_diag = np.zeros(n_aggregates)
+    c_excess = np.zeros(n_aggregates)
     indptr = np.zeros(n_aggregates + 1, dtype=np.int64)
     nxt = 0
     for big in range(n_aggregates):
@@ -223,34 +387,24 @@ def grid_galerkin(shape, diag, c0, c1, c2, aggregate, n_aggregates):
             cond[4] = f2[here]
             nbr[5] = (i * n1 + j) * n2 + km
             cond[5] = f2[nbr[5]]
-            if marker[big] != big:
-                marker[big] = big
-                position[big] = nxt
-                indices[nxt] = big
-                nxt += 1
-            data[position[big]] += d[here]
+            c_diag[big] += d[here]
+            c_excess[big] += ex[here]
             for t in range(6):
                 if cond[t] == 0.0:
                     continue
                 other = aggregate[nbr[t]]
+                if other == big:
+                    c_diag[big] -= cond[t]
+                    continue
                 if marker[other] != big:
                     marker[other] = big
                     position[other] = nxt
                     indices[nxt] = other
                     nxt += 1
                 data[position[other]] -= cond[t]
-        for a in range(lo + 1, nxt):  # insertion sort of the row
-            col = indices[a]
-            val = data[a]
-            b = a - 1
-            while b >= lo and indices[b] > col:
-                indices[b + 1] = indices[b]
-                data[b + 1] = data[b]
-                b -= 1
-            indices[b + 1] = col
-            data[b + 1] = val
+        _sort_row(indices, data, lo, nxt)
         indptr[big + 1] = nxt
-    return indptr, indices[:nxt].copy(), data[:nxt].copy()
+    return indptr, indices[:nxt].copy(), data[:nxt].copy(), c_diag, c_excess
 
 
 def grid_conductances(graph, unknown):
@@ -271,32 +425,60 @@ def grid_conductances(graph, unknown):
 
 
 class GridLevel:
-    """The structured finest level: diagonal and three conductance arrays of shape (n0, n1, n2)."""
+    """The structured finest level of a 2-D or 3-D grid (1-D grids run as (1, n)).
 
-    def __init__(self, shape3, diag, conductances):
-        self.shape = shape3
-        self.n = int(np.prod(shape3))
-        self.diag = np.ascontiguousarray(diag.reshape(shape3))
-        self.inv_diag = np.where(self.diag > 0, 1.0 / np.where(self.diag > 0, self.diag, 1.0), 0.0)
-        self.c = [np.ascontiguousarray(c.reshape(shape3)) for c in conductances]
+    ``diag``, ``excess`` (row sums: conductance to clamped nodes, zero for Neumann) and one
+    conductance array per axis, all of the grid's shape.
+    """
+
+    def __init__(self, shape, diag, excess, conductances):
+        self.shape = tuple(shape)
+        self.n = int(np.prod(self.shape))
+        self.diag = np.ascontiguousarray(diag.reshape(self.shape), dtype=float)
+        self.excess = np.ascontiguousarray(excess.reshape(self.shape), dtype=float)
+        pos = self.diag > 0
+        self.inv_diag = np.where(pos, 1.0 / np.where(pos, self.diag, 1.0), 0.0)
+        self.c = tuple(
+            np.ascontiguousarray(c.reshape(self.shape), dtype=float) for c in conductances
+        )
+        three = len(self.shape) == 3
+        self._matvec = grid3_matvec if three else grid2_matvec
+        self._residual = grid3_residual if three else grid2_residual
+        self._restrict = grid3_residual_restrict if three else grid2_residual_restrict
+        self._smooth = grid3_red_black if three else grid2_red_black
 
     def matvec(self, x, out):
+        """out = A x; returns x . A x."""
         s = self.shape
-        grid_matvec(x.reshape(s), self.diag, *self.c, out.reshape(s))
+        return self._matvec(x.reshape(s), self.excess, *self.c, out.reshape(s))
 
     def residual(self, x, b, out):
         s = self.shape
-        grid_residual(x.reshape(s), b.reshape(s), self.diag, *self.c, out.reshape(s))
+        self._residual(x.reshape(s), b.reshape(s), self.excess, *self.c, out.reshape(s))
+
+    def residual_restrict(self, x, b, aggregate, coarse):
+        s = self.shape
+        self._restrict(
+            x.reshape(s), b.reshape(s), self.excess, *self.c, aggregate.reshape(s), coarse
+        )
 
     def smooth(self, x, b, reverse):
         s = self.shape
-        grid_red_black(x.reshape(s), b.reshape(s), self.inv_diag, *self.c, reverse)
+        self._smooth(x.reshape(s), b.reshape(s), self.inv_diag, *self.c, reverse)
 
     def galerkin(self, aggregate, n_aggregates):
-        indptr, indices, data = grid_galerkin(
-            np.array(self.shape, dtype=np.int64), self.diag, *self.c, aggregate, n_aggregates
+        shape3 = (1,) * (3 - len(self.shape)) + self.shape
+        zeros = (np.zeros(shape3),) * (3 - len(self.shape))
+        c3 = zeros + tuple(c.reshape(shape3) for c in self.c)
+        arrays = grid_galerkin(
+            np.array(shape3, dtype=np.int64),
+            self.diag.reshape(shape3),
+            self.excess.reshape(shape3),
+            *c3,
+            aggregate,
+            n_aggregates,
         )
-        return CSRLevel(indptr, indices, data)
+        return CSRLevel(*arrays)
 
 
 class GridMultigridSolver(ActivitySolver):
@@ -322,13 +504,15 @@ class GridMultigridSolver(ActivitySolver):
         self.structured = graph.dim <= 3
         opts = {"cycle": self.cycle, "pre_smooth": self.pre_smooth, "post_smooth": self.post_smooth}
         if self.structured:
-            shape3 = (1,) * (3 - graph.dim) + tuple(graph.shape)
+            shape = tuple(graph.shape) if graph.dim > 1 else (1, graph.n_nodes)
             cond = grid_conductances(graph, op.unknown)
-            zeros = [np.zeros(shape3)] * (3 - graph.dim)
-            cond3 = zeros + [c.reshape(shape3) for c in cond]
-            self._finest = GridLevel(shape3, op.diagonal, cond3)
+            if graph.dim == 1:
+                cond = [np.zeros(shape)] + cond
+            self._finest = GridLevel(shape, op.diagonal, op.excess(), cond)
+            shape3 = (1,) * (3 - len(shape)) + shape
             active = op.unknown.reshape(shape3)
-            aggregate, n_agg, coords = grid_block_aggregate(active, *self._finest.c)
+            c3 = [np.zeros(shape3)] * (3 - len(shape)) + [c.reshape(shape3) for c in self._finest.c]
+            aggregate, n_agg, coords = grid_block_aggregate(active, *c3)
             self.hierarchy = AggregationHierarchy(
                 self._finest,
                 first_aggregate=(aggregate, n_agg),
@@ -340,7 +524,7 @@ class GridMultigridSolver(ActivitySolver):
         else:
             nodes = op.nodes
             self._nodes = nodes
-            self._finest = CSRLevel.from_scipy(op.csr())
+            self._finest = CSRLevel.from_scipy(op.csr(), op.excess()[op.nodes])
             cells = np.stack(np.unravel_index(nodes, graph.shape), axis=1).astype(np.int64)
             self.hierarchy = AggregationHierarchy(self._finest, keys=cells, rule="blocks", **opts)
 

@@ -144,17 +144,14 @@ class Problem:
             return
         if boundary == "neumann":
             unknown = reached
-            w = graph.adjacency(~reached)
-            diagonal = np.asarray(w.sum(axis=1)).ravel()
+            diagonal = graph.degree(~reached)
             rhs = source - sink
             singular = True
         else:
             unknown = reached & ~(sink > 0)
-            w = graph.adjacency(None)
-            full_degree = np.asarray(w.sum(axis=1)).ravel()
-            diagonal = np.where(unknown, full_degree, 0.0)
+            diagonal = np.where(unknown, graph.degree(None), 0.0)
             # clamped obstacle neighbours move to the right-hand side; goal (0) adds nothing
-            to_obstacle = w @ blocked.astype(float)
+            to_obstacle = graph.adjacency_matvec(blocked.astype(float))
             rhs = np.where(unknown, source + DIRICHLET_HIGH * to_obstacle, 0.0)
             singular = False
         labels_unknown = np.where(unknown, self.labels, -1)

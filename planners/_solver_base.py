@@ -50,6 +50,12 @@ class Operator:
             self._nodes = np.flatnonzero(self.unknown)
         return self._nodes
 
+    def excess(self):
+        """Row sums of ``A`` (conductance to clamped nodes; exactly 0 for pure Neumann)."""
+        if self.singular:
+            return np.zeros(self.graph.n_nodes)
+        return np.where(self.unknown, self.diagonal - self.graph.degree(~self.unknown), 0.0)
+
     def csr(self):
         """``A`` over the unknowns as scipy CSR (numbered by :attr:`nodes`)."""
         if self._csr is None:
