@@ -213,15 +213,17 @@ def plot_overview(arm_experiment, bioreactor_experiment):
     ax.set_title("3-joint arm: SDS reaches θd, computed torque does not", fontsize=9)
     ax.legend(fontsize=7, ncol=2)
     ax = axes[1]
-    for name, style in (("imperfect_feedback", "-"), ("imperfect_no_feedback", "--")):
+    for name, style, who in (("imperfect_feedback", "-", "SDS"),
+                             ("imperfect_no_feedback", "--", "feed-forward only")):
         case = bioreactor_experiment.cases[name]
-        ax.plot(case.t, case.error_percent[:, 0], style, lw=1.2,
-                label=f"e1, {_CASE_TITLES[name]}")
+        for k, color in ((0, "C0"), (1, "C1")):
+            ax.plot(case.t, case.error_percent[:, k], style, color=color, lw=1.1,
+                    label=f"{who} e{k + 1}")
     ax.axhline(0.0, color="k", lw=0.5)
     ax.set_xlabel("t (s)")
-    ax.set_ylabel("cell-mass error (%)")
-    ax.set_title("bioreactor with a wrong model (γ̂ = 1.1γ)", fontsize=9)
-    ax.legend(fontsize=7)
+    ax.set_ylabel("error (%)")
+    ax.set_title("bioreactor with a wrong model (γ̂ = 1.1γ), two set points", fontsize=9)
+    ax.legend(fontsize=7, ncol=2)
     fig.tight_layout()
     return fig
 
@@ -244,6 +246,8 @@ def save_figures(out_dir, *, bioreactor=None, arm=None, sweep=None, dpi: int = 1
                          plot_arm_runs(arm, "computed_torque", gains))]
     if sweep is not None:
         figures.append(("lambda_sweep.png", plot_lambda_sweep(sweep)))
+    if bioreactor is not None and arm is not None:
+        figures.append(("overview.png", plot_overview(arm, bioreactor)))
     paths = []
     for name, fig in figures:
         path = out / name
