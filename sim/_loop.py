@@ -186,7 +186,11 @@ def simulate(plant, controller, initial_state, duration, *, step=0.01, control_p
             return run_compiled(p)
         if engine == "compiled":
             raise ValueError(f"engine='compiled' is not possible here: {reason}")
-    return _run_python(p)
+    else:
+        reason = "engine='python' was asked for"
+    result = _run_python(p)
+    result.info["python_engine_reason"] = reason
+    return result
 
 
 def _integrate_step(plant, x, u, h, method):

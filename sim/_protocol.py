@@ -11,6 +11,16 @@ and a learned one (the PDA map of :mod:`pda_net`) both satisfy it.
 
 For the arm the "state" argument of Ψ̂0 is the configuration θ and the "velocity" argument
 is the acceleration θ̈, so ``A_hat(θ) = M̂(θ)`` and ``b_hat(θ) = V̂(θ, 0)`` (gravity).
+
+Optional hooks (not part of the protocol; the closed loop looks for them):
+
+* ``kernel_name`` and ``params_array()``: an analytic model that the compiled loop
+  (:mod:`sim._compiled_loop`) can evaluate in numba; :class:`sim.BioreactorPhiHat` and
+  :class:`sim.ArmPhiHat` have them. Anything else runs in the Python loop, which only calls
+  ``__call__`` (the controllers never need ``A_hat``/``b_hat``; the stability check does).
+* ``observe(q, qdot_measured, control_held)``: called by the Python loop at every control tick
+  after the first, for a model that learns on-line (Corollary 2.5; see
+  :class:`sim.AdaptivePhiHat`).
 """
 
 from typing import Protocol, runtime_checkable

@@ -42,7 +42,7 @@ class SimulationResult:
         Time at which the run ended (for "diverged": when the divergence was detected).
     engine : {"python", "compiled"}
     info : dict
-        Free-form extra data (e.g. the sign-properness margins of an adapting model).
+        Extra data; ``"python_engine_reason"`` says why a run took the Python engine.
     """
 
     t: np.ndarray

@@ -12,6 +12,13 @@ Two models of what a sampled controller can know at tick ``k`` (time ``t_k = k T
     the last period, so it lags the true value by about half a period (a whole sample behind
     the control that it is used to compute).
 
+Which one to use is a design question, not a detail. With a long hold the exact sensor mixes
+the new state with the old control: for an ideal Φ̂, ``Φ̂(c_k, ċ_meas) = u_{k−1}`` exactly, so
+the first-order SDS integrator sees ``Φ̂(c_k, v(c_k)) − u_{k−1}``, the change of the
+feed-forward over a whole period. In the bioreactor protocol (T = 0.5 s, Λ = 1) that feedback
+makes even the ideal model oscillate and miss the set points by 10-20 %, while the
+finite-difference sensor converges to < 0.02 %; at T = 0.01 s both converge.
+
 Before the first tick there is no past: the first measurement is zero (the plant is taken to
 be at rest before ``t = 0``, as in the arm experiment of the paper, θ̈(0) = 0), unless the
 closed loop is given an ``initial_control``, in which case the exact sensor uses it.
