@@ -23,6 +23,7 @@ from sim.experiments import (
     run_arm_experiment,
     run_bioreactor_experiment,
     run_lambda_sweep,
+    sds_linearisation,
 )
 
 FEED = 0.0004
@@ -216,6 +217,15 @@ def test_paper_gains_are_run_and_reported(arm):
         if run.controller == "sds":
             assert not run.reached
             assert run.final_error > 1.0
+
+
+@pytest.mark.parametrize("arm_name", ["nominal", "perturbed"])
+@pytest.mark.parametrize("gains, stable", [("paper", False), ("project", True)])
+def test_why_the_paper_gains_fail_on_the_consistent_arm(gains, stable, arm_name):
+    # Without any sampling, the SDS loop linearised at θd is unstable with the paper's gains
+    # (gravity's negative stiffness wins) and stable with the project's: the failure of the
+    # paper's gains is not an artefact of the control period or of the θ̈ sensor.
+    assert (sds_linearisation(gains, arm_name).real.max() < 0) == stable
 
 
 # ---------------------------------------------------------------------------------------

@@ -30,7 +30,10 @@ Gains (``GAINS``):
   −(M1+M2) L1 g sin θ2 ≈ −100 N m/rad at joint 2 (−210 on the perturbed arm), against which
   λf λp M̂22 ≈ 17 N m/rad of SDS stiffness and Λ = 0.3 of integral action are far too weak: the
   arm falls and swings about the hanging position; computed torque with λf = 0.3 supports
-  only 30 % of the model's gravity and falls too.
+  only 30 % of the model's gravity and falls too. :func:`sds_linearisation` shows that this
+  is not a matter of sampling: the continuous-time SDS loop linearised at θd has eigenvalues
+  with real parts up to +2.5 1/s (nominal) and +3.1 1/s (perturbed) with the paper's gains,
+  and at most −2.3 and −1.3 1/s with the project's.
 * ``"project"``: SDS λp = 2, kv = 8, λf = 0.5, Λ = 20; computed torque with the *same*
   acceleration field (kp = kv λp = 16, kv = 8) and λf = 0.9. Why:
 
@@ -68,6 +71,7 @@ __all__ = [
     "arm_controller",
     "run_arm_case",
     "run_arm_experiment",
+    "sds_linearisation",
 ]
 
 ARM_START = np.array([0.0332, 0.0125, 1.0529])
@@ -118,6 +122,51 @@ def arm_controller(controller: str, gains: str = "project", target=ARM_TARGET,
     if controller == "sds":
         return sim.ArmSDS(phi_hat, target, **gains)
     return sim.ComputedTorque(phi_hat, target, **gains)
+
+
+def sds_linearisation(gains="project", arm: str = "nominal", target=ARM_TARGET,
+                      model: sim.ArmParams | None = None) -> np.ndarray:
+    """Eigenvalues of the continuous-time SDS loop of the arm, linearised at θd.
+
+    The loop without sampling: ``z = (θ, θ̇, w)``, the algebraic loop
+    ``M θ̈ + h = λf M̂ (a − θ̈) + w`` solved for θ̈, ``ẇ = Λ M̂ (a − θ̈)``, at its equilibrium
+    ``(θd, 0, G(θd))``; the Jacobian by central differences (step 1e-6). A positive real part
+    means no gains can be blamed on sampling: the loop is unstable at θd as such.
+
+    Parameters
+    ----------
+    gains : {"paper", "project"} or dict
+        SDS gains (``GAINS[...]["sds"]`` or the keyword arguments of ArmSDS).
+    arm : {"nominal", "perturbed"}
+    target : array_like of shape (3,)
+    model : ArmParams, optional
+        Ψ̂0's parameters (default nominal).
+
+    Returns
+    -------
+    ndarray of shape (9,), complex, sorted by real part
+    """
+    g = GAINS[gains]["sds"] if isinstance(gains, str) else gains
+    plant = ARM_PRESETS[arm]()
+    model = sim.ArmParams.nominal() if model is None else model
+    target = np.asarray(target, dtype=float)
+    lp, kv = g["position_gain"], g["velocity_gain"]
+    lf, big_lambda = g["feedforward_gain"], g["feedback_gain"]
+
+    def rhs(z):
+        theta, omega, w = z[:3], z[3:6], z[6:]
+        a = kv * (lp * (target - theta) - omega)
+        inertia, inertia_hat = sim.arm_inertia(theta, plant), sim.arm_inertia(theta, model)
+        acc = np.linalg.solve(inertia + lf * inertia_hat,
+                              lf * inertia_hat @ a + w - sim.arm_bias(theta, omega, plant))
+        return np.concatenate([omega, acc, big_lambda * inertia_hat @ (a - acc)])
+
+    z0 = np.concatenate([target, np.zeros(3), sim.arm_gravity(target, plant)])
+    h = 1e-6
+    jacobian = np.column_stack([(rhs(z0 + h * e) - rhs(z0 - h * e)) / (2 * h)
+                                for e in np.eye(9)])
+    eigenvalues = np.linalg.eigvals(jacobian)
+    return eigenvalues[np.argsort(eigenvalues.real)]
 
 
 @dataclass
@@ -232,8 +281,13 @@ class ArmExperiment:
 
     def to_json(self) -> dict:
         """The JSON of ``pda-net reproduce arm --json``."""
+        linearised = {
+            g: {arm: float(sds_linearisation(g, arm).real.max())
+                for arm in ("nominal", "perturbed")}
+            for g in sorted({run.gains for run in self.runs})}
         return {
             "gains": GAINS,
+            "sds_linearised_max_real_eigenvalue": linearised,
             "protocol": {
                 "start": ARM_START.tolist(), "target": ARM_TARGET.tolist(),
                 "step": ARM_STEP, "control_periods": list(CONTROL_PERIODS),
