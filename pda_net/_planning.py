@@ -97,7 +97,7 @@ class NetworkPlanner:
     width : float, optional
         Gaussian width of the coarse code (see :meth:`GeometryLayer.soft_assign`).
     clearance : float, optional
-        Obstacles also occupy nodes whose cells come within this distance; default a tenth of
+        Obstacles also occupy nodes whose cells come within this distance; default 0.15 of
         the median node spacing. Must be > 0 for the path-safety argument (module docstring).
     speed : float, default 1.0
         Magnitude of :meth:`speed_field` (away from the goal).
@@ -129,7 +129,7 @@ class NetworkPlanner:
         self.goal_k = _check_positive_int(goal_k, "goal_k")
         self.width = None if width is None else _check_positive_float(width, "width")
         self.spacing = _median_spacing(nodes)
-        self.clearance = (0.1 * self.spacing if clearance is None
+        self.clearance = (0.15 * self.spacing if clearance is None
                           else _check_positive_float(clearance, "clearance", allow_zero=True))
         self.speed = _check_positive_float(speed, "speed")
         self.slow_radius = (None if slow_radius is None
@@ -354,8 +354,8 @@ class NetworkPlanner:
         ----------
         x0 : array-like of shape (dim,), optional
         step : float, optional
-            Integration step h; default ``min(0.25 * spacing, 1.9 * clearance)`` (h < 2c is what
-            the safety argument needs).
+            Integration step h; default ``min(0.25 * spacing, clearance)``: h < 2c is what the
+            safety argument needs, and h = c keeps every path point at least c/2 from obstacles.
         max_steps : int, optional
             Cap on continuous steps; default ``50 * n_nodes``.
         patience : int, optional
@@ -374,7 +374,7 @@ class NetworkPlanner:
         if h is None:
             h = 0.25 * self.spacing
             if self.clearance > 0:
-                h = min(h, 1.9 * self.clearance)
+                h = min(h, self.clearance)
         h = _check_positive_float(h, "step")
         max_steps = (50 * self.layer.nodes_.shape[0] if max_steps is None
                      else _check_positive_int(max_steps, "max_steps"))
