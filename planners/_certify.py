@@ -14,10 +14,16 @@ Two checks, each against an independent oracle or a theorem:
    the same value, and the descent only takes strictly lower steps, so it never enters one.
    A *local minimum* is a node that is neither: some neighbour is higher, none is lower.
    A correct map has none; the certificate lists them if any (for the Dirichlet variant
-   the clamped obstacles are higher neighbours, and the same statement holds).
+   the clamped obstacles count as neighbours).
 
-Values are compared with the tolerance ``tolerance * (max - min)`` over the live nodes; a
-solve with relative residual well below ``tolerance`` keeps its round-off under it.
+Values are compared with ``tol = tolerance * (max - min)`` over the live nodes. A node is
+*descending* if some neighbour is lower by more than ``tol``. Otherwise it is a local minimum
+if some neighbour is higher by more than ``2 K tol``, else flat (a plateau, or a region whose
+current is below the map's resolution). ``K = max_i sum_j c_ij / min_j c_ij`` (4 on a uniform
+2-D grid) comes from harmonicity: a node's largest fall is at least its largest rise / K, so
+with round-off below ``tol / 2`` a harmonic node is never misreported as a minimum. Choose
+``tolerance`` above the solve's relative error (1e-9 suits direct solves, 1e-6 a solve to
+``rtol = 1e-8``).
 """
 
 from __future__ import annotations
@@ -47,7 +53,7 @@ class MapCertificate:
     local_minima : ndarray of int
         Free nodes (not goal) with a higher neighbour and no lower one.
     n_plateau : int
-        Free nodes (not goal) whose live neighbours all sit at their own value (no current).
+        Free nodes (not goal) flat to the tolerance (no current: dead-end plateaus).
     n_checked : int
         Live nodes examined.
     path_nodes : ndarray of int
@@ -110,7 +116,7 @@ def certify_map(graph, result, *, tolerance=1e-9):
     span = float(np.ptp(activity[live]))
     tol = tolerance * span
     successors = descent_successors(graph, activity, live, goal_mask, tol)
-    path = descent_path(graph, result, successors=successors, tolerance=tolerance)
+    path = descent_path(graph, result)  # the descent exactly as a user runs it
 
     # Largest rise to a neighbour; clamped Dirichlet obstacles count as neighbours too.
     edges = np.asarray(graph.edges)
@@ -123,9 +129,20 @@ def certify_map(graph, result, *, tolerance=1e-9):
     rise = np.zeros(graph.n_nodes)
     np.maximum.at(rise, i, activity[j] - activity[i])
     np.maximum.at(rise, j, activity[i] - activity[j])
+    # Harmonic node: sum_j c_ij (a_j - a_i) = 0, so its largest fall is at least its largest
+    # rise / K with K = max_i sum_j c_ij / min_j c_ij. A rise above 2 K tol therefore forces a
+    # fall above tol even with round-off up to tol / 2 in the values; below it the node is
+    # flat to the resolution of the map.
+    conductance = np.asarray(graph.conductance, dtype=float)[usable]
+    total = np.bincount(i, conductance, graph.n_nodes) + np.bincount(j, conductance, graph.n_nodes)
+    smallest = np.full(graph.n_nodes, np.inf)
+    np.minimum.at(smallest, i, conductance)
+    np.minimum.at(smallest, j, conductance)
+    ratio = np.where(np.isfinite(smallest), total / np.where(np.isfinite(smallest), smallest, 1), 1)
+    k_bound = float(ratio[live].max()) if live.any() else 1.0
     candidates = live & ~goal_mask & (successors < 0)
-    local_minima = np.flatnonzero(candidates & (rise > tol))
-    n_plateau = int(np.count_nonzero(candidates & (rise <= tol)))
+    local_minima = np.flatnonzero(candidates & (rise > 2.0 * k_bound * tol))
+    n_plateau = int(np.count_nonzero(candidates & (rise <= 2.0 * k_bound * tol)))
 
     descent_reached = path.reached
     ok = (descent_reached == reachable_bfs) and local_minima.size == 0

@@ -8,13 +8,20 @@
   is what :func:`planners.certify_map` checks).
 * :func:`streamline` integrates ``dq/ds = v(q) / |v(q)|`` (arc length ``s``) with classical
   fixed-step RK4 on the interpolated :class:`~planners.SpeedField`, from a continuous start,
-  until it comes within ``goal_radius`` of a goal node.
+  until it comes within ``goal_radius`` of a goal node. A cell is a box of one spacing around
+  its node; the interpolated field has no normal component on straight walls (ghost values),
+  but at a convex obstacle corner linear interpolation mixes in the flow that passes the
+  corner and would cut up to half a cell into the corner box. There the step *slides*: the
+  components that would enter the box are dropped, as a wall constraint would do (the count
+  is ``info["slides"]``). If sliding leaves less than a quarter step (a corner pins the
+  streamline), the step heads for the node the discrete descent takes from the nearest node
+  instead (``info["descent_hops"]``). The border of a grid is a wall too.
 
 Both return a :class:`Path` with a status: ``"reached"``, ``"unreachable"`` (the map says
 plant and goal are disconnected), ``"stuck"`` (a node without a strictly lower neighbour: a
 local minimum, which a correct map never has), ``"collision"`` (a streamline entered a cell
 that is blocked or cut off), ``"stalled"`` (the field vanished, e.g. in a dead-end pocket with
-no flow) or ``"max_length"``.
+no flow, or it pushes straight into a wall) or ``"max_length"``.
 """
 
 from __future__ import annotations
@@ -53,6 +60,7 @@ class Path:
     message: str
     length: float
     method: str
+    info: dict = field(default_factory=dict)
 
     @property
     def reached(self):
@@ -143,7 +151,7 @@ def _start_node(graph, result, start, live):
     return int(start)
 
 
-def descent_path(graph, result, start=None, *, goal=None, tolerance=1e-9, successors=None):
+def descent_path(graph, result, start=None, *, goal=None, tolerance=0.0, successors=None):
     """Discrete steepest descent on the node graph.
 
     Parameters
@@ -155,10 +163,10 @@ def descent_path(graph, result, start=None, *, goal=None, tolerance=1e-9, succes
         Start node; default the plant node of largest weight.
     goal : int, sequence of int or weights, optional
         Goal nodes; default the result's sink.
-    tolerance : float, default 1e-9
+    tolerance : float, default 0.0
         A neighbour counts as lower when its activity is lower by more than
-        ``tolerance * (max - min)`` of the map on live nodes (the solve's round-off must stay
-        below it: solve to ``rtol`` well under ``tolerance``).
+        ``tolerance * (max - min)`` of the map on live nodes. The steepest step is taken, so
+        round-off in current-free plateaus does not divert the walk; 0 is the natural choice.
     successors : ndarray of int64, optional
         Precomputed :func:`descent_successors` (reuse for many starts).
 
@@ -198,6 +206,20 @@ def descent_path(graph, result, start=None, *, goal=None, tolerance=1e-9, succes
     else:
         status, message = "stuck", f"node {end} has no strictly lower free neighbour"
     return Path(positions[nodes], nodes, status, message, path_length(graph, nodes), "descent")
+
+
+def _slide(move, is_free):
+    """The move with some components zeroed, largest first, that ``is_free`` accepts."""
+    dim = move.size
+    options = []
+    for mask in range(1, 2**dim):
+        keep = np.array([(mask >> k) & 1 for k in range(dim)], dtype=bool)
+        options.append(np.where(keep, move, 0.0))
+    options.sort(key=lambda m: -float(np.linalg.norm(m)))
+    for option in options:
+        if is_free(option):
+            return option
+    return np.zeros_like(move)
 
 
 def _nearest_node(graph):
@@ -269,10 +291,24 @@ def streamline(
     if goal is None and result is not None:
         goal = np.flatnonzero(np.asarray(result.sink) > 0)
     nearest = _nearest_node(graph)
+    if is_grid:
+        low = graph.origin - 0.5 * graph.spacing
+        high = graph.origin + (np.asarray(graph.shape) - 0.5) * graph.spacing
+        bounded = ~np.asarray(graph.periodic, dtype=bool)
+
+        def is_free(q):
+            if np.any(bounded & ((q < low) | (q > high))):
+                return False
+            return bool(free[int(nearest(q[None])[0])])
+    else:
+
+        def is_free(q):
+            return bool(free[int(nearest(q[None])[0])])
+
     if goal is None:
         goal = np.atleast_1d(nearest(field.goal_position[None]))
     goal_positions = np.asarray(graph.positions, dtype=float)[np.atleast_1d(goal)]
-    if not free[int(nearest(start[None])[0])]:
+    if not is_free(start):
         raise ValueError("start lies in an obstacle (or in a cell cut off from the goal)")
 
     def direction(q):
@@ -283,6 +319,15 @@ def streamline(
     length = 0.0
     status, message = "max_length", f"no goal within arc length {max_length:g}"
     scale = field.velocity_scale
+    slides = hops = 0
+    positions = np.asarray(graph.positions, dtype=float)
+    successors = None
+    if result is not None:
+        span = float(np.ptp(result.activity[free])) if free.any() else 0.0
+        goal_mask = np.zeros(graph.n_nodes, dtype=bool)
+        goal_mask[np.atleast_1d(goal)] = True
+        successors = descent_successors(graph, np.asarray(result.activity, dtype=float), free,
+                                        goal_mask, 0.0 * span)
     while length < max_length:
         gap = np.linalg.norm(_wrap_delta(graph, goal_positions - q), axis=1)
         if gap.min() <= goal_radius:
@@ -298,10 +343,27 @@ def streamline(
         k3 = direction(q + 0.5 * step * k2)
         k4 = direction(q + step * k3)
         move = step * (k1 + 2 * k2 + 2 * k3 + k4) / 6.0
+        if not is_free(q + move):
+            # Slide: keep the largest part of the move (some components dropped) that stays
+            # in free cells.
+            move = _slide(move, lambda m, q=q: is_free(q + m))
+            slides += 1
+            if np.linalg.norm(move) < 0.25 * step and successors is not None:
+                # Pinned in a corner by the interpolation: head for the node the discrete
+                # descent takes from the nearest node (the interneurons' own choice).
+                node = int(nearest(q[None])[0])
+                target = successors[node] if successors[node] >= 0 else node
+                toward = _wrap_delta(graph, (positions[target] - q)[None])[0]
+                if np.linalg.norm(toward) > 0:
+                    distance = float(np.linalg.norm(toward))
+                    move = min(step, distance) * toward / distance
+                    hops += 1
+            if np.linalg.norm(move) < 1e-3 * step or not is_free(q + move):
+                status = "stalled"
+                message = f"the field pushes into a wall at {np.round(q, 3).tolist()}"
+                break
         q = q + move
         length += float(np.linalg.norm(move))
         points.append(q.copy())
-        if not free[int(nearest(q[None])[0])]:
-            status, message = "collision", f"entered an obstacle cell at {np.round(q, 3).tolist()}"
-            break
-    return Path(np.asarray(points), None, status, message, length, "streamline")
+    return Path(np.asarray(points), None, status, message, length, "streamline",
+                {"slides": slides, "descent_hops": hops})

@@ -159,6 +159,11 @@ def _shift(array, step, axis, fill):
 def ghost_velocity(graph, velocity, absent):
     """Node vectors with Neumann ghost values in absent cells next to present ones (grids).
 
+    Component by component: a wall cell with a present neighbour along axis k is a wall
+    normal to k for component k, whose ghost is the *negated* mean of those neighbours'
+    component k (it vanishes on the face between them); without one, component k is
+    tangential there and copies the mean over the present neighbours along the other axes.
+
     Parameters
     ----------
     graph : GridGraph
@@ -169,33 +174,37 @@ def ghost_velocity(graph, velocity, absent):
     Returns
     -------
     ndarray of shape (n_nodes, dim)
-        ``velocity`` at present cells; at an absent cell the mean over its present axis
-        neighbours of their vector with the component along that axis negated; zero if it has
-        none.
+        ``velocity`` at present cells, ghosts at absent cells next to present ones, zero at
+        the others.
     """
     shape = tuple(graph.shape)
     dim = len(shape)
-    v = velocity.reshape(shape + (dim,))
+    v = np.where(absent[:, None], 0.0, velocity).reshape(shape + (dim,))
     present = ~absent.reshape(shape)
-    total = np.zeros_like(v)
-    count = np.zeros(shape)
+    # Per axis: the sum of the present neighbours' vectors and their count.
+    sums, counts = [], []
     for axis, periodic in enumerate(graph.periodic):
-        if shape[axis] == 1:
-            continue
-        mirror = v.copy()
-        mirror[..., axis] *= -1.0
-        mirror[~present] = 0.0
-        for step in (-1, 1):
-            if periodic:
-                m, p = np.roll(mirror, step, axis), np.roll(present, step, axis)
-            else:
-                m, p = _shift(mirror, step, axis, 0.0), _shift(present, step, axis, False)
-            total += m
-            count += p
+        total = np.zeros_like(v)
+        count = np.zeros(shape)
+        if shape[axis] > 1:
+            for step in (-1, 1):
+                if periodic:
+                    m, p = np.roll(v, step, axis), np.roll(present, step, axis)
+                else:
+                    m, p = _shift(v, step, axis, 0.0), _shift(present, step, axis, False)
+                total += m
+                count += p
+        sums.append(total)
+        counts.append(count)
     out = v.copy()
-    ghost = ~present & (count > 0)
-    out[ghost] = total[ghost] / count[ghost][:, None]
-    out[~present & (count == 0)] = 0.0
+    for k in range(dim):
+        normal = ~present & (counts[k] > 0)
+        out[..., k][normal] = -sums[k][..., k][normal] / counts[k][normal]
+        others = [a for a in range(dim) if a != k]
+        other_sum = sum((sums[a][..., k] for a in others), np.zeros(shape))
+        other_count = sum((counts[a] for a in others), np.zeros(shape))
+        tangential = ~present & (counts[k] == 0) & (other_count > 0)
+        out[..., k][tangential] = other_sum[tangential] / other_count[tangential]
     return out.reshape(-1, dim)
 
 

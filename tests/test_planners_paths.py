@@ -190,3 +190,20 @@ def test_path_functions_reject_bad_input(call, error, fragment):
     graph, _, _, result = _plan(blocked, start, goal)
     with pytest.raises(error, match=fragment):
         call(graph, result)
+
+
+@pytest.mark.parametrize("seed", range(6))
+def test_streamline_reaches_the_goal_through_random_blocks_in_free_cells(seed):
+    rng = np.random.default_rng(seed)
+    n = int(rng.integers(12, 30))
+    for _ in range(20):  # redraw until the corners are connected
+        blocked = random_blocks(n, rng.uniform(0.1, 0.4), block_size=(1, 5), seed=rng,
+                                keep_free=[(0, 0), (n - 1, n - 1)])
+        graph, s, t, result = _plan(blocked, (0, 0), (n - 1, n - 1))
+        if result.reachable:
+            break
+    line = streamline(speed_field(graph, result), graph.positions[s], result=result)
+    assert line.reached, line.message
+    cells = np.rint(line.positions).astype(int)
+    assert np.all((cells >= 0) & (cells < n))
+    assert not blocked[cells[:, 0], cells[:, 1]].any()

@@ -1,0 +1,303 @@
+"""Benchmark of the equilibrium activity solver against the usual alternatives, in one table.
+
+For each map (random blocks and a serpentine maze at 512² and 1024², random blocks at 128³;
+``--quick``: 128², 256², 32³) the same problem (plant at one corner, goal at the opposite one,
+Neumann obstacles, relative residual 1e-8) is solved by
+
+* ``planners.solve_activity`` cold (``method="auto"``: the grid multigrid),
+* ``planners.solve_activity`` warm after the plant moves by one cell (previous map as initial),
+* pyamg (smoothed aggregation and Ruge-Stuben, each preconditioning CG; setup + solve, the
+  faster of the two is reported) on the same grounded Laplacian,
+* scipy's sparse direct solve (SuperLU, COLAMD ordering; 2-D only: 3-D fill-in is hopeless),
+* scipy's Dijkstra: the full distance map from the goal on the same 4/6-connected graph,
+
+and the times are converted to sweep-equivalents: time divided by the time of one 5-point
+(7-point in 3-D) Jacobi sweep over the grid, both the nominal ``cells / 1.7e9 s`` of one core
+and a numba sweep measured here. Targets (issue 3): ≥ 25× faster than pyamg at 1024², within
+2× of Dijkstra, 128³ in ≤ 1 s, warm re-plan ≤ 1/10 of cold.
+
+Run: ``python benchmarks/bench_planners.py [--quick] [--repeat N] [--json FILE]``
+(pyamg: ``pip install -e .[bench]``).
+"""
+
+from __future__ import annotations
+
+import argparse
+import json
+import time
+
+import numpy as np
+
+from planners import GridGraph, random_blocks, serpentine_maze, solve_activity
+from planners._baselines import free_adjacency
+from planners._jit import njit
+
+NOMINAL_CELLS_PER_SECOND = 1.7e9
+
+
+# %% the reference sweep --------------------------------------------------------------------
+@njit
+def jacobi_sweep_2d(a, free, out):
+    """One masked 5-point Jacobi sweep (the unit of work of any stencil solver)."""
+    n0, n1 = a.shape
+    for i in range(n0):
+        for j in range(n1):
+            s = 0.0
+            if i > 0:
+                s += a[i - 1, j]
+            if i < n0 - 1:
+                s += a[i + 1, j]
+            if j > 0:
+                s += a[i, j - 1]
+            if j < n1 - 1:
+                s += a[i, j + 1]
+            out[i, j] = 0.25 * s if free[i, j] else 0.0
+
+
+@njit
+def jacobi_sweep_3d(a, free, out):
+    n0, n1, n2 = a.shape
+    for i in range(n0):
+        for j in range(n1):
+            for k in range(n2):
+                s = 0.0
+                if i > 0:
+                    s += a[i - 1, j, k]
+                if i < n0 - 1:
+                    s += a[i + 1, j, k]
+                if j > 0:
+                    s += a[i, j - 1, k]
+                if j < n1 - 1:
+                    s += a[i, j + 1, k]
+                if k > 0:
+                    s += a[i, j, k - 1]
+                if k < n2 - 1:
+                    s += a[i, j, k + 1]
+                out[i, j, k] = s / 6.0 if free[i, j, k] else 0.0
+
+
+def _numpy_sweep(a, free):
+    """The NumPy twin of the sweep kernels (checked once per run)."""
+    padded = np.pad(a, 1)
+    total = np.zeros_like(a)
+    for axis in range(a.ndim):
+        for step in (0, 2):
+            index = [slice(1, -1)] * a.ndim
+            index[axis] = slice(step, step + a.shape[axis])
+            total += padded[tuple(index)]
+    return np.where(free, total / (2 * a.ndim), 0.0)
+
+
+def measured_sweep_seconds(free, repeat=5):
+    a = np.random.default_rng(0).random(free.shape)
+    out = np.empty_like(a)
+    kernel = jacobi_sweep_2d if free.ndim == 2 else jacobi_sweep_3d
+    kernel(a, free, out)
+    np.testing.assert_allclose(out, _numpy_sweep(a, free), rtol=1e-12)
+    best = np.inf
+    for _ in range(repeat):
+        start = time.perf_counter()
+        kernel(a, free, out)
+        best = min(best, time.perf_counter() - start)
+    return best
+
+
+# %% maps -----------------------------------------------------------------------------------
+def make_cases(quick):
+    sizes = (128, 256) if quick else (512, 1024)
+    cube = 32 if quick else 128
+    cases = []
+    for n in sizes:
+        corners = [(0, 0), (n - 1, n - 1)]
+        cases.append((f"blocks {n}²", random_blocks(n, 0.2, block_size=(2, n // 32), seed=0,
+                                                    keep_free=corners, margin=2)))
+        # corridors of 8 cells between walls of 2: n/10 switchbacks
+        cases.append((f"serpentine {n}²", serpentine_maze(n, corridor=8, wall=2)))
+    corners = [(0, 0, 0), (cube - 1,) * 3]
+    cases.append((f"blocks {cube}³", random_blocks((cube,) * 3, 0.15, block_size=(2, cube // 12),
+                                                   seed=0, keep_free=corners, margin=2)))
+    return cases
+
+
+def endpoints(blocked):
+    free = np.argwhere(~blocked)
+    return tuple(free[0]), tuple(free[-1])
+
+
+def moved(blocked, cell):
+    """A free neighbour of ``cell`` (the plant's one-cell move)."""
+    for axis in range(blocked.ndim):
+        for step in (1, -1):
+            c = list(cell)
+            c[axis] += step
+            if 0 <= c[axis] < blocked.shape[axis] and not blocked[tuple(c)]:
+                return tuple(c)
+    raise ValueError("the plant has no free neighbour")
+
+
+# %% competitors ----------------------------------------------------------------------------
+def grounded_system(graph, blocked, s, t, reached):
+    """The Neumann system on the plant-goal component, grounded at the goal (non-singular)."""
+    laplacian = graph.laplacian(~reached)
+    keep = np.flatnonzero(reached & (np.arange(graph.n_nodes) != t))
+    matrix = laplacian[keep][:, keep].tocsr()
+    rhs = np.zeros(graph.n_nodes)
+    rhs[s] = 1.0
+    return matrix, rhs[keep]
+
+
+def time_pyamg(matrix, rhs, rtol):
+    try:
+        import pyamg
+    except ImportError:
+        return None, "pyamg not installed"
+    best, label = np.inf, ""
+    builders = (("SA", pyamg.smoothed_aggregation_solver), ("RS", pyamg.ruge_stuben_solver))
+    for name, build in builders:
+        start = time.perf_counter()
+        ml = build(matrix)
+        residuals = []
+        x = ml.solve(rhs, tol=rtol, accel="cg", residuals=residuals, maxiter=500)
+        seconds = time.perf_counter() - start
+        relative = np.linalg.norm(rhs - matrix @ x) / np.linalg.norm(rhs)
+        if relative > 10 * rtol:
+            continue
+        if seconds < best:
+            best, label = seconds, f"{name}, {len(residuals) - 1} it"
+    return (best if np.isfinite(best) else None), label
+
+
+def time_direct(matrix, rhs):
+    from scipy.sparse.linalg import spsolve
+
+    start = time.perf_counter()
+    spsolve(matrix.tocsc(), rhs, permc_spec="COLAMD")
+    return time.perf_counter() - start
+
+
+def time_dijkstra(graph, blocked, t):
+    from scipy.sparse.csgraph import dijkstra
+
+    adjacency = free_adjacency(graph, blocked)
+    start = time.perf_counter()
+    dijkstra(adjacency, indices=t)
+    return time.perf_counter() - start
+
+
+def best_of(repeat, function):
+    best, value = np.inf, None
+    for _ in range(repeat):
+        start = time.perf_counter()
+        value = function()
+        best = min(best, time.perf_counter() - start)
+    return best, value
+
+
+# %% the run --------------------------------------------------------------------------------
+def run_case(name, blocked, *, repeat, rtol, with_direct, with_pyamg):
+    graph = GridGraph(blocked.shape)
+    start_cell, goal_cell = endpoints(blocked)
+    s, t = graph.index(np.array(start_cell)), graph.index(np.array(goal_cell))
+    flat = blocked.reshape(-1)
+    cold_seconds, cold = best_of(repeat, lambda: solve_activity(graph, s, t, flat, rtol=rtol))
+    s2 = graph.index(np.array(moved(blocked, start_cell)))
+    warm_seconds, warm = best_of(
+        repeat, lambda: solve_activity(graph, s2, t, flat, rtol=rtol, initial=cold.activity)
+    )
+    row = {
+        "case": name,
+        "cells": graph.n_nodes,
+        "free": int((~flat).sum()),
+        "method": cold.method,
+        "cold_s": cold_seconds,
+        "cold_it": cold.iterations,
+        "cold_residual": cold.residual,
+        "warm_s": warm_seconds,
+        "warm_it": warm.iterations,
+        "sweep_nominal_s": graph.n_nodes / NOMINAL_CELLS_PER_SECOND,
+        "sweep_measured_s": measured_sweep_seconds(~blocked),
+    }
+    matrix, rhs = grounded_system(graph, flat, s, t, cold.reached)
+    row["pyamg_s"], row["pyamg_note"] = (time_pyamg(matrix, rhs, rtol) if with_pyamg
+                                         else (None, "skipped"))
+    row["direct_s"] = time_direct(matrix, rhs) if (with_direct and blocked.ndim == 2) else None
+    row["dijkstra_s"] = min(time_dijkstra(graph, flat, t) for _ in range(repeat))
+    return row
+
+
+def _fmt(seconds):
+    return "—" if seconds is None else f"{seconds:8.3f}"
+
+
+def _ratio(other, ours):
+    return "—" if other is None else f"{other / ours:6.1f}×"
+
+
+def print_table(rows):
+    header = (f"{'case':<17} {'cells':>9} {'cold s':>8} {'it':>3} {'sweeps':>11} "
+              f"{'warm s':>8} {'it':>3} {'warm/cold':>9} {'pyamg s':>8} {'pyamg/us':>8} "
+              f"{'direct s':>8} {'dir/us':>7} {'dijkstra':>8} {'us/dijk':>7}")
+    print(header)
+    print("-" * len(header))
+    for r in rows:
+        measured = r["cold_s"] / r["sweep_measured_s"]
+        sweeps = f"{measured:4.0f}/{r['cold_s'] / r['sweep_nominal_s']:<5.0f}"
+        print(f"{r['case']:<17} {r['cells']:>9} {r['cold_s']:8.3f} {r['cold_it']:>3} {sweeps:>11} "
+              f"{r['warm_s']:8.3f} {r['warm_it']:>3} {r['warm_s'] / r['cold_s']:9.3f} "
+              f"{_fmt(r['pyamg_s'])} {_ratio(r['pyamg_s'], r['cold_s']):>8} "
+              f"{_fmt(r['direct_s'])} {_ratio(r['direct_s'], r['cold_s']):>7} "
+              f"{r['dijkstra_s']:8.3f} {r['cold_s'] / r['dijkstra_s']:6.2f}×")
+    print("sweeps = cold time / one sweep, measured numba / nominal 1.7 Gcell/s; "
+          "pyamg = best of SA and RS with CG, setup + solve")
+    for r in rows:
+        print(f"  {r['case']}: solver {r['method']}, residual {r['cold_residual']:.1e}, "
+              f"pyamg {r['pyamg_note']}, one measured sweep {1e3 * r['sweep_measured_s']:.2f} ms")
+
+
+def print_targets(rows, quick):
+    big = max(r["cells"] for r in rows if r["case"].endswith("²"))
+    checks = []
+    for r in rows:
+        if r["case"].endswith("²") and r["cells"] == big and r["pyamg_s"] is not None:
+            checks.append((f"{r['case']}: ≥ 25× pyamg", r["pyamg_s"] / r["cold_s"] >= 25,
+                           f"{r['pyamg_s'] / r['cold_s']:.1f}×"))
+        checks.append((f"{r['case']}: within 2× of Dijkstra", r["cold_s"] <= 2 * r["dijkstra_s"],
+                       f"{r['cold_s'] / r['dijkstra_s']:.2f}×"))
+        checks.append((f"{r['case']}: warm ≤ 1/10 cold", r["warm_s"] <= 0.1 * r["cold_s"],
+                       f"{r['warm_s'] / r['cold_s']:.3f}"))
+        if r["case"].endswith("³") and not quick:
+            checks.append((f"{r['case']}: ≤ 1 s", r["cold_s"] <= 1.0, f"{r['cold_s']:.3f} s"))
+    print("\ntargets:")
+    for label, ok, value in checks:
+        print(f"  [{'met' if ok else 'MISSED'}] {label}: {value}")
+
+
+def main(argv=None):
+    parser = argparse.ArgumentParser(description=__doc__.splitlines()[0])
+    parser.add_argument("--quick", action="store_true", help="small grids (seconds)")
+    parser.add_argument("--repeat", type=int, default=3, help="best of N timings (default 3)")
+    parser.add_argument("--rtol", type=float, default=1e-8)
+    parser.add_argument("--no-direct", action="store_true", help="skip the sparse direct solve")
+    parser.add_argument("--no-pyamg", action="store_true", help="skip pyamg")
+    parser.add_argument("--json", help="also write the rows as JSON")
+    args = parser.parse_args(argv)
+
+    # Compile the numba kernels outside the timings.
+    warm_up = np.zeros((40, 40), dtype=bool)
+    solve_activity(GridGraph(warm_up.shape), 0, warm_up.size - 1, warm_up)
+    solve_activity(GridGraph((12, 12, 12)), 0, 12**3 - 1)
+    rows = []
+    for name, blocked in make_cases(args.quick):
+        rows.append(run_case(name, blocked, repeat=args.repeat, rtol=args.rtol,
+                             with_direct=not args.no_direct, with_pyamg=not args.no_pyamg))
+        print(f"done: {name}", flush=True)
+    print()
+    print_table(rows)
+    print_targets(rows, args.quick)
+    if args.json:
+        with open(args.json, "w") as handle:
+            json.dump(rows, handle, indent=1)
+
+
+if __name__ == "__main__":
+    main()
