@@ -20,6 +20,7 @@ from sim.experiments._arm import (
     arm_controller,
     run_arm_case,
     run_arm_experiment,
+    sds_linearisation,
 )
 from sim.experiments._bioreactor import (
     BIOREACTOR_CASES,
@@ -87,5 +88,6 @@ __all__ = [
     "run_bioreactor_experiment",
     "run_lambda_sweep",
     "save_figures",
+    "sds_linearisation",
     "tracking_error_for_gain",
 ]
