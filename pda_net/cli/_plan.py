@@ -149,7 +149,7 @@ def _figure(graph, result, path, shortest, args):
 
     paths, labels = [], []
     field = None
-    if result.reachable:
+    if result.reachable and path.reached:
         field = planners.speed_field(graph, result)
         paths.append(path)
         labels.append(f"activity descent ({path.length:.0f})")
@@ -157,6 +157,11 @@ def _figure(graph, result, path, shortest, args):
         paths.append(planners.Path(graph.positions[nodes], nodes, "reached", "", shortest.length,
                                    "dijkstra"))
         labels.append(f"Dijkstra shortest ({shortest.length:.0f})")
+        line = planners.streamline(field, graph.positions[path.nodes[0]], result=result,
+                                   max_length=4.0 * max(path.length, 1.0))
+        if line.reached:
+            paths.append(line)
+            labels.append(f"streamline ({line.length:.0f})")
     title = "pda-net plan" + ("" if result.reachable else ": goal unreachable")
     figure = planners.plot_plan(graph, result, field=field, paths=paths, labels=labels,
                                 title=title, kind=args.field)

@@ -1,0 +1,111 @@
+"""``pda-net plan``: the JSON it writes is a correct plan on the map it was given."""
+
+import json
+
+import numpy as np
+import pytest
+
+from pda_net.cli import main
+from planners import GridGraph, dfs_maze, random_blocks, shortest_path
+
+KEYS = {"reachable", "path", "path_length", "shortest_length", "solve_seconds", "iterations",
+        "residual"}
+
+
+def _plan(tmp_path, *argv):
+    out = tmp_path / "plan.json"
+    code = main(["plan", *argv, "--json", str(out), "--quiet"])
+    return code, json.loads(out.read_text())
+
+
+def _check_plan(report, blocked, start, goal):
+    assert set(report) == KEYS
+    assert report["reachable"] is True
+    path = np.array(report["path"])
+    assert path.shape[1] == 2
+    assert tuple(path[0]) == start and tuple(path[-1]) == goal
+    assert not blocked[path[:, 0], path[:, 1]].any()
+    assert np.all(np.abs(np.diff(path, axis=0)).sum(axis=1) == 1)  # 4-connected steps
+    assert report["path_length"] == pytest.approx(len(path) - 1)
+    graph = GridGraph(blocked.shape)
+    best = shortest_path(graph, graph.index(np.array(start)), graph.index(np.array(goal)), blocked)
+    assert report["shortest_length"] == pytest.approx(best.length)
+    assert report["path_length"] >= report["shortest_length"]
+    assert report["iterations"] >= 1 and report["solve_seconds"] >= 0
+    assert report["residual"] <= 1e-8  # the default --rtol
+
+
+def test_maze_plan(tmp_path):
+    code, report = _plan(tmp_path, "--maze", "21", "--seed", "7", "--start", "1", "1",
+                         "--goal", "19", "19")
+    assert code == 0
+    _check_plan(report, dfs_maze(21, seed=7), (1, 1), (19, 19))
+
+
+def test_random_blocks_plan_with_figure(tmp_path):
+    figure = tmp_path / "plan.png"
+    code, report = _plan(tmp_path, "--random-blocks", "24", "--seed", "3", "--start", "0", "0",
+                         "--goal", "23", "20", "--out", str(figure))
+    assert code == 0
+    blocked = random_blocks(24, 0.25, seed=3, keep_free=[(0, 0), (23, 20)], margin=1)
+    _check_plan(report, blocked, (0, 0), (23, 20))
+    assert figure.read_bytes()[:8] == b"\x89PNG\r\n\x1a\n"
+
+
+def _write_png(path, blocked):
+    from PIL import Image
+
+    pixels = np.where(blocked, 0, 255).astype(np.uint8)
+    Image.fromarray(pixels, mode="L").save(path)
+
+
+def test_png_map_plan_goes_through_the_gap(tmp_path):
+    blocked = np.zeros((12, 16), dtype=bool)
+    blocked[:, 8] = True
+    blocked[9, 8] = False  # the only way across
+    image = tmp_path / "map.png"
+    _write_png(image, blocked)
+    code, report = _plan(tmp_path, "--map", str(image), "--start", "2", "2", "--goal", "2", "13")
+    assert code == 0
+    _check_plan(report, blocked, (2, 2), (2, 13))
+    assert [9, 8] in report["path"]
+
+
+def test_png_map_without_a_way_across_is_unreachable(tmp_path):
+    blocked = np.zeros((8, 10), dtype=bool)
+    blocked[:, 5] = True
+    image = tmp_path / "wall.png"
+    _write_png(image, blocked)
+    code, report = _plan(tmp_path, "--map", str(image), "--start", "1", "1", "--goal", "6", "8")
+    assert code == 0
+    assert set(report) == KEYS
+    assert report["reachable"] is False and report["path"] == []
+    assert report["path_length"] is None and report["shortest_length"] is None
+
+
+@pytest.mark.parametrize(
+    ("argv", "fragment"),
+    [
+        (["--maze", "15", "--start", "0", "0"], "lies in an obstacle"),
+        (["--maze", "15", "--goal", "15", "3"], "outside the map"),
+        (["--maze", "15", "--start", "-1", "3"], "outside the map"),
+        (["--map", "no/such/map.png"], "not found"),
+        (["--maze", "15", "--start", "1", "1", "--goal", "1", "1"], "same cell"),
+        (["--maze", "2"], "at least 3"),
+        (["--maze", "15", "--rtol", "2"], "--rtol"),
+        (["--maze", "15", "--json", "no/such/dir/x.json"], "does not exist"),
+    ],
+    ids=["start-obstacle", "goal-range", "start-negative", "missing-file", "same-cell",
+         "tiny-maze", "bad-rtol", "bad-json-dir"],
+)
+def test_plan_reports_clear_errors(capsys, argv, fragment):
+    assert main(["plan", *argv]) == 2
+    assert fragment in capsys.readouterr().err
+
+
+def test_plan_needs_exactly_one_map_source(capsys):
+    with pytest.raises(SystemExit) as stop:
+        main(["plan", "--maze", "9", "--random-blocks", "9"])
+    assert stop.value.code == 2
+    with pytest.raises(SystemExit):
+        main(["plan"])
