@@ -20,8 +20,13 @@ Protocol details that the paper leaves open, and the choices made here (see
   compensation of the wrong model itself.
 * The measured ``ċ`` is the finite difference of the last two samples over the 0.5 s hold
   (``sensor="finite_difference"``): the only thing a sampled controller without a model of the
-  plant can know. At the start of a phase there is no past sample and the measurement is 0,
-  which is right there because the plant is at (or, after phase 1, within 1e-6 of) rest.
+  plant can know, and the *average* derivative that the held control produced over the hold,
+  which is what the integrator has to balance (integrating ``Δc`` instead of differentiating:
+  the Section 5 remark). The idealised ``"exact"`` sensor — the instantaneous ``ċ`` at the
+  tick — works for holds of 0.1 s or less, but with the paper's 0.5 s hold the sampled loop
+  around the unstable focus does not settle (errors of 10–20 % at the ends of the phases).
+  At the start of a phase there is no past sample and the measurement is 0, which is right
+  there because the plant is at (or, after phase 1, within 1e-6 of) rest.
 * Phase 2 continues phase 1: the same state, and the integrator ``w`` carried over.
 """
 
