@@ -29,7 +29,7 @@ import numpy as np
 
 from sim._analytic import ArmPhiHat, BioreactorPhiHat
 from sim._arm import _arm_forward_into, _arm_inertia_into, _arm_simplified_inverse_into
-from sim._bioreactor import _bioreactor_inverse_into, _bioreactor_rhs_into
+from sim._bioreactor import _C1_SINGULAR, _bioreactor_inverse_into, _bioreactor_rhs_into
 from sim._controllers import (
     LAW_CONSTANT,
     LAW_DIFFERENCE,
@@ -55,6 +55,7 @@ PHI_CODES = {"bioreactor_inverse": 0, "arm_simplified_inverse": 1}
 SF_LINEAR, SF_ARM_ACCELERATION, SF_PD = 0, 1, 2
 STOP_NONE, STOP_ARM_REACHED = 0, 1
 STATUS_COMPLETED, STATUS_REACHED, STATUS_DIVERGED_STATE, STATUS_DIVERGED_CONTROL = 0, 1, 2, 3
+STATUS_LEFT_DOMAIN = 4  # the bioreactor model's singular line c1 = 0 (as the NumPy twin)
 
 # Exact types only: a user's subclass may override a method the kernel cannot see.
 _PLANT_TYPES = {Bioreactor: PLANT_BIOREACTOR, Arm: PLANT_ARM}
@@ -203,6 +204,10 @@ def _closed_loop(codes, reals, plant_params, change_steps, phi_params, sf_target
                     u_new[j] = vectors[0, j]
                     w_new[j] = w[j]
             else:
+                if phi_code == 0 and abs(q[0]) < _C1_SINGULAR:
+                    status = STATUS_LEFT_DOMAIN
+                    steps_done = i
+                    break
                 _speed(sf_code, x, sf_target, sf_gain, sf_kv, v)
                 if law == LAW_DIFFERENCE and phi_code == 1:
                     # Ψ̂0(θ, a) − Ψ̂0(θ, θ̈) = M̂(θ)(a − θ̈): one inertia evaluation instead of
@@ -429,9 +434,14 @@ def run_compiled(p) -> SimulationResult:
         t_final = steps_done * h
         status = "diverged"
         message = f"state diverged at t = {t_final:.6g} (non-finite or beyond {p.bound:g})"
-    else:
+    elif status_code == STATUS_DIVERGED_CONTROL:
         t_final = steps_done * h
         status, message = "diverged", f"non-finite control at t = {t_final:.6g}"
+    else:
+        t_final = steps_done * h
+        status = "diverged"
+        message = (f"the state left the domain of the model at t = {t_final:.6g}: c is on the "
+                   "singular line c1 = 0 of B(c)")
     return SimulationResult(
         t=out_t[:n_rec].copy(), state=out_x[:n_rec].copy(), control=out_u[:n_rec].copy(),
         integrator=out_w[:n_rec].copy(), tracking_error=out_e[:n_rec].copy(), status=status,

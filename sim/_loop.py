@@ -128,6 +128,21 @@ def _validate(plant, controller, initial_state, duration, step, control_period, 
         initial_control, "initial_control", p.plant.control_dim)
     # reset validates the controller against the plant (dimensions, bounds)
     controller.reset(p.plant, p.control_period)
+    phi = controller.phi_hat
+    if phi is not None:
+        # Evaluate Φ̂ once at the start: a start outside its domain (the bioreactor's c1 = 0)
+        # or a model returning the wrong shape is a clear error here, so that a ValueError
+        # during the run can only mean that the state left the model's domain.
+        q0 = p.plant.phi_state(p.x0)
+        try:
+            out = np.asarray(phi(q0, np.zeros(p.plant.phi_state_dim)))
+        except ValueError as exc:
+            raise ValueError(f"initial_state: phi_hat cannot be evaluated at q = {q0}: {exc}"
+                             ) from exc
+        if out.shape != (p.plant.control_dim,):
+            raise ValueError(
+                f"phi_hat returned shape {out.shape}, expected ({p.plant.control_dim},)"
+            )
     n_ticks = (p.n_steps + substeps - 1) // substeps
     p.noise = p.sensor.draw_noise(n_ticks, p.plant.phi_state_dim)
     return p
@@ -244,7 +259,8 @@ def _run_python(p: _Problem) -> SimulationResult:
             try:
                 new_control, new_error = controller.step(x, qdot)
             except ValueError as exc:  # the state left the model's domain (e.g. c1 = 0)
-                status, message = "diverged", f"controller failed at t = {t:.6g}: {exc}"
+                status = "diverged"
+                message = f"the state left the domain of the model at t = {t:.6g}: {exc}"
                 steps_done, t_final = i, t
                 break
             if not np.all(np.isfinite(new_control)):

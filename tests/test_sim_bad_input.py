@@ -141,13 +141,41 @@ def test_bad_input_raises_a_clear_error(call, error, match):
         call()
 
 
-def test_a_state_on_the_singular_line_ends_the_run_as_diverged():
-    # the Python engine catches the model's ValueError at c1 = 0 and stops cleanly
-    ctrl = sim.FirstOrderSDS(sim.BioreactorPhiHat(sim.BioreactorParams()), lambda c: -c)
-    result = sim.simulate("bioreactor", ctrl, [0.0, 0.5], 1.0)
-    assert result.status == "diverged" and result.t_final == 0.0
-    assert "c1 = 0" in result.message
-    assert np.all(np.isfinite(result.state))
+def test_a_start_on_the_singular_line_is_a_clear_error():
+    ctrl = sim.FirstOrderSDS(BIO_PHI, BIO_FIELD)
+    with pytest.raises(ValueError, match="initial_state.*c1 = 0"):
+        sim.simulate("bioreactor", ctrl, [0.0, 0.5], 1.0)
+
+
+def test_a_phi_hat_of_the_wrong_output_shape_is_a_clear_error():
+    class WrongShape:
+        state_dim, control_dim = 2, 2
+
+        def A_hat(self, q):
+            return np.eye(2)
+
+        def b_hat(self, q):
+            return np.zeros(2)
+
+        def __call__(self, q, qdot):
+            return np.zeros(3)
+
+    with pytest.raises(ValueError, match="phi_hat returned shape"):
+        sim.simulate("bioreactor", sim.FirstOrderSDS(WrongShape(), BIO_FIELD), [0.1, 0.8], 1.0)
+
+
+@pytest.mark.parametrize("engine", ["compiled", "python"])
+def test_reaching_the_singular_line_ends_the_run_as_diverged(engine):
+    # washout: the field asks for ċ1 = −50 c1, which Euler at h = 0.01 halves every step, so
+    # c1 drops below the singular threshold 1e-12 of B(c) after ~40 steps
+    field = (sim.LinearSpeedField([0.0, 0.8], 50.0) if engine == "compiled"
+             else (lambda c: 50.0 * (np.array([0.0, 0.8]) - c)))
+    ctrl = sim.FeedForwardOnly(BIO_PHI, field)
+    result = sim.simulate("bioreactor", ctrl, [0.1, 0.8], 2.0, engine=engine)
+    assert result.engine == engine
+    assert result.status == "diverged" and "c1 = 0" in result.message
+    assert 0.3 < result.t_final < 0.5  # log2(0.1 / 1e-12) ≈ 37 halvings
+    assert np.all(np.isfinite(result.state)) and result.state[-1, 0] < 1e-11
 
 
 @pytest.mark.parametrize("engine", ["compiled", "python"])
