@@ -14,9 +14,11 @@ from scipy.optimize import fsolve, least_squares
 import sim
 from sim.experiments import (
     ARM_HORIZON,
+    ARM_START,
     ARM_TARGET,
     GAINS,
     BioreactorProtocol,
+    arm_controller,
     bioreactor_open_loop,
     hopf_control,
     open_loop_eigenvalues,
@@ -172,6 +174,20 @@ def test_sds_reaches_target_with_project_gains(arm, arm_name, period):
     run = arm.find("sds", arm_name, period, "project")
     assert run.reached
     assert run.final_error <= 1e-3
+
+
+@pytest.mark.parametrize("feedforward_gain", [0.5, 0.7, 0.9])
+@pytest.mark.parametrize("feedback_gain", [15.0, 20.0])
+def test_project_gains_are_not_a_knife_edge(feedforward_gain, feedback_gain):
+    gains = dict(GAINS["project"]["sds"], feedforward_gain=feedforward_gain,
+                 feedback_gain=feedback_gain)
+    for arm_name in ("nominal", "perturbed"):
+        for period in (0.01, 0.05):
+            plant = sim.Arm(getattr(sim.ArmParams, arm_name)())
+            result = sim.simulate(plant, arm_controller("sds", gains),
+                                  np.concatenate([ARM_START, np.zeros(3)]), ARM_HORIZON,
+                                  control_period=period, sensor="finite_difference")
+            assert np.max(np.abs(result.state[-1, :3] - ARM_TARGET)) <= 1e-3
 
 
 def _computed_torque_rest_point(gains, params):

@@ -49,6 +49,17 @@ Gains (``GAINS``):
   - computed torque λf = 0.9: "slightly underestimated inverse dynamics" (λf < 1, as the
     paper); it leaves ``(1 − λf)`` of the gravity uncompensated, a steady error of
     ≈ 0.1 Ĝ / (λf kp M̂) ≈ 0.05 rad (the paper reports 0.04–0.06 rad).
+
+  The choice is not a knife edge: every λf in {0.5, 0.7, 0.9} with Λ in {15, 20} reaches θd
+  in all four runs. Its limits are the ones reasoned above: Λ = 10 is too weak for the
+  perturbed arm (not reached within 20 s), Λ = 40 makes the slow-sampled loop diverge
+  (Λ T = 2), and λf = 1.2 diverges on the nominal arm (the lagging θ̈ loop, λf M̂ M⁻¹ > 1).
+
+Computed torque and the sampling rate: on the consistent arm these gains give computed torque
+practically the same motion at 0.01 s and at 0.05 s; it fails to reach θd at both periods
+because λf < 1 leaves a steady error (0.057 rad nominal) above the paper's tolerance, and on
+the perturbed arm it cannot hold the doubled masses up at all. The paper's stronger claim,
+that slow sampling by itself stops computed torque, did not reproduce.
 """
 
 from __future__ import annotations
