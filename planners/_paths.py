@@ -224,7 +224,17 @@ def _slide(move, is_free):
 
 def _nearest_node(graph):
     if hasattr(graph, "locate") and hasattr(graph, "shape"):
-        return lambda q: graph.index(graph.locate(q, clip=True))
+        shape = np.asarray(graph.shape, dtype=np.int64)
+        origin, spacing = np.asarray(graph.origin), np.asarray(graph.spacing)
+        periodic = np.asarray(graph.periodic, dtype=bool)
+        strides = np.array([int(np.prod(shape[k + 1 :])) for k in range(shape.size)])
+
+        def nearest(q):  # GridGraph.locate(clip=True) + index, without the checks
+            cell = np.rint((q - origin) / spacing).astype(np.int64)
+            cell = np.where(periodic, np.mod(cell, shape), np.clip(cell, 0, shape - 1))
+            return cell @ strides
+
+        return nearest
     from scipy.spatial import cKDTree
 
     tree = cKDTree(np.asarray(graph.positions, dtype=float))
@@ -311,8 +321,11 @@ def streamline(
     if not is_free(start):
         raise ValueError("start lies in an obstacle (or in a cell cut off from the goal)")
 
+    def raw(q):
+        return field._raw_points(q[None])[0]
+
     def direction(q):
-        return field.direction(q[None])[0]
+        return field._normalise(raw(q))
 
     points = [start.copy()]
     q = start.copy()
@@ -335,7 +348,7 @@ def streamline(
             length += float(gap.min())
             status, message = "reached", f"reached the goal after arc length {length:.4g}"
             break
-        if np.linalg.norm(field.raw(q[None])[0]) <= stall * scale:
+        if np.linalg.norm(raw(q)) <= stall * scale:
             status, message = "stalled", f"the field vanishes at {np.round(q, 3).tolist()}"
             break
         k1 = direction(q)

@@ -41,6 +41,7 @@ from __future__ import annotations
 import numpy as np
 
 from ._baselines import _wrap_delta, as_node_mask, edge_lengths
+from ._jit import njit
 
 __all__ = ["SpeedField", "speed_field", "node_velocity", "SPEED_PROFILES"]
 
@@ -258,18 +259,21 @@ class SpeedField:
         self._interpolated = node_velocity
         self.live = ~blocked if live is None else live
         if interpolation == "multilinear":
-            self._interpolated = ghost_velocity(graph, node_velocity, ~self.live)
+            self._interpolated = np.ascontiguousarray(
+                ghost_velocity(graph, node_velocity, ~self.live)
+            )
+            self._grid_arrays = (
+                np.asarray(graph.shape, dtype=np.int64),
+                np.asarray(graph.origin, dtype=float),
+                np.asarray(graph.spacing, dtype=float),
+                np.asarray(graph.periodic, dtype=np.bool_),
+            )
 
     # -- raw field ---------------------------------------------------------------------------
     def raw(self, q):
         """Interpolated raw flux vector at positions ``q`` (..., dim) -> (..., dim)."""
         q = self._check_points(q)
-        flat = q.reshape(-1, self.graph.dim)
-        if self.interpolation == "multilinear":
-            out = _multilinear(self.graph, self._interpolated, flat)
-        else:
-            out = self._idw(flat)
-        return out.reshape(q.shape)
+        return self._raw_points(q.reshape(-1, self.graph.dim)).reshape(q.shape)
 
     def direction(self, q):
         """Unit direction of the field (smoothly zero where the raw field vanishes)."""
@@ -319,11 +323,18 @@ class SpeedField:
 
     # -- helpers -----------------------------------------------------------------------------
     def _normalise(self, raw):
-        floor = (self.eps * self.velocity_scale) ** 2
+        # The floor keeps the division finite where the raw field is exactly zero.
+        floor = max((self.eps * self.velocity_scale) ** 2, np.finfo(float).tiny)
         norm = np.sqrt(np.einsum("...i,...i->...", raw, raw) + floor)
-        with np.errstate(invalid="ignore", divide="ignore"):
-            out = raw / norm[..., None]
-        return np.nan_to_num(out)
+        return raw / norm[..., None]
+
+    def _raw_points(self, flat):
+        """Trusting :meth:`raw` for finite points (p, dim): the streamline inner loop."""
+        if self.interpolation == "multilinear":
+            out = np.empty((flat.shape[0], self.graph.dim))
+            multilinear_kernel(self._interpolated, *self._grid_arrays, flat, out)
+            return out
+        return self._idw(flat)
 
     def _check_points(self, q):
         q = np.asarray(q, dtype=float)
@@ -348,8 +359,59 @@ class SpeedField:
         return np.einsum("pk,pkd->pd", weight, self.node_velocity[index])
 
 
+@njit
+def multilinear_kernel(values, shape, origin, spacing, periodic, points, out):
+    """Multilinear interpolation on a C-order grid (the compiled twin of :func:`_multilinear`).
+
+    ``values`` (n_nodes, m), ``shape``/``origin``/``spacing`` (dim,), ``periodic`` (dim,) bool,
+    ``points`` (p, dim); writes ``out`` (p, m). Trusting: no checks.
+    """
+    dim = shape.shape[0]
+    m = values.shape[1]
+    lower = np.empty(dim, dtype=np.int64)
+    frac = np.empty(dim)
+    strides = np.empty(dim, dtype=np.int64)
+    stride = 1
+    for axis in range(dim - 1, -1, -1):
+        strides[axis] = stride
+        stride *= shape[axis]
+    for p in range(points.shape[0]):
+        for axis in range(dim):
+            n = shape[axis]
+            t = (points[p, axis] - origin[axis]) / spacing[axis]
+            if periodic[axis]:
+                base = np.floor(t)
+                frac[axis] = t - base
+                lower[axis] = int(base) % n
+            else:
+                t = min(max(t, 0.0), n - 1.0)
+                low = min(int(np.floor(t)), max(n - 2, 0))
+                lower[axis] = low
+                frac[axis] = t - low
+        for j in range(m):
+            out[p, j] = 0.0
+        for corner in range(2**dim):
+            weight = 1.0
+            index = 0
+            for axis in range(dim):
+                bit = (corner >> axis) & 1
+                cell = lower[axis] + bit
+                if periodic[axis]:
+                    cell %= shape[axis]
+                elif cell > shape[axis] - 1:
+                    cell = shape[axis] - 1
+                weight *= frac[axis] if bit else 1.0 - frac[axis]
+                index += cell * strides[axis]
+            if weight != 0.0:
+                for j in range(m):
+                    out[p, j] += weight * values[index, j]
+
+
 def _multilinear(graph, values, points):
-    """Multilinear interpolation of node values (n_nodes, m) on a grid at points (p, dim)."""
+    """Multilinear interpolation of node values (n_nodes, m) on a grid at points (p, dim).
+
+    The NumPy twin of :func:`multilinear_kernel` (vectorised over points).
+    """
     shape = np.asarray(graph.shape)
     dim = len(shape)
     t = (points - graph.origin) / graph.spacing

@@ -233,3 +233,19 @@ def test_grid_twin_handles_single_cell_axes():
     result = solve_activity(graph, 0, 8, method="direct")
     v = _grid_velocity(graph, result.activity, ~result.reached)
     assert np.all(v[:, 0] == 0.0) and np.all(v[:-1, 1] > 0)
+
+
+@pytest.mark.parametrize("periodic", [False, (True, False, True)], ids=["bounded", "periodic"])
+def test_compiled_interpolation_matches_numpy_twin(periodic):
+    from planners._speed import _multilinear, multilinear_kernel
+
+    graph = GridGraph((5, 4, 6), spacing=(0.5, 1.0, 2.0), origin=(1.0, -2.0, 0.0),
+                      periodic=periodic)
+    rng = np.random.default_rng(1)
+    values = rng.normal(size=(graph.n_nodes, 3))
+    # points inside, outside (held border values) and across periodic seams
+    points = rng.uniform(-3.0, 12.0, size=(300, 3))
+    out = np.empty((300, 3))
+    multilinear_kernel(values, np.array(graph.shape), graph.origin, graph.spacing,
+                       np.array(graph.periodic), points, out)
+    np.testing.assert_allclose(out, _multilinear(graph, values, points), atol=1e-12)
