@@ -62,8 +62,8 @@ def numpy_bias(theta, thetadot, p):
     return coriolis + numpy_gravity(theta, p) + k * thetadot
 
 
-def numpy_sds_loop(n_steps, plant_params, model_params, gains):
-    """ArmSDS with the exact sensor, control every step, Euler: the obvious NumPy code."""
+def numpy_sds_loop(n_steps, plant_params, model_params, gains, sensor="exact"):
+    """ArmSDS, control every step, Euler: the obvious NumPy code."""
     lam_p, lam_f = gains["position_gain"], gains["feedforward_gain"]
     lam, kv = gains["feedback_gain"], gains["velocity_gain"]
     x = X0.copy()
@@ -75,7 +75,12 @@ def numpy_sds_loop(n_steps, plant_params, model_params, gains):
         theta, thetadot = x[:3], x[3:]
         M = numpy_inertia(theta, plant_params)
         h = numpy_bias(theta, thetadot, plant_params)
-        measured = np.zeros(3) if held is None else np.linalg.solve(M, held - h)
+        if held is None:
+            measured = np.zeros(3)
+        elif sensor == "exact":
+            measured = np.linalg.solve(M, held - h)
+        else:
+            measured = (thetadot - states[i - 1, 3:]) / STEP
         a = kv * (lam_p * (THETA_D - theta) - thetadot)
         M_hat = numpy_inertia(theta, model_params)
         G_hat = numpy_gravity(theta, model_params)
@@ -157,9 +162,18 @@ def main(argv=None):
 
     rate_exact = compiled_rate(compiled_duration, "exact")
     rate_fd = compiled_rate(compiled_duration, "finite_difference")
-    t0 = time.perf_counter()
-    numpy_sds_loop(numpy_steps, p_nom, p_nom, GAINS)
-    rate_numpy = numpy_steps / (time.perf_counter() - t0)
+    twin_fd = numpy_sds_loop(2000, p_nom, p_nom, GAINS, "finite_difference")
+    reference_fd = sim.simulate("arm", _controller(), X0, 20.0, step=STEP,
+                                sensor="finite_difference")
+    twin_diff = max(twin_diff, float(np.max(np.abs(twin_fd[-1] - reference_fd.state[-1]))))
+    rate_numpy = {}
+    for sensor in ("exact", "finite_difference"):
+        elapsed = np.inf
+        for _ in range(3):  # best of three, as for the compiled loop
+            t0 = time.perf_counter()
+            numpy_sds_loop(numpy_steps, p_nom, p_nom, GAINS, sensor)
+            elapsed = min(elapsed, time.perf_counter() - t0)
+        rate_numpy[sensor] = numpy_steps / elapsed
     t0 = time.perf_counter()
     python_run = sim.simulate("arm", _controller(), X0, numpy_steps * STEP / 4, step=STEP,
                               record_every=10**9, engine="python")
@@ -177,8 +191,13 @@ def main(argv=None):
          ">= 5"),
         ("compiled ArmSDS, finite-difference sensor [M steps/s]", f"{rate_fd / 1e6:.2f}",
          ">= 5"),
-        ("plain NumPy loop, exact sensor [k steps/s]", f"{rate_numpy / 1e3:.1f}", ""),
-        ("compiled / NumPy (exact sensor)", f"{rate_exact / rate_numpy:.0f}x", ">= 300x"),
+        ("plain NumPy loop, exact sensor [k steps/s]", f"{rate_numpy['exact'] / 1e3:.1f}", ""),
+        ("plain NumPy loop, finite-difference sensor [k steps/s]",
+         f"{rate_numpy['finite_difference'] / 1e3:.1f}", ""),
+        ("compiled / NumPy (exact sensor)", f"{rate_exact / rate_numpy['exact']:.0f}x",
+         ">= 300x"),
+        ("compiled / NumPy (finite-difference sensor)",
+         f"{rate_fd / rate_numpy['finite_difference']:.0f}x", ">= 300x"),
         ("sim Python engine (validated public calls) [k steps/s]", f"{rate_python / 1e3:.1f}",
          ""),
         ("compiled / sim Python engine", f"{rate_exact / rate_python:.0f}x", ""),
@@ -188,7 +207,7 @@ def main(argv=None):
          ">= 1.8x"),
         ("batch, 2 processes [s] / speed-up", f"{t_procs:.2f} / {t_one / t_procs:.2f}x",
          ">= 1.8x"),
-        ("max |x_numpy − x_compiled| after 20 s (same loop?)", f"{twin_diff:.1e}", "round-off"),
+        ("max |x_numpy − x_compiled| after 20 s, both sensors", f"{twin_diff:.1e}", "round-off"),
     ]
     width = max(len(r[0]) for r in rows)
     print(f"sim closed-loop benchmark  (cpus: {os.cpu_count()}, load average before: "
