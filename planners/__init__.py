@@ -7,6 +7,8 @@ equilibrium map leads from the plant to the goal.
 
 from ._graph import Graph
 from ._grid import GridGraph
+from ._online import OnlinePlanner
+from ._relax import relax
 from ._result import ActivityResult
 from ._solve import SOLVERS, register_solver, solve_activity
 from ._solver_base import ActivitySolver
@@ -16,8 +18,10 @@ __all__ = [
     "ActivitySolver",
     "Graph",
     "GridGraph",
+    "OnlinePlanner",
     "SOLVERS",
     "register_solver",
+    "relax",
     "solve_activity",
 ]
 

@@ -493,6 +493,11 @@ class GridMultigridSolver(ActivitySolver):
     cycle = "W"
     pre_smooth = 1
     post_smooth = 1
+    #: factor on every coarse correction. Piecewise-constant interpolation under-corrects smooth
+    #: errors (by about half in 2-D); scaling the correction (Braess; Blaheta) restores most
+    #: of two-grid convergence. Below 2 the two-level iteration stays convergent, so the
+    #: preconditioner stays positive definite (measured: 25 -> 13 CG iterations at 1024^2).
+    correction_scale = 1.9
 
     @classmethod
     def supports(cls, graph):
@@ -503,6 +508,7 @@ class GridMultigridSolver(ActivitySolver):
         graph = op.graph
         self.structured = graph.dim <= 3
         opts = {"cycle": self.cycle, "pre_smooth": self.pre_smooth, "post_smooth": self.post_smooth}
+        self.hierarchy = None
         if self.structured:
             shape = tuple(graph.shape) if graph.dim > 1 else (1, graph.n_nodes)
             cond = grid_conductances(graph, op.unknown)
@@ -536,6 +542,7 @@ class GridMultigridSolver(ActivitySolver):
         else:
             b = np.ascontiguousarray(rhs[nodes])
             x = np.zeros(nodes.size) if x0 is None else np.ascontiguousarray(x0[nodes], dtype=float)
+        self.hierarchy.scale = self.correction_scale
         start = time.perf_counter()
         iterations, status, residual = pcg(
             self._finest, self.hierarchy, b, x, rtol, max_iter, deadline

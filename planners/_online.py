@@ -1,0 +1,152 @@
+"""On-line re-planning: keep the activity map up to date while plant, goal and obstacles move.
+
+The paper: "for continuous motion the changes of the equilibrium activity-map are differential
+and thus the relaxation time of the spreading activation model is a differential quantity".
+:class:`OnlinePlanner` keeps the last map and the solver's set-up work (multigrid hierarchy or
+factorisation, which depend on the obstacles only), warm-starts every update from the last map
+and can stop after a fixed number of cycles or seconds (so many cycles per control tick); an
+unfinished update is simply continued by the next one.
+"""
+
+import time
+
+import numpy as np
+
+from ._graph import check_blocked
+from ._solve import (
+    BOUNDARIES,
+    Problem,
+    check_graph,
+    resolve_method,
+    run_solver,
+    unreachable_result,
+)
+from ._sources import node_weights
+
+__all__ = ["OnlinePlanner"]
+
+
+class OnlinePlanner:
+    """Stateful re-planner over one graph.
+
+    Parameters
+    ----------
+    graph : Graph or GridGraph
+    method : str or ActivitySolver subclass, default "auto"
+    rtol : float, default 1e-8
+        Target relative residual of each update.
+    boundary : {"neumann", "dirichlet"}, default "neumann"
+
+    Attributes
+    ----------
+    result : ActivityResult or None
+        The last update's result.
+    setups : int
+        How many times the solver was set up (obstacle changes force a new set-up; plant and
+        goal moves do not, with Neumann walls).
+    """
+
+    def __init__(self, graph, *, method="auto", rtol=1e-8, boundary="neumann"):
+        self.graph = check_graph(graph)
+        self._solver_cls = resolve_method(method, graph)
+        if not (np.isfinite(rtol) and 0 < rtol < 1):
+            raise ValueError(f"rtol must be in (0, 1), got {rtol}")
+        if boundary not in BOUNDARIES:
+            raise ValueError(f"boundary must be one of {BOUNDARIES}, got {boundary!r}")
+        self.rtol = float(rtol)
+        self.boundary = boundary
+        n = graph.n_nodes
+        self._source = None
+        self._sink = None
+        self._blocked = np.zeros(n, dtype=bool)
+        self._components = None  # (n_comp, labels) for the current obstacles
+        self._solver = None
+        self._solver_key = None
+        self._x = None  # last solution over the unknowns (un-normalised)
+        self.result = None
+        self.setups = 0
+
+    # -- state ----------------------------------------------------------------------------
+    def set_source(self, source):
+        """Move the plant (same forms as ``solve_activity``'s ``source``)."""
+        self._source = node_weights(source, self.graph.n_nodes, "source")
+
+    def set_sink(self, sink):
+        """Move the goal."""
+        self._sink = node_weights(sink, self.graph.n_nodes, "sink")
+
+    def set_blocked(self, blocked):
+        """Replace the obstacle mask (bool of shape (n_nodes,) or the grid's shape)."""
+        mask = check_blocked(blocked, self.graph.n_nodes, shape=getattr(self.graph, "shape", None))
+        if not np.array_equal(mask, self._blocked):
+            self._blocked = mask.copy()
+            self._components = None
+
+    @property
+    def activity(self):
+        """The current map (ndarray of shape (n_nodes,)); None before the first update."""
+        return None if self.result is None else self.result.activity
+
+    # -- update ---------------------------------------------------------------------------
+    def update(self, max_cycles=None, time_budget=None):
+        """Re-solve, warm-started from the last map.
+
+        Parameters
+        ----------
+        max_cycles : int, optional
+            At most this many solver iterations (multigrid-preconditioned CG steps).
+        time_budget : float, optional
+            Seconds; stop after the iteration that passes it.
+
+        Returns
+        -------
+        ActivityResult
+            ``status`` "converged", or "max_iter"/"time_budget" for a partial update (the next
+            call continues from it), or "unreachable".
+        """
+        start = time.perf_counter()
+        if self._source is None or self._sink is None:
+            raise ValueError("set_source and set_sink must be called before update")
+        if max_cycles is not None and (
+            not isinstance(max_cycles, int | np.integer) or max_cycles < 1
+        ):
+            raise ValueError(f"max_cycles must be a positive int or None, got {max_cycles!r}")
+        if time_budget is not None and not (np.isfinite(time_budget) and time_budget > 0):
+            raise ValueError(f"time_budget must be positive seconds or None, got {time_budget!r}")
+        blocked = self._blocked
+        if blocked.all():
+            raise ValueError("blocked: no free nodes (every node is an obstacle)")
+        for name, w in (("source", self._source), ("sink", self._sink)):
+            inside = np.flatnonzero((w > 0) & blocked)
+            if inside.size:
+                raise ValueError(f"{name} node {int(inside[0])} is blocked (inside an obstacle)")
+        if self._components is None:
+            self._components = self.graph.connected_components(blocked)
+        n_comp, labels = self._components
+        problem = Problem(
+            self.graph,
+            self._source,
+            self._sink,
+            blocked,
+            self.boundary,
+            labels=labels,
+            n_comp=n_comp,
+        )
+        if not problem.reachable:
+            self.result = unreachable_result(
+                problem, self._solver_cls.name, time.perf_counter() - start
+            )
+            return self.result
+        key = problem.operator.key()
+        if self._solver is None or key != self._solver_key:
+            self._solver = self._solver_cls(problem.operator)
+            self._solver_key = key
+            self.setups += 1
+        result = run_solver(
+            self._solver, problem, self._x, self.rtol, max_cycles, time_budget, start
+        )
+        # keep the raw solution (the map before normalisation is as good a start)
+        self._x = np.where(problem.operator.unknown, result.activity, 0.0)
+        result.info["setups"] = self.setups
+        self.result = result
+        return result
