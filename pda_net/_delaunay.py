@@ -93,12 +93,14 @@ def induced_delaunay_edges(nodes, X):
     n = nodes.shape[0]
     if n < 2:
         return np.zeros((0, 2), dtype=np.int64)
-    grid = _build_grid(nodes) if nodes.shape[1] <= 3 and n >= 64 else _empty_grid(
+    grid = _build_grid(nodes) if nodes.shape[1] <= 3 and n >= 16 else _empty_grid(
         nodes.shape[1])
     idx = np.empty((len(X), 2), dtype=np.int64)
     d2 = np.empty((len(X), 2))
     _knn_batch(X, nodes, grid, 2, idx, d2)
-    pairs = np.unique(np.sort(idx, axis=1), axis=0)
+    pairs = np.sort(idx, axis=1)
+    keys = np.unique(pairs[:, 0] * np.int64(n) + pairs[:, 1])  # 1-D unique: fast
+    pairs = np.stack([keys // n, keys % n], axis=1)
     dela = delaunay_edges(nodes)
     return _intersect(pairs, dela, n)
 

@@ -474,7 +474,7 @@ class GeometryLayer:
         probability about e⁻²⁰).
     search : {"auto", "grid", "brute"}, default "auto"
         Winner search. "grid" keeps a uniform grid index (exact; good for dim <= 3); "auto"
-        uses it when dim <= 3 and n_nodes >= 64.
+        uses it when dim <= 3 and n_nodes >= 16.
     random_state : int, numpy.random.Generator or None
         Seeds the initialisation and the shuffling in :meth:`fit`.
 
@@ -576,7 +576,8 @@ class GeometryLayer:
             return True
         if self.search == "brute":
             return False
-        return self.n_features_in_ <= 3 and self.nodes_.shape[0] >= 64
+        # measured: the grid beats brute force from a few dozen nodes on (dim <= 3)
+        return self.n_features_in_ <= 3 and self.nodes_.shape[0] >= 16
 
     def _index(self):
         """The spatial index of the current nodes (built lazily; exact, so results do not
@@ -584,10 +585,24 @@ class GeometryLayer:
         if not self._use_grid():
             return _empty_grid(self.n_features_in_)
         grid = getattr(self, "_grid", None)
-        if grid is None or grid[7].shape[0] != self.nodes_.shape[0]:
+        if (grid is None or getattr(self, "_grid_nodes", None) is not self.nodes_
+                or grid[7].shape[0] != self.nodes_.shape[0] or self._grid_is_stale(grid)):
+            self.nodes_ = np.ascontiguousarray(self.nodes_, dtype=np.float64)
             grid = _build_grid(self.nodes_)
             self._grid = grid
+            self._grid_nodes = self.nodes_
         return grid
+
+    def _grid_is_stale(self, grid):
+        """Rebuild when the nodes spread well beyond, or shrank well inside, the box the grid
+        was built for: the search stays exact either way (clamped border cells), but crowded
+        cells make it slow. O(n), cheap next to a batch."""
+        origin, cell_size, shape = grid[0], grid[1], grid[2]
+        extent = np.maximum(shape * cell_size, 1e-300)
+        lo, hi = self.nodes_.min(axis=0), self.nodes_.max(axis=0)
+        grown = np.any(lo < origin - 0.5 * extent) or np.any(hi > origin + 1.5 * extent)
+        shrunk = np.all(hi - lo < 0.25 * extent)
+        return bool(grown or shrunk)
 
     def _check_fitted(self):
         if not hasattr(self, "nodes_"):

@@ -207,7 +207,7 @@ class LateralConnections:
         else:
             nodes = _check_points(nodes, "nodes")
             X = _check_points(X, "X", dim=nodes.shape[1])
-            use_grid = nodes.shape[1] <= 3 and nodes.shape[0] >= 64
+            use_grid = nodes.shape[1] <= 3 and nodes.shape[0] >= 16
             grid = _build_grid(nodes) if use_grid else _empty_grid(nodes.shape[1])
         if nodes.shape[0] < 2:
             raise ValueError("nodes must have at least 2 rows to learn connections")

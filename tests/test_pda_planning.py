@@ -124,14 +124,15 @@ def test_shape_signed_distance_is_exact(shape):
     rng = np.random.default_rng(3)
     pts = rng.uniform(-0.2, 1.2, (2000, 2))
     lo, hi = shape.bounds()
-    boundary = _on_shape_samples(shape, rng, n=200000)
+    boundary = _on_shape_samples(shape, rng, n=40000)
     boundary = boundary[np.isclose(np.abs(shape.distance(boundary)), 0, atol=1e-12)]
     outside = ~shape.contains(pts)
     from scipy.spatial import cKDTree
 
     brute, _ = cKDTree(boundary).query(pts)
     d = shape.distance(pts)
-    # exact distance <= distance to any boundary sample, and the samples are ~1e-3 apart
+    # exact distance <= distance to any boundary sample; the 40 000 random boundary samples
+    # leave gaps of at most ~1e-3 on these perimeters (< 1.3), so brute - |d| stays below 5e-3
     assert np.all(np.abs(d) <= brute + 1e-12)
     assert np.all(np.abs(d) >= brute - 5e-3)
     np.testing.assert_array_equal(d[outside] > 0, True)
@@ -353,3 +354,27 @@ def test_following_reaches_goal_iff_free_space_connects(learned, obstacles, plan
     lp, lg = labels[tuple(cell[0])], labels[tuple(cell[1])]
     if lp > 0 and lp == lg:
         assert connected
+
+
+def test_figures_show_the_learned_graph_and_the_path(learned):
+    from matplotlib.collections import LineCollection
+
+    from pda_net._plotting_geometry import _pyplot, plot_planning
+
+    layer, lateral, _ = learned
+    planner = NetworkPlanner(layer, lateral)
+    planner.set_plant([0.1, 0.1]).set_goal([0.9, 0.9]).set_obstacles([Ball([0.5, 0.5], 0.2)])
+    follow = planner.follow()
+    fig = plot_planning(planner, follow)
+    try:
+        axes = fig.axes
+        graph_lines = [c for c in axes[0].collections if isinstance(c, LineCollection)]
+        assert len(graph_lines[0].get_segments()) == len(lateral.edges_)
+        quiver = [c for c in axes[2].collections if c.__class__.__name__ == "Quiver"][0]
+        assert quiver.N == int((planner._free & (np.linalg.norm(
+            planner.interneurons.node_vectors(planner.result_.activity, ~planner._free),
+            axis=1) > 0)).sum())
+        path_line = [ln for ln in axes[3].lines if len(ln.get_xdata()) == len(follow.path)][0]
+        np.testing.assert_array_equal(path_line.get_xydata(), follow.path)
+    finally:
+        _pyplot().close(fig)
