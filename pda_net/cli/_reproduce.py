@@ -108,7 +108,8 @@ def run(args) -> int:
         paths = save_figures(args.out, bioreactor=results.get("bioreactor"),
                              arm=results.get("arm"), sweep=results.get("lambda_sweep"))
         if not args.quiet:
-            print(f"wrote {len(paths)} figures to {args.out}/", file=out)
+            plural = "" if len(paths) == 1 else "s"
+            print(f"wrote {len(paths)} figure{plural} to {args.out}/", file=out)
 
     if args.json:
         payload = {key: value.to_json() for key, value in results.items()}
