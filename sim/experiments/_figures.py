@@ -183,6 +183,10 @@ def plot_lambda_sweep(sweep):
     ax.loglog(sweep.gains, sweep.max_error, "s--", ms=4, label="max error, last revolution")
     fit = np.exp(sweep.intercept) * sweep.gains ** sweep.slope
     ax.loglog(sweep.gains, fit, "k:", label=f"fit: slope {sweep.slope:.3f}")
+    from matplotlib.ticker import NullFormatter
+
+    ax.set_xticks(sweep.gains, [f"{g:g}" for g in sweep.gains])
+    ax.xaxis.set_minor_formatter(NullFormatter())
     ax.set_xlabel("feedback gain Λ")
     ax.set_ylabel("‖(v(c) − ċ)/c*‖")
     ax.set_title("SDS eventual tracking error is O(1/Λ)\n(bioreactor, moving set point, "
