@@ -109,3 +109,24 @@ def test_plan_needs_exactly_one_map_source(capsys):
     assert stop.value.code == 2
     with pytest.raises(SystemExit):
         main(["plan"])
+
+
+def test_replanning_animation_writes_every_frame(tmp_path):
+    from PIL import Image
+
+    from planners import GridGraph as Grid
+    from planners import animate_replanning, descent_path, solve_activity
+
+    graph = Grid((6, 8))
+    frames = []
+    for k in range(3):
+        blocked = np.zeros(graph.n_nodes, dtype=bool)
+        blocked[graph.index(np.array([k + 1, 4]))] = True
+        result = solve_activity(graph, 0, graph.n_nodes - 1, blocked, method="direct")
+        frames.append({"activity": result.activity, "blocked": blocked,
+                       "reached": result.reached, "path": descent_path(graph, result),
+                       "plant": graph.positions[0], "goal": graph.positions[-1],
+                       "text": f"frame {k}"})
+    gif = animate_replanning(graph, frames, tmp_path / "a.gif", fps=5)
+    with Image.open(gif) as image:
+        assert image.format == "GIF" and image.n_frames == 3

@@ -28,10 +28,10 @@ OBSTACLES = [
 ]
 
 
-def _slow_point_check(m, obstacles, n, inflate=0.0):
+def _slow_point_check(m, obstacles, n, inflate=0.0, cells=None):
     """One configuration at a time, one point at a time, plain Python geometry (oracle)."""
     out = np.zeros(m.shape, dtype=bool)
-    for cell in np.ndindex(*m.shape):
+    for cell in np.ndindex(*m.shape) if cells is None else map(tuple, cells):
         theta = m.origin + np.array(cell) * m.spacing
         elbow, hand = (np.asarray(p) for p in kinematics(theta))
         points = [k / n * elbow for k in range(1, n + 1)]
@@ -189,3 +189,31 @@ def test_cspace_rejects_bad_arguments(kwargs, error, fragment):
 def test_obstacles_validate(make, fragment):
     with pytest.raises(ValueError, match=fragment):
         make()
+
+
+def test_planning_in_configuration_space_avoids_the_obstacle():
+    # The arm task of Section 3.2 with a ball between start and target hand positions: plan on
+    # the periodic joint-angle grid; every configuration on the descent path is collision-free
+    # by the independent per-configuration check.
+    from planners import descent_path, solve_activity
+
+    start = np.array([0.0332, 0.0125, 1.0529])
+    target = np.array([0.1044, 1.1156, 0.6828])
+    _, hand_start = kinematics(start)
+    _, hand_target = kinematics(target)
+    ball = Sphere(tuple(0.5 * (hand_start + hand_target)), 0.15)
+    obstacles = [Floor(-0.02), ball]
+    m = cspace_occupancy(obstacles, (20, 16, 20), kinematics=kinematics, samples_per_link=12)
+    graph = m.grid_graph()
+    s = graph.index(m.cell(start))
+    t = graph.index(m.cell(target))
+    assert not m.occupied.reshape(-1)[[s, t]].any()
+    # the straight joint-space segment would collide: the obstacle matters
+    line = start + np.linspace(0, 1, 50)[:, None] * (target - start)
+    assert m.occupied[tuple(m.cell(line).T)].any()
+    result = solve_activity(graph, s, t, m.occupied, method="direct")
+    path = descent_path(graph, result)
+    assert path.reached
+    cells = graph.cell(path.nodes)
+    check = _slow_point_check(m, obstacles, 12, cells=cells)
+    assert not check.any()

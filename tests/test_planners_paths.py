@@ -11,6 +11,7 @@ from planners import (
     descent_path,
     dfs_maze,
     distance_map,
+    load_map,
     path_length,
     random_blocks,
     serpentine_maze,
@@ -207,3 +208,67 @@ def test_streamline_reaches_the_goal_through_random_blocks_in_free_cells(seed):
     cells = np.rint(line.positions).astype(int)
     assert np.all((cells >= 0) & (cells < n))
     assert not blocked[cells[:, 0], cells[:, 1]].any()
+
+
+# -- maps ------------------------------------------------------------------------------------
+def _free_edges(blocked):
+    return int((~blocked[1:] & ~blocked[:-1]).sum() + (~blocked[:, 1:] & ~blocked[:, :-1]).sum())
+
+
+@pytest.mark.parametrize("seed", [0, 1, 2])
+def test_dfs_maze_is_a_perfect_maze(seed):
+    # A spanning tree of its free cells: connected, and one edge fewer than cells.
+    blocked = dfs_maze(19, seed=seed)
+    graph = GridGraph(blocked.shape)
+    n_components, _ = graph.connected_components(blocked)
+    assert n_components == 1
+    assert _free_edges(blocked) == int((~blocked).sum()) - 1
+    np.testing.assert_array_equal(blocked, dfs_maze(19, seed=seed))  # same seed, same maze
+    assert not np.array_equal(blocked, dfs_maze(19, seed=seed + 10))
+
+
+def test_serpentine_maze_is_one_corridor():
+    blocked = serpentine_maze((13, 10), corridor=1, wall=1)
+    assert _free_edges(blocked) == int((~blocked).sum()) - 1
+    assert GridGraph(blocked.shape).connected_components(blocked)[0] == 1
+
+
+def test_random_blocks_density_and_kept_cells():
+    blocked = random_blocks((30, 40), 0.3, seed=0, keep_free=[(0, 0), (29, 39)], margin=1)
+    assert 0.3 <= blocked.mean() < 0.4  # stops at the first box that reaches the target
+    assert not blocked[:2, :2].any() and not blocked[-2:, -2:].any()
+    cube = random_blocks((8, 9, 10), 0.2, seed=1)
+    assert cube.shape == (8, 9, 10) and cube.mean() >= 0.2
+
+
+def test_load_map_reads_dark_as_obstacle(tmp_path):
+    from PIL import Image
+
+    rgba = np.zeros((4, 5, 4), dtype=np.uint8)
+    rgba[..., 3] = 255
+    rgba[0, :, :3] = 255  # white row: free
+    rgba[1, :, :3] = 100  # dark grey: obstacle at threshold 0.5
+    rgba[2, :, 3] = 0  # transparent: free
+    rgba[3, :, :3] = 200  # light grey: free
+    Image.fromarray(rgba, mode="RGBA").save(tmp_path / "m.png")
+    blocked = load_map(tmp_path / "m.png")
+    np.testing.assert_array_equal(blocked.any(axis=1), [False, True, False, False])
+    assert load_map(tmp_path / "m.png", threshold=0.9)[3].all()
+
+
+@pytest.mark.parametrize(
+    ("call", "error", "fragment"),
+    [
+        (lambda: dfs_maze(2), ValueError, "at least 3"),
+        (lambda: serpentine_maze(5, corridor=0), ValueError, "at least 1"),
+        (lambda: random_blocks(10, 0.95), ValueError, "density"),
+        (lambda: random_blocks(10, 0.2, block_size=(3, 2)), ValueError, "block_size"),
+        (lambda: random_blocks(10, 0.2, keep_free=[(10, 0)]), ValueError, "outside the map"),
+        (lambda: load_map("no/such.png"), FileNotFoundError, "not found"),
+        (lambda: load_map("x.png", threshold=1.5), ValueError, "threshold"),
+    ],
+    ids=["maze-small", "corridor", "density", "block-size", "keep-free", "missing", "threshold"],
+)
+def test_map_generators_reject_bad_arguments(call, error, fragment):
+    with pytest.raises(error, match=fragment):
+        call()
