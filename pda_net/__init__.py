@@ -47,7 +47,7 @@ from pda_net._occupancy import (
     occupy_obstacles,
     occupy_point,
 )
-from pda_net._pda_map import PDAMap, coarse_code
+from pda_net._pda_map import OnlinePDAMap, PDAMap, coarse_code
 from pda_net._planning import FollowResult, NetworkPlanner
 
 __all__ = [
@@ -67,6 +67,7 @@ __all__ = [
     "ModelFileError",
     "NetworkPlanner",
     "NotFittedError",
+    "OnlinePDAMap",
     "OperatingRegion",
     "PDAMap",
     "PDANetwork",

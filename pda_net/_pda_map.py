@@ -39,7 +39,7 @@ import numpy as np
 
 from sim._jit import njit
 
-__all__ = ["PDAMap", "coarse_code", "directed_connections_csr"]
+__all__ = ["OnlinePDAMap", "PDAMap", "coarse_code", "directed_connections_csr"]
 
 _RULES = {"lms": 0, "nlms": 1, "local": 2}
 
@@ -534,7 +534,7 @@ class PDAMap:
             raise ValueError(f"u must have {self.control_dim} columns, got {u.shape[1]}")
         if kernel not in ("numba", "numpy"):
             raise ValueError(f"kernel must be 'numba' or 'numpy', got {kernel!r}")
-        self.last_residual_ = self._learn(q, qdot, u, kernel)
+        self._learn(q, qdot, u, kernel)
         return self
 
     def _learn(self, q, qdot, u, kernel="numba"):
@@ -552,6 +552,7 @@ class PDAMap:
              residual)
         self.n_samples_seen_ += q.shape[0]
         self._cache = None
+        self.last_residual_ = residual
         return residual
 
     # -- the learned model -----------------------------------------------------------
@@ -663,3 +664,135 @@ class PDAMap:
             if dirs.shape[0] < self.state_dim or np.linalg.matrix_rank(dirs) < self.state_dim:
                 bad.append(i)
         return np.array(bad, dtype=np.int64)
+
+
+class OnlinePDAMap:
+    """A PDA map that keeps learning inside the closed loop (Corollary 2.5).
+
+    The Python loop of :func:`sim.simulate` calls :meth:`observe` at every control tick with
+    the state, the measured velocity and the control held during the last period; the map
+    takes one delta-rule step on that triple. Corollary 2.5: the any-order SDS loop stays
+    stable while Φ̂ changes, by any rule, as long as ``AᵀÂ(t)`` and ``Â(t)ᵀÂ(t)`` stay
+    uniformly positive definite; :attr:`history_` records both margins (at the current state
+    and, with ``domain_states``, the worst over a sample of the domain) so a run can show it.
+
+    Parameters
+    ----------
+    pda : PDAMap
+        A trained map; it is copied unless ``copy=False``.
+    learning_rate : float, optional
+        η of the on-line steps (default: the map's own).
+    true_A : callable q -> ndarray of shape (control_dim, state_dim), optional
+        The plant's true A(q), only to record the ``AᵀÂ`` margin (a simulation knows it).
+    phi_true : callable (q, qdot) -> ndarray of shape (control_dim,), optional
+        The plant's true inverse dynamics, only to record the error of Φ̂ on
+        ``domain_states`` × ``domain_velocities``.
+    domain_states, domain_velocities : ndarray of shape (n, state_dim), optional
+    record_every : int, default 10
+        Record the domain-wide numbers every this many ticks.
+    copy : bool, default True
+
+    Attributes
+    ----------
+    pda : PDAMap
+        The learning map.
+    history_ : dict of lists
+        ``tick``, ``residual`` (‖u − Φ̂‖ of each observed triple before the step),
+        ``cross``/``gram`` (margins at the current state), and every ``record_every`` ticks
+        ``domain_tick``, ``domain_cross_min``, ``domain_gram_min``, ``domain_error_median``.
+    """
+
+    def __init__(self, pda, *, learning_rate=None, true_A=None, phi_true=None,
+                 domain_states=None, domain_velocities=None, record_every=10, copy=True):
+        import copy as copy_module
+
+        if not isinstance(pda, PDAMap):
+            raise TypeError(f"pda must be a PDAMap, got {type(pda).__name__}")
+        pda._check_fitted()
+        self.pda = copy_module.deepcopy(pda) if copy else pda
+        if learning_rate is not None:
+            self.pda.learning_rate = learning_rate
+            self.pda._check_hyperparameters()
+        self.true_A = true_A
+        self.phi_true = phi_true
+        self.domain_states = (None if domain_states is None
+                              else _as_matrix(domain_states, "domain_states", pda.state_dim))
+        self.domain_velocities = (None if domain_velocities is None else _as_matrix(
+            domain_velocities, "domain_velocities", pda.state_dim))
+        _positive(record_every, "record_every", integer=True)
+        self.record_every = int(record_every)
+        if self.domain_states is not None and true_A is not None:
+            self._domain_A = np.array([true_A(q) for q in self.domain_states])
+        if phi_true is not None and self.domain_states is not None:
+            if self.domain_velocities is None:
+                raise ValueError("phi_true needs domain_velocities")
+            self._domain_phi = np.array([phi_true(q, v) for q, v in zip(
+                self.domain_states, self.domain_velocities, strict=True)])
+        self.history_ = {key: [] for key in (
+            "tick", "residual", "cross", "gram", "domain_tick", "domain_cross_min",
+            "domain_gram_min", "domain_error_median")}
+        self._record_domain(0)
+
+    @property
+    def state_dim(self):
+        return self.pda.state_dim
+
+    @property
+    def control_dim(self):
+        return self.pda.control_dim
+
+    def A_hat(self, q):
+        return self.pda.A_hat(q)
+
+    def b_hat(self, q):
+        return self.pda.b_hat(q)
+
+    def __call__(self, q, qdot):
+        return self.pda(q, qdot)
+
+    @staticmethod
+    def _margins(A_hat, A_true):
+        cross = A_true.T @ A_hat
+        gram = A_hat.T @ A_hat
+        return (float(np.linalg.eigvalsh(0.5 * (cross + cross.T))[0]),
+                float(np.linalg.eigvalsh(0.5 * (gram + gram.T))[0]))
+
+    def _record_domain(self, tick):
+        h = self.history_
+        if self.domain_states is None:
+            return
+        A_hat = self.pda.A_hat(self.domain_states)
+        h["domain_tick"].append(tick)
+        if self.true_A is not None:
+            cross = np.einsum("nki,nkj->nij", self._domain_A, A_hat)
+            gram = np.einsum("nki,nkj->nij", A_hat, A_hat)
+            h["domain_cross_min"].append(float(np.linalg.eigvalsh(
+                0.5 * (cross + cross.transpose(0, 2, 1)))[:, 0].min()))
+            h["domain_gram_min"].append(float(np.linalg.eigvalsh(
+                0.5 * (gram + gram.transpose(0, 2, 1)))[:, 0].min()))
+        if self.phi_true is not None:
+            estimate = self.pda(self.domain_states, self.domain_velocities)
+            rel = (np.linalg.norm(estimate - self._domain_phi, axis=1)
+                   / np.linalg.norm(self._domain_phi, axis=1))
+            h["domain_error_median"].append(float(np.median(rel)))
+
+    def observe(self, q, qdot_measured, control_held):
+        """One on-line step on ``(q, q̇_meas, u_held)`` (called by the sim loop)."""
+        q = np.asarray(q, dtype=np.float64).reshape(1, -1)
+        qdot = np.asarray(qdot_measured, dtype=np.float64).reshape(1, -1)
+        u = np.asarray(control_held, dtype=np.float64).reshape(1, -1)
+        if not (np.all(np.isfinite(q)) and np.all(np.isfinite(qdot))
+                and np.all(np.isfinite(u))):
+            return
+        self.pda._learn(q, qdot, u)
+        h = self.history_
+        tick = len(h["tick"]) + 1
+        h["tick"].append(tick)
+        h["residual"].append(float(np.linalg.norm(self.pda.last_residual_[0])
+                                   if hasattr(self.pda, "last_residual_") else np.nan))
+        if self.true_A is not None:
+            cross, gram = self._margins(self.pda.A_hat(q[0]), self.true_A(q[0]))
+            h["cross"].append(cross)
+            h["gram"].append(gram)
+        if tick % self.record_every == 0:
+            self._record_domain(tick)
