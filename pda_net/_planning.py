@@ -2,9 +2,10 @@
 
 :class:`NetworkPlanner` puts the plant (unit inflow), the goal (unit outflow) and obstacles
 (blocked nodes) on the nodes of a trained :class:`~pda_net.GeometryLayer`, spreads activity
-along the learned lateral connections with :func:`planners.solve_activity` (re-solving from the
-previous map when something moves: no retraining when obstacles change), and reads the speed
-field off the interneurons.
+along the learned lateral connections with the equilibrium solvers of :mod:`planners`
+(through one :class:`planners.OnlinePlanner`, re-solving from the previous map when something
+moves; changing obstacles needs no retraining), and reads the speed field off the
+interneurons.
 
 :meth:`NetworkPlanner.follow` integrates that speed field from a continuous start. Why the path
 is safe and why it arrives:
@@ -143,6 +144,7 @@ class NetworkPlanner:
         self.plant = None
         self.goal = None
         self.result_ = None
+        self._online = None
         self._facet_cache = {}
 
     # ------------------------------------------------------------------ occupancy
@@ -192,8 +194,19 @@ class NetworkPlanner:
         return out / out.sum()
 
     # ------------------------------------------------------------------ spreading
-    def replan(self, **solve_options):
-        """Solve the equilibrium activity map (warm-started from the last one).
+    def replan(self, max_cycles=None, time_budget=None):
+        """Re-form the equilibrium activity map, warm-started from the last one.
+
+        Uses one :class:`planners.OnlinePlanner` for the life of the planner, so the solver's
+        set-up is reused while the obstacles stay put and only the plant or goal moves.
+
+        Parameters
+        ----------
+        max_cycles : int, optional
+            At most this many solver iterations (a partial update for on-line use: the next
+            call continues from it).
+        time_budget : float, optional
+            Seconds for this update.
 
         Returns
         -------
@@ -205,11 +218,13 @@ class NetworkPlanner:
             raise ValueError("set_plant and set_goal before replan")
         source = self._weights(self.plant, self.plant_k, "plant")
         sink = self._weights(self.goal, self.goal_k, "goal")
-        options = {"method": self.method, "rtol": self.rtol, "boundary": self.boundary}
-        if self.result_ is not None and self.result_.reachable:
-            options["initial"] = self.result_.activity
-        options.update(solve_options)
-        self.result_ = planners.solve_activity(self.graph, source, sink, self.blocked, **options)
+        if self._online is None:
+            self._online = planners.OnlinePlanner(self.graph, method=self.method,
+                                                  rtol=self.rtol, boundary=self.boundary)
+        self._online.set_source(source)
+        self._online.set_sink(sink)
+        self._online.set_blocked(self.blocked)
+        self.result_ = self._online.update(max_cycles=max_cycles, time_budget=time_budget)
         self._free = self.result_.reached & ~self.result_.blocked
         return self.result_
 
