@@ -313,3 +313,20 @@ def test_cli_reproduce_lambda_sweep_json(tmp_path):
     assert len(data["rms_error"]) == len(data["feedback_gains"]) >= 4
     assert abs(data["fitted_slope"] + 1.0) < 0.1
     assert (tmp_path / "lambda_sweep.png").stat().st_size > 0
+
+
+def test_demo_runs_in_quick_mode(tmp_path):
+    import subprocess
+    import sys
+    from pathlib import Path
+
+    demo = Path(__file__).resolve().parents[1] / "demos" / "reproduce_section3.py"
+    completed = subprocess.run([sys.executable, str(demo), "--quick", "--out", str(tmp_path)],
+                               capture_output=True, text=True, timeout=300, check=False)
+    assert completed.returncode == 0, completed.stderr
+    assert "fitted log-log slope" in completed.stdout
+    assert "imperfect_no_feedback" in completed.stdout
+    names = {p.name for p in tmp_path.glob("*.png")}
+    assert {"fig4_bioreactor_open_loop.png", "fig5_bioreactor_error.png",
+            "fig6_bioreactor_controls.png", "fig7_arm_sds_project.png",
+            "fig8_arm_computed_torque_project.png", "lambda_sweep.png"} <= names
