@@ -378,3 +378,19 @@ def test_figures_show_the_learned_graph_and_the_path(learned):
         np.testing.assert_array_equal(path_line.get_xydata(), follow.path)
     finally:
         _pyplot().close(fig)
+
+
+def test_following_in_3d_avoids_a_sphere_and_a_slab():
+    """The same machinery in a 3-D configuration space (the arm's case)."""
+    rng = np.random.default_rng(7)
+    layer = GeometryLayer(600, random_state=0)
+    lateral = LateralConnections()
+    layer.fit(rng.random((180000, 3)), lateral=lateral)
+    obstacles = [Ball([0.5, 0.5, 0.5], 0.25), Box([0.2, 0.0, 0.0], [0.25, 0.8, 1.0])]
+    planner = NetworkPlanner(layer, lateral)
+    planner.set_plant([0.04, 0.2, 0.5]).set_goal([0.9, 0.9, 0.9]).set_obstacles(obstacles)
+    assert planner.replan().reachable
+    follow = planner.follow()
+    assert follow.reached
+    margin = planner.clearance - follow.step / 2
+    assert _min_distance_along(follow.path, obstacles, follow.step) >= margin - 1e-12
