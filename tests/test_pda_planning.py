@@ -386,9 +386,11 @@ def test_following_in_3d_avoids_a_sphere_and_a_slab():
     layer = GeometryLayer(600, random_state=0)
     lateral = LateralConnections()
     layer.fit(rng.random((180000, 3)), lateral=lateral)
-    obstacles = [Ball([0.5, 0.5, 0.5], 0.25), Box([0.2, 0.0, 0.0], [0.25, 0.8, 1.0])]
+    # the slab blocks the way except above y = 0.8; plant and goal are kept more than the
+    # occupancy reach (covering radius ~0.15 plus margins) from the obstacles
+    obstacles = [Ball([0.62, 0.5, 0.5], 0.2), Box([0.35, 0.0, 0.0], [0.4, 0.8, 1.0])]
     planner = NetworkPlanner(layer, lateral)
-    planner.set_plant([0.04, 0.2, 0.5]).set_goal([0.9, 0.9, 0.9]).set_obstacles(obstacles)
+    planner.set_plant([0.08, 0.2, 0.5]).set_goal([0.92, 0.92, 0.92]).set_obstacles(obstacles)
     assert planner.replan().reachable
     follow = planner.follow()
     assert follow.reached
