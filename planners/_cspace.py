@@ -222,6 +222,7 @@ def cspace_occupancy(
     conservative=False,
     base=(0.0, 0.0, 0.0),
     chunk_points=2_000_000,
+    progress=None,
 ):
     """Occupancy grid of the arm's configuration space.
 
@@ -251,6 +252,8 @@ def cspace_occupancy(
         Position of the shoulder (the fixed end of the upper arm).
     chunk_points : int
         Points processed per vectorised batch (bounds the memory use).
+    progress : bool, optional
+        Show a tqdm bar over the θ1 slices; default: only when stderr is a terminal.
 
     Returns
     -------
@@ -290,7 +293,15 @@ def cspace_occupancy(
     per_slice = shape[1] * shape[2] * 2 * samples_per_link
     slices_per_batch = max(1, chunk_points // per_slice)
     grid23 = np.stack(np.meshgrid(axes[1], axes[2], indexing="ij"), axis=-1)  # (n2, n3, 2)
-    for first_slice in range(0, shape[0], slices_per_batch):
+    from tqdm.auto import tqdm
+
+    if progress is None:
+        import sys
+
+        progress = sys.stderr.isatty()
+    batches = tqdm(range(0, shape[0], slices_per_batch), desc="c-space", unit="batch",
+                   disable=not progress, leave=False)
+    for first_slice in batches:
         theta1 = axes[0][first_slice : first_slice + slices_per_batch]
         theta = np.empty((len(theta1), shape[1], shape[2], 3))
         theta[..., 0] = theta1[:, None, None]
