@@ -115,6 +115,15 @@ def test_sds_ends_each_phase_within_a_tenth_of_a_percent(bioreactor, case):
         assert np.all(np.abs(errors) < 0.1)
 
 
+def test_phase_two_continues_the_integrator_of_phase_one(bioreactor):
+    first, second = bioreactor.cases["imperfect_feedback"].results
+    # the wrong model needs a standing correction w ≈ Φ(c*, 0) − Φ̂(c*, 0) (~0.12 in u) ...
+    assert np.linalg.norm(first.integrator[-1]) > 0.05
+    # ... which phase 2 starts from; at rest the last update of phase 1 changes it by
+    # ΛT |Φ̂(c, v) − Φ̂(c, ċ)| ~ 1e-6 at most
+    np.testing.assert_allclose(second.integrator[0], first.integrator[-1], atol=1e-5)
+
+
 def _feedforward_fixed_point(target, protocol):
     """Where u = Φ̂(c, v(c)) leaves the true plant at rest: λ (c* − c) = f̂(c) − f(c)."""
     true = protocol.params
