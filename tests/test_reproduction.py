@@ -260,9 +260,9 @@ def test_why_the_paper_gains_fail_on_the_consistent_arm(gains, stable, arm_name)
 def test_eventual_tracking_error_is_order_one_over_lambda(sweep):
     assert np.all(np.isfinite(sweep.rms_error))
     assert np.all(np.diff(sweep.rms_error) < 0)
-    # e ≈ ḋ/(Λ + a) with a = O(ω, λ) = O(0.3 1/s) gives a local slope −Λ/(Λ + a) ≥ −1 and
-    # above −0.87 only at Λ = 2; the sampled loop's O(T) term flattens the high end a little.
-    # Over Λ = 2 … 32 that keeps the fit within 0.1 of −1.
+    # e ≈ ḋ/(Λ + a) with a = O(ω, λ) ~ 0.1-0.3 1/s gives a local slope −Λ/(Λ + a), flatter
+    # than −1 by a/Λ ≤ 0.15 at Λ = 2 and less above; the sampled loop's O(T) term flattens the
+    # high end by a few per cent. Over Λ = 2 … 32 the fit stays within 0.1 of −1.
     assert abs(sweep.slope + 1.0) < 0.1
 
 

@@ -20,7 +20,8 @@ Euler steps, i.e. the true derivative, not the controller's lagging estimate), f
 Two effects bend the line away from −1, and set the tolerance of the test: at small Λ the
 rates of the motion (ω = 0.2, λ = 0.3 1/s) are not negligible (error ∝ 1/(Λ + O(ω, λ))); at
 large Λ the sampled loop adds an error of the order of the control period times the rate of
-change of v. With Λ from 2 to 32 and T = h = 5 ms both stay below a few per cent of the slope.
+change of v. With Λ from 2 to 32 and T = h = 2 ms (5 ms in the quick version) both stay
+below a few per cent of the slope: the fitted slopes are about −0.97 (−0.95 quick).
 """
 
 from __future__ import annotations
