@@ -690,6 +690,12 @@ class OnlinePDAMap:
     domain_states, domain_velocities : ndarray of shape (n, state_dim), optional
     record_every : int, default 10
         Record the domain-wide numbers every this many ticks.
+    midpoint : bool, default True
+        Associate the triple with the midpoint of the last two observed states rather than
+        the current one: a finite-difference velocity is the average over the last control
+        period, which belongs to the middle of that period (an O(T²) instead of an O(T)
+        mismatch; it matters for the bioreactor's 0.5 s hold). The first tick, which has no
+        previous state, is not learned from.
     copy : bool, default True
 
     Attributes
@@ -703,7 +709,8 @@ class OnlinePDAMap:
     """
 
     def __init__(self, pda, *, learning_rate=None, true_A=None, phi_true=None,
-                 domain_states=None, domain_velocities=None, record_every=10, copy=True):
+                 domain_states=None, domain_velocities=None, record_every=10,
+                 midpoint=True, copy=True):
         import copy as copy_module
 
         if not isinstance(pda, PDAMap):
@@ -721,6 +728,8 @@ class OnlinePDAMap:
             domain_velocities, "domain_velocities", pda.state_dim))
         _positive(record_every, "record_every", integer=True)
         self.record_every = int(record_every)
+        self.midpoint = bool(midpoint)
+        self._previous_q = None
         if self.domain_states is not None and true_A is not None:
             self._domain_A = np.array([true_A(q) for q in self.domain_states])
         if phi_true is not None and self.domain_states is not None:
@@ -784,6 +793,11 @@ class OnlinePDAMap:
         if not (np.all(np.isfinite(q)) and np.all(np.isfinite(qdot))
                 and np.all(np.isfinite(u))):
             return
+        previous, self._previous_q = self._previous_q, q
+        if self.midpoint:
+            if previous is None:
+                return
+            q = 0.5 * (q + previous)
         self.pda._learn(q, qdot, u)
         h = self.history_
         tick = len(h["tick"]) + 1

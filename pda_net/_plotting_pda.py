@@ -142,25 +142,30 @@ def plot_online_training(history, path, *, title=None):
 
     Parameters
     ----------
-    history : dict
-        ``t``, ``phi_relative_error_median``, ``lambda_min_cross``, ``lambda_min_gram`` (arrays
-        over the update times) and ``run_t``, ``run_error_percent`` (the closed loop).
+    history : dict of label -> dict
+        Per case: ``t``, ``phi_relative_error_median``, ``lambda_min_cross``,
+        ``lambda_min_gram`` (over the record times) and ``run_t``, ``run_error`` (the closed
+        loop's error); ``run_error_label`` names the latter (same for all cases).
     """
     plt = _pyplot()
-    fig, axes = plt.subplots(3, 1, figsize=(9, 8), sharex=True)
-    axes[0].plot(history["run_t"], history["run_error_percent"])
-    axes[0].set_ylabel("set-point error (%)")
-    axes[0].grid(alpha=0.3)
-    axes[1].semilogy(history["t"], 100 * np.asarray(history["phi_relative_error_median"]))
+    fig, axes = plt.subplots(4, 1, figsize=(9, 10), sharex=True)
+    label = next(iter(history.values())).get("run_error_label", "error")
+    for name, h in history.items():
+        axes[0].semilogy(h["run_t"], np.maximum(h["run_error"], 1e-12), label=name)
+        axes[1].semilogy(h["t"], 100 * np.asarray(h["phi_relative_error_median"]), label=name)
+        axes[2].plot(h["t"], h["lambda_min_cross"], label=name)
+        axes[3].plot(h["t"], h["lambda_min_gram"], label=name)
+    axes[0].set_ylabel(label)
+    axes[0].legend(fontsize=8)
+    axes[0].grid(alpha=0.3, which="both")
     axes[1].set_ylabel("median ‖Φ̂ − Φ‖/‖Φ‖ (%)")
     axes[1].grid(alpha=0.3, which="both")
-    axes[2].plot(history["t"], history["lambda_min_cross"], label="min λ_min(sym(AᵀÂ))")
-    axes[2].plot(history["t"], history["lambda_min_gram"], label="min λ_min(ÂᵀÂ)")
-    axes[2].axhline(0.0, color="k", lw=0.5)
-    axes[2].set_ylabel("sign-properness margin")
-    axes[2].set_xlabel("t (s)")
-    axes[2].legend()
-    axes[2].grid(alpha=0.3)
+    axes[2].set_ylabel("min_D λ_min(sym(AᵀÂ))")
+    axes[3].set_ylabel("min_D λ_min(ÂᵀÂ)")
+    for ax in axes[2:]:
+        ax.axhline(0.0, color="k", lw=0.8)
+        ax.grid(alpha=0.3)
+    axes[3].set_xlabel("t (s)")
     if title:
         fig.suptitle(title)
     return _save(fig, path)

@@ -168,3 +168,39 @@ def test_loaded_network_controls_exactly_like_the_trained_one(bioreactor_net, tm
     b = run_bioreactor_protocol(loaded.phi_hat)
     np.testing.assert_array_equal(a.state, b.state)
     assert isinstance(loaded, PDANetwork)
+
+
+# ---------------------------------------------------------------------------------------
+# on-line learning inside the loop (Corollary 2.5)
+
+
+def test_online_learning_under_arm_sds_keeps_the_conditions_and_the_task(arm_net):
+    # The map of the nominal arm keeps learning while SDS (Theorem 2.4's scheme) drives the
+    # perturbed arm to θd and back. Corollary 2.5 asks for AᵀÂ(t) and Â(t)ᵀÂ(t) to stay
+    # positive definite on the domain: checked on a tube of states around the path at every
+    # 20th tick, together with the task and the fact that the map did change and got closer
+    # to the perturbed arm's Ψ0 there.
+    from pda_net import ARM_START, ARM_TARGET, OnlinePDAMap
+
+    perturbed = sim.ArmParams.perturbed()
+    rng = np.random.default_rng(0)
+    lam = rng.random((200, 1))
+    states = ARM_START + lam * (ARM_TARGET - ARM_START) + rng.normal(scale=0.03,
+                                                                     size=(200, 3))
+    online = OnlinePDAMap(
+        arm_net.phi_hat, learning_rate=0.2, true_A=lambda q: sim.arm_inertia(q, perturbed),
+        phi_true=lambda q, a: sim.arm_simplified_inverse_dynamics(q, a, perturbed),
+        domain_states=states, domain_velocities=rng.normal(scale=3.0, size=(200, 3)),
+        record_every=20)
+    x = np.concatenate([ARM_START, np.zeros(3)])
+    for target in (ARM_TARGET, ARM_START):
+        run = sim.simulate(sim.Arm(perturbed), sim.ArmSDS(online, target, **PROJECT_ARM_GAINS),
+                           x, 5.0, step=0.01, control_period=0.01, sensor="finite_difference")
+        x = run.state[-1]
+        assert run.status == "completed"
+        assert np.abs(x[:3] - target).max() < 1e-3
+    h = online.history_
+    assert len(h["tick"]) > 900
+    assert min(h["domain_cross_min"]) > 0 and min(h["domain_gram_min"]) > 0
+    assert not np.array_equal(online.pda.bias_weights_, arm_net.phi_hat.bias_weights_)
+    assert h["domain_error_median"][-1] < h["domain_error_median"][0]
