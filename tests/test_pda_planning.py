@@ -396,3 +396,52 @@ def test_following_in_3d_avoids_a_sphere_and_a_slab():
     assert follow.reached
     margin = planner.clearance - follow.step / 2
     assert _min_distance_along(follow.path, obstacles, follow.step) >= margin - 1e-12
+
+
+def test_interneurons_fire_at_every_free_node_but_the_goal(learned):
+    """The equilibrium map has no local minimum off the goal (every free node except the goal
+    nodes has a strictly lower neighbour), so at every such node some interneuron fires
+    (a_i − a_j > 0) and the speed field at the node is non-zero."""
+    layer, lateral, _ = learned
+    planner = NetworkPlanner(layer, lateral, goal_k=1)
+    planner.set_plant([0.15, 0.2]).set_goal([0.85, 0.75])
+    planner.set_obstacles([Ball([0.5, 0.5], 0.18), Box([0.2, 0.6], [0.7, 0.63])])
+    result = planner.replan()
+    vectors = planner.interneurons.node_vectors(result.activity, blocked=~planner._free)
+    goal_nodes = result.sink > 0
+    check = planner._free & ~goal_nodes
+    assert check.sum() > 200
+    assert np.all(np.linalg.norm(vectors[check], axis=1) > 0)
+
+
+@pytest.mark.parametrize(
+    ("setup", "error", "fragment"),
+    [
+        (lambda p: p.replan(), ValueError, "set_plant and set_goal"),
+        (lambda p: p.set_plant([0.5, 0.5]).set_goal([0.9, 0.9])
+         .set_obstacles([Ball([0.5, 0.5], 0.1)]).replan(), ValueError, "plant at"),
+        (lambda p: p.set_plant([0.1, 0.1]).set_goal([0.5, 0.5])
+         .set_obstacles([Ball([0.5, 0.5], 0.1)]).replan(), ValueError, "goal at"),
+        (lambda p: p.set_plant([0.1, 0.1, 0.1]), ValueError, "features"),
+        (lambda p: p.set_blocked(np.zeros(3, dtype=bool)), ValueError, "mask"),
+        (lambda p: p.set_obstacles(["wall"]), TypeError, "shape must be"),
+        (lambda p: p.set_plant([0.1, 0.1]).set_goal([0.9, 0.9]).follow(step=-1.0), ValueError,
+         "step"),
+    ],
+    ids=["no-plant", "plant-in-obstacle", "goal-in-obstacle", "plant-dim", "mask-shape",
+         "bad-shape", "negative-step"],
+)
+def test_planner_invalid_input_raises(learned, setup, error, fragment):
+    layer, lateral, _ = learned
+    with pytest.raises(error, match=fragment):
+        setup(NetworkPlanner(layer, lateral))
+
+
+def test_planner_rejects_a_graph_of_another_size(learned):
+    import planners
+
+    layer, _, _ = learned
+    with pytest.raises(ValueError, match="nodes"):
+        NetworkPlanner(layer, planners.Graph(layer.nodes_[:10], [[0, 1]]))
+    with pytest.raises(TypeError, match="GeometryLayer"):
+        NetworkPlanner(layer.nodes_, [[0, 1]])
