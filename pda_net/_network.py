@@ -18,6 +18,8 @@ from __future__ import annotations
 
 import numbers
 
+import numpy as np
+
 from pda_net._pda_map import PDAMap, _as_matrix
 
 __all__ = ["PDANetwork"]
@@ -176,6 +178,40 @@ class PDANetwork:
     @property
     def edges_(self):
         return self.lateral_.edges_
+
+    def drive(self, q, activity, *, speed_gain=1.0):
+        """Control straight from an activity map on the nodes (planning → action).
+
+        The interneuron of connection ``i → j`` senses the activity difference along it,
+        ``y_ij = κ (a_j − a_i)/‖w_j − w_i‖`` (``κ`` = ``speed_gain``): the component along
+        ``d_ij`` of the speed field ``κ ∇a``. The PDA map turns the interneurons of the
+        plant's active nodes into the control (:meth:`PDAMap.drive`), so for an activity
+        that is linear over the active nodes the result is exactly ``Φ̂(q, κ ∇a)``.
+
+        Parameters
+        ----------
+        q : array_like of shape (state_dim,)
+            Plant position.
+        activity : array_like of shape (n_nodes,)
+            Activity of the geometry layer's neurons (e.g. an equilibrium activity map).
+        speed_gain : float, default 1.0
+
+        Returns
+        -------
+        ndarray of shape (control_dim,)
+        """
+        pda = self.phi_hat
+        activity = np.asarray(activity, dtype=np.float64)
+        if activity.shape != (pda.nodes_.shape[0],):
+            raise ValueError(f"activity must have shape ({pda.nodes_.shape[0]},), got "
+                             f"{activity.shape}")
+        if not np.all(np.isfinite(activity)):
+            raise ValueError("activity must be finite")
+        length = np.linalg.norm(pda.nodes_[pda.dst_] - pda.nodes_[pda.src_], axis=1)
+        difference = activity[pda.dst_] - activity[pda.src_]
+        sensed = np.divide(difference, length, out=np.zeros_like(difference),
+                           where=length > 0)
+        return pda.drive(q, float(speed_gain) * sensed)
 
     def planner(self, **kwargs):
         """A :class:`~pda_net.NetworkPlanner` on the learned nodes and lateral connections."""

@@ -204,3 +204,16 @@ def test_online_learning_under_arm_sds_keeps_the_conditions_and_the_task(arm_net
     assert min(h["domain_cross_min"]) > 0 and min(h["domain_gram_min"]) > 0
     assert not np.array_equal(online.pda.bias_weights_, arm_net.phi_hat.bias_weights_)
     assert h["domain_error_median"][-1] < h["domain_error_median"][0]
+
+
+def test_network_drives_the_plant_from_an_activity_map(bioreactor_net):
+    # Interneurons sense activity differences along their connections; for an activity that
+    # is linear in the node positions, a(w) = ⟨g, w⟩, every difference quotient is exactly
+    # the component of g along the connection, so the control equals Φ̂(q, κ g).
+    g = np.array([0.02, -0.05])
+    activity = bioreactor_net.nodes_ @ g
+    q = np.array([0.15, 0.83])
+    np.testing.assert_allclose(bioreactor_net.drive(q, activity, speed_gain=2.0),
+                               bioreactor_net.phi_hat(q, 2.0 * g), rtol=1e-10, atol=1e-12)
+    with pytest.raises(ValueError, match="activity"):
+        bioreactor_net.drive(q, activity[:-1])
