@@ -442,7 +442,9 @@ class NetworkPlanner:
             n_moves += 1
             if n_moves >= max_fallbacks:
                 discrete = True
-            to_node = self._segment(q, self.layer.nodes_[w], h)  # inside the convex cell of w
+            # to the winner's node, inside its convex (free) cell
+            node = self.layer.nodes_[w]
+            to_node = self._segment(q, node, h) if np.any(q != node) else np.zeros((0, q.size))
             move = self._descend(w, h)
             if move is None:
                 pts = self._bfs_route(w, goal_node, h)

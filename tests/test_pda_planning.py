@@ -337,6 +337,10 @@ def test_following_reaches_goal_iff_free_space_connects(learned, obstacles, plan
         # h/2 of a vertex lying in a free cell, which keeps the clearance c from obstacles
         margin = planner.clearance - follow.step / 2
         assert _min_distance_along(follow.path, obstacles, follow.step) >= margin - 1e-12
+        # the premises of that argument: vertices in free cells, at most one step apart
+        assert np.all(~blocked[layer.predict(follow.path)])
+        assert np.linalg.norm(np.diff(follow.path, axis=0), axis=1).max() <= follow.step * (
+            1 + 1e-12)
 
     # Continuous free space on a fine grid: where it connects plant and goal with room to
     # spare, the learned graph must connect them too. A grid point farther than
@@ -445,3 +449,35 @@ def test_planner_rejects_a_graph_of_another_size(learned):
         NetworkPlanner(layer, planners.Graph(layer.nodes_[:10], [[0, 1]]))
     with pytest.raises(TypeError, match="GeometryLayer"):
         NetworkPlanner(layer.nodes_, [[0, 1]])
+
+
+def test_facet_points_lie_on_the_common_voronoi_facet(learned):
+    """The detour point of a certified move between connected nodes i, j is equidistant from
+    both and no other node is closer to it: it lies on the facet Vor(i) ∩ Vor(j)."""
+    layer, lateral, _ = learned
+    planner = NetworkPlanner(layer, lateral)
+    nodes = layer.nodes_
+    for i, j in lateral.edges_[::25]:
+        f = planner._facet_point(int(i), int(j))
+        assert f is not None
+        d = np.linalg.norm(nodes - f, axis=1)
+        scale = np.linalg.norm(nodes[i] - nodes[j])
+        assert abs(d[i] - d[j]) <= 1e-9 * scale
+        assert d.min() >= d[i] - 1e-9 * scale
+
+
+@pytest.mark.parametrize("patience", [1, 3], ids=["patience1", "patience3"])
+def test_certified_discrete_moves_alone_reach_the_goal_safely(learned, patience):
+    """With no patience the follower makes (almost) only certified node-to-node moves; they
+    must be just as safe and still arrive."""
+    layer, lateral, _ = learned
+    obstacles = [Box([0.3, 0.0], [0.33, 0.7]), Box([0.62, 0.3], [0.65, 1.0])]
+    planner = NetworkPlanner(layer, lateral)
+    planner.set_plant([0.1, 0.1]).set_goal([0.9, 0.9]).set_obstacles(obstacles)
+    follow = planner.follow(patience=patience, max_fallbacks=1)
+    assert follow.reached
+    assert follow.n_fallback_moves >= 1
+    margin = planner.clearance - follow.step / 2
+    assert _min_distance_along(follow.path, obstacles, follow.step) >= margin - 1e-12
+    steps = np.linalg.norm(np.diff(follow.path, axis=0), axis=1)
+    assert steps.max() <= follow.step * (1 + 1e-12)
