@@ -234,18 +234,25 @@ def train_network(plant, n_nodes, n_samples, *, seed=0, batch_size=5000, params=
 
     exploration = Exploration(plant, params=params, random_state=seed)
     network = PDANetwork(n_nodes, random_state=seed, **(network_params or {}))
-    done = 0
-    while done < n_samples:
-        n = min(batch_size, n_samples - done)
+    _feed(network, exploration, 0, n_samples, batch_size, progress)
+    return network, exploration
+
+
+def _feed(network, exploration, done, until, batch_size, progress=None):
+    """Train on the exploration stream from ``done`` to ``until`` samples, in batches that
+    start at multiples of ``batch_size`` (so the result does not depend on where a caller
+    stops in between)."""
+    while done < until:
+        n = min(batch_size - done % batch_size, until - done)
         network.partial_fit(*exploration.sample(n))
         done += n
         if progress is not None:
             progress(done)
-    return network, exploration
+    return done
 
 
 def learning_curves(plant, *, sample_counts, node_counts, n_nodes, n_samples, seed=0,
-                    params=None, n_heldout=1000, network_params=None):
+                    params=None, n_heldout=1000, network_params=None, batch_size=5000):
     """Held-out error of Φ̂ against the number of exploration samples and of nodes.
 
     Parameters
@@ -258,6 +265,9 @@ def learning_curves(plant, *, sample_counts, node_counts, n_nodes, n_samples, se
         Node counts for the curve over nodes, each trained on ``n_samples`` samples.
     n_nodes, n_samples : int
     seed : int
+    batch_size : int
+        Exploration batch size of the training (as in :func:`train_network`); with the
+        model's own batch size the last point of each curve is the model itself.
 
     Returns
     -------
@@ -290,15 +300,14 @@ def learning_curves(plant, *, sample_counts, node_counts, n_nodes, n_samples, se
     done = 0
     for count in sorted(int(c) for c in sample_counts):
         if count > done:
-            network.partial_fit(*exploration.sample(count - done))
-            done = count
+            done = _feed(network, exploration, done, count, batch_size)
         med, p90, proper = score(network)
         for key, value in (("n", count), ("median", med), ("p90", p90),
                            ("sign_proper", proper)):
             curves["samples"][key].append(value)
     for nodes in sorted(int(n) for n in node_counts):
         net, _ = train_network(plant, nodes, n_samples, seed=seed, params=params,
-                               network_params=network_params)
+                               network_params=network_params, batch_size=batch_size)
         med, p90, proper = score(net)
         for key, value in (("n", nodes), ("median", med), ("p90", p90),
                            ("sign_proper", proper)):

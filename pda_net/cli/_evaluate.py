@@ -68,7 +68,7 @@ def run(args) -> int:
         curves = learning_curves(
             plant, sample_counts=sample_counts, node_counts=node_counts, n_nodes=n_nodes,
             n_samples=n_samples, seed=int(state.get("seed", 0)),
-            n_heldout=min(args.heldout, 1000),
+            n_heldout=min(args.heldout, 1000), batch_size=int(state.get("batch_size", 5000)),
             network_params={k: v for k, v in network.get_params().items()
                             if k not in ("n_nodes", "random_state")})
         report["learning_curves"] = curves
