@@ -162,10 +162,11 @@ def _sqdist(x, nodes, j):
 
 
 @njit
-def _knn_one(x, nodes, grid, k, best_idx, best_d2, offset):
+def _knn_one(x, nodes, grid, k, best_idx, best_d2, offset, center):
     """Exact k nearest nodes of ``x`` (sorted by distance, then index).
 
-    ``offset`` is scratch of shape (dim,). Trusts its input: ``1 <= k <= n_nodes``.
+    ``offset`` and ``center`` are int64 scratch of shape (dim,). Trusts its input:
+    ``1 <= k <= n_nodes``.
     """
     origin, cell_size, shape, strides, head, nxt, prv, cell_of = grid
     n, dim = nodes.shape
@@ -184,11 +185,10 @@ def _knn_one(x, nodes, grid, k, best_idx, best_d2, offset):
             c = 0
         elif c > shape[a] - 1:
             c = shape[a] - 1
-        offset[a] = c
+        center[a] = c
         far = max(c, shape[a] - 1 - c)
         if far > max_r:
             max_r = far
-    center = offset.copy()
     r = 0
     while True:
         # visit every cell of the Chebyshev shell of radius r (odometer over [-r, r]^dim)
@@ -247,8 +247,9 @@ def _knn_one(x, nodes, grid, k, best_idx, best_d2, offset):
 def _knn_batch(X, nodes, grid, k, out_idx, out_d2):
     """Exact k nearest nodes for each row of ``X``; writes (N, k) indices and squared distances."""
     offset = np.empty(X.shape[1], dtype=np.int64)
+    center = np.empty(X.shape[1], dtype=np.int64)
     for t in range(X.shape[0]):
-        _knn_one(X[t], nodes, grid, k, out_idx[t], out_d2[t], offset)
+        _knn_one(X[t], nodes, grid, k, out_idx[t], out_d2[t], offset, center)
 
 
 # --------------------------------------------------------------------------------------------
@@ -288,11 +289,12 @@ def _wta_kernel(X, nodes, win_counts, last_win, state, params, grid, winners, ru
     best_idx = np.empty(2, dtype=np.int64)
     best_d2 = np.empty(2)
     offset = np.empty(dim, dtype=np.int64)
+    center = np.empty(dim, dtype=np.int64)
     ema_rate = params[_P_EMA_RATE]
     for s in range(X.shape[0]):
         x = X[s]
         t = state[0]
-        _knn_one(x, nodes, grid, k, best_idx, best_d2, offset)
+        _knn_one(x, nodes, grid, k, best_idx, best_d2, offset, center)
         w = best_idx[0]
         winners[s] = w
         runners[s] = best_idx[1] if k == 2 else -1
