@@ -19,8 +19,8 @@ class ActivityResult:
         smallest activity on each reached component is 0 (attained at a goal node by the
         maximum principle). Nodes that take no part (blocked nodes, free nodes cut off from
         plant and goal) hold the largest reached activity, the "high" value, so a descent that
-        ignores ``reached`` still never enters them; with ``boundary="dirichlet"`` obstacles
-        hold their clamp value 1 and the goal 0.
+        ignores ``reached`` still never enters them. With ``boundary="dirichlet"`` obstacles
+        hold their clamp value 1, the goal 0, and the plant takes no part in the field.
     reached : ndarray of bool, shape (n_nodes,)
         Nodes of the free components that contain both plant and goal weight.
     reachable : bool
@@ -40,7 +40,8 @@ class ActivityResult:
     boundary : str
         ``"neumann"`` or ``"dirichlet"``.
     source, sink : ndarray of shape (n_nodes,)
-        Plant inflow and goal outflow weights actually used (unit totals on the reached part).
+        Plant inflow and goal outflow weights actually used (unit totals on the reached part;
+        with Dirichlet walls the plant weights select the component only).
     graph : Graph
         The graph the map lives on (for :meth:`edge_flux`).
     info : dict

@@ -14,12 +14,16 @@ plant and goal the field is harmonic with zero normal derivative at walls: its l
 meet walls at right angles, so descent paths run *along* walls and round corners tightly
 (they hug obstacles, like a shortest path but smoother).
 
-``"dirichlet"`` (harmonic-function planning, Connolly et al.): obstacle nodes are clamped to
-the high value 1, goal nodes to 0, the plant is a unit source. The operator is non-singular.
-Walls are level lines of the field, so the descent is pushed *away* from walls and keeps
-clearance (a safer, longer path); in large open spaces the field becomes very flat, the
-known weakness of that method. Only blocked nodes are walls: the border of a grid is Neumann
-unless you block it.
+``"dirichlet"`` (harmonic-function planning, Connolly, Burns & Weiss 1990): obstacle nodes
+are clamped to the high value 1, goal nodes to 0, and the field is harmonic in between. The
+operator is non-singular. Walls are level lines at the top value, so the descent is pushed
+*away* from walls and keeps clearance (a safer, longer path); far from walls the field becomes
+very flat, the known weakness of that method (with no obstacle touching free space it is
+identically 0 and gives no direction: block the border of a grid to avoid that). The plant
+only selects the component (reachability): a unit inflow at the plant cannot be added to
+this variant, because the activity it raises around the plant exceeds the wall value and
+the walls would then drain it (the descent would run into the nearest wall). Only blocked
+nodes are walls: the border of a grid is Neumann unless you block it.
 """
 
 import time
@@ -152,8 +156,11 @@ class Problem:
             diagonal = np.where(unknown, graph.degree(None), 0.0)
             # clamped obstacle neighbours move to the right-hand side; goal (0) adds nothing
             to_obstacle = graph.adjacency_matvec(blocked.astype(float))
-            rhs = np.where(unknown, source + DIRICHLET_HIGH * to_obstacle, 0.0)
+            rhs = np.where(unknown, DIRICHLET_HIGH * to_obstacle, 0.0)
             singular = False
+            if not rhs.any():
+                messages.append("Dirichlet field is flat: no obstacle touches the reached space")
+                self.message = "; ".join(messages)
         labels_unknown = np.where(unknown, self.labels, -1)
         self.operator = Operator(
             graph, unknown, np.where(unknown, diagonal, 0.0), labels_unknown, singular
@@ -198,8 +205,6 @@ def check_inputs(graph, source, sink, blocked, boundary):
         inside = np.flatnonzero((w > 0) & blocked)
         if inside.size:
             raise ValueError(f"{name} node {int(inside[0])} is blocked (inside an obstacle)")
-    if np.any((source_w > 0) & (sink_w > 0)) and boundary == "dirichlet":
-        raise ValueError("source and sink overlap; the Dirichlet variant clamps the goal nodes")
     return graph, source_w, sink_w, blocked
 
 

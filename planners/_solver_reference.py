@@ -1,0 +1,159 @@
+"""Slow, obviously correct NumPy/scipy twins of the solver kernels (used by the tests).
+
+Each function states which kernel it mirrors. Nothing here is fast or used by the solvers.
+"""
+
+import numpy as np
+import scipy.sparse as sp
+import scipy.sparse.linalg as spla
+from scipy.sparse import csgraph
+
+__all__ = [
+    "stencil_csr",
+    "red_black_numpy",
+    "block_pieces_numpy",
+    "galerkin_scipy",
+    "gauss_seidel_scipy",
+    "greedy_aggregate_python",
+    "canonical_partition",
+]
+
+
+def stencil_csr(diag, conductances):
+    """The operator of a structured level (``GridLevel``) as a scipy CSR matrix.
+
+    ``conductances[a][cell]`` couples ``cell`` with its +1 neighbour along axis ``a``, wrapped
+    (mirrors ``grid*_matvec``/``grid*_residual``/``grid_galerkin``).
+    """
+    shape = diag.shape
+    n = diag.size
+    idx = np.arange(n).reshape(shape)
+    rows, cols, vals = [], [], []
+    for a, c in enumerate(conductances):
+        nbr = np.roll(idx, -1, axis=a)
+        on = c != 0
+        rows += [idx[on], nbr[on]]
+        cols += [nbr[on], idx[on]]
+        vals += [-c[on], -c[on]]
+    rows = np.concatenate(rows + [np.arange(n)])
+    cols = np.concatenate(cols + [np.arange(n)])
+    vals = np.concatenate(vals + [diag.reshape(-1)])
+    return sp.csr_matrix((vals, (rows, cols)), shape=(n, n))
+
+
+def red_black_numpy(x, b, inv_diag, conductances, reverse):
+    """Red-black Gauss-Seidel with colour masks and ``np.roll`` (mirrors ``grid*_red_black``
+    where the colours are independent: non-periodic axes or even periodic ones)."""
+    x = x.copy()
+    shape = x.shape
+    colour = np.indices(shape).sum(axis=0) % 2
+    for c in (1, 0) if reverse else (0, 1):
+        total = b.copy()
+        for a, cond in enumerate(conductances):
+            total += cond * np.roll(x, -1, axis=a) + np.roll(cond, 1, axis=a) * np.roll(x, 1, a)
+        mask = colour == c
+        x[mask] = (total * inv_diag)[mask]
+    return x
+
+
+def block_pieces_numpy(active, conductances):
+    """Connected pieces of each 2x2(x2) block of active cells (mirrors
+    ``grid_block_aggregate``), as a label per cell (-1 inactive)."""
+    shape = active.shape
+    n = active.size
+    idx = np.arange(n).reshape(shape)
+    block = np.zeros(shape, dtype=np.int64)
+    for a in range(len(shape)):
+        coord = np.indices(shape)[a] // 2
+        block = block * ((shape[a] + 1) // 2) + coord
+    rows, cols = [], []
+    for a, c in enumerate(conductances):
+        nbr = np.roll(idx, -1, axis=a)
+        same = (block == np.roll(block, -1, axis=a)) & (c != 0) & active & np.roll(active, -1, a)
+        rows.append(idx[same])
+        cols.append(nbr[same])
+    rows = np.concatenate(rows)
+    cols = np.concatenate(cols)
+    g = sp.csr_matrix((np.ones(rows.size), (rows, cols)), shape=(n, n))
+    _, labels = csgraph.connected_components(g, directed=False)
+    labels = labels.astype(np.int64)
+    labels[~active.reshape(-1)] = -1
+    return labels
+
+
+def canonical_partition(labels):
+    """Relabel a partition by first appearance (-1 stays -1), to compare two partitions."""
+    labels = np.asarray(labels)
+    out = np.full(labels.size, -1, dtype=np.int64)
+    seen = {}
+    for i, v in enumerate(labels.reshape(-1)):
+        if v < 0:
+            continue
+        if v not in seen:
+            seen[v] = len(seen)
+        out[i] = seen[v]
+    return out
+
+
+def galerkin_scipy(matrix, aggregate, n_aggregates):
+    """``P^T A P`` with piecewise-constant ``P`` (mirrors ``csr_galerkin``/``grid_galerkin``)."""
+    keep = aggregate >= 0
+    rows = np.flatnonzero(keep)
+    p = sp.csr_matrix(
+        (np.ones(rows.size), (rows, aggregate[keep])), shape=(aggregate.size, n_aggregates)
+    )
+    return (p.T @ matrix @ p).tocsr()
+
+
+def gauss_seidel_scipy(matrix, x, b, reverse):
+    """One Gauss-Seidel sweep: solve ``(D + L) x' = b - U x`` (forward) or the transpose
+    splitting (backward), mirrors ``csr_gauss_seidel``."""
+    m = matrix.tocsr()
+    lower = sp.tril(m, k=0).tocsr()
+    upper = sp.triu(m, k=1).tocsr()
+    if reverse:
+        lower, upper = sp.triu(m, k=0).tocsr(), sp.tril(m, k=-1).tocsr()
+        return spla.spsolve_triangular(lower, b - upper @ x, lower=False)
+    return spla.spsolve_triangular(lower, b - upper @ x, lower=True)
+
+
+def greedy_aggregate_python(matrix):
+    """Greedy aggregation in plain Python (mirrors ``csr_greedy_aggregate``)."""
+    m = matrix.tocsr()
+    n = m.shape[0]
+    nbrs = [
+        [
+            (int(j), float(v))
+            for j, v in zip(
+                m.indices[m.indptr[i] : m.indptr[i + 1]],
+                m.data[m.indptr[i] : m.indptr[i + 1]],
+                strict=True,
+            )
+            if j != i
+        ]
+        for i in range(n)
+    ]
+    aggregate = [-1] * n
+    count = 0
+    for i in range(n):
+        if aggregate[i] >= 0 or any(aggregate[j] >= 0 for j, _ in nbrs[i]):
+            continue
+        aggregate[i] = count
+        for j, v in nbrs[i]:
+            if v != 0.0:
+                aggregate[j] = count
+        count += 1
+    first = list(aggregate)
+    for i in range(n):
+        if aggregate[i] >= 0:
+            continue
+        best, strongest = -1, 0.0
+        for j, v in nbrs[i]:
+            if first[j] >= 0 and -v > strongest:
+                strongest, best = -v, first[j]
+        if best >= 0:
+            aggregate[i] = best
+        else:
+            aggregate[i] = count
+            count += 1
+    return np.array(aggregate, dtype=np.int64), count

@@ -1,0 +1,173 @@
+"""Graphs and grids: structure, Laplacian, components, cell/position maps."""
+
+import itertools
+
+import numpy as np
+import pytest
+import scipy.sparse as sp
+from hypothesis import given, settings
+from hypothesis import strategies as st
+from scipy.sparse import csgraph
+
+from planners import Graph, GridGraph
+
+GRIDS = {
+    "1d": ((7,), False),
+    "2d": ((4, 5), False),
+    "2d-periodic-first": ((4, 5), (True, False)),
+    "2d-torus-odd": ((3, 5), True),
+    "3d": ((3, 4, 2), False),
+    "3d-periodic-last": ((2, 3, 4), (False, False, True)),
+    "4d": ((2, 3, 2, 3), (False, True, False, True)),
+}
+
+
+def brute_force_edges(shape, periodic):
+    """All pairs of cells one step apart along one axis (with wrap), as a set of pairs."""
+    periodic = np.broadcast_to(periodic, (len(shape),))
+    cells = list(itertools.product(*[range(s) for s in shape]))
+    index = {c: i for i, c in enumerate(cells)}
+    pairs = set()
+    for c in cells:
+        for a in range(len(shape)):
+            d = list(c)
+            d[a] += 1
+            if d[a] == shape[a]:
+                if not periodic[a]:
+                    continue
+                d[a] = 0
+            i, j = index[c], index[tuple(d)]
+            pairs.add((min(i, j), max(i, j)))
+    return pairs
+
+
+@pytest.mark.parametrize("shape, periodic", GRIDS.values(), ids=GRIDS.keys())
+def test_grid_edges_are_the_axis_neighbours(shape, periodic):
+    g = GridGraph(shape, periodic=periodic)
+    got = {(min(i, j), max(i, j)) for i, j in g.edges}
+    assert got == brute_force_edges(shape, periodic)
+    assert g.n_edges == len(got) == g.edges.shape[0]  # no duplicates
+    assert g.n_nodes == int(np.prod(shape))
+
+
+@pytest.mark.parametrize("shape, periodic", GRIDS.values(), ids=GRIDS.keys())
+def test_grid_neighbors_match_edges(shape, periodic):
+    g = GridGraph(shape, periodic=periodic)
+    adj = g.adjacency()
+    for i in range(g.n_nodes):
+        np.testing.assert_array_equal(g.neighbors(i), np.sort(adj[i].indices))
+
+
+def test_grid_conductance_is_finite_volume():
+    # face area over distance: 2-D (h0, h1) -> along axis 0: h1/h0, along axis 1: h0/h1
+    g = GridGraph((3, 4), spacing=(0.5, 2.0))
+    np.testing.assert_allclose(g.axis_conductance, [2.0 / 0.5, 0.5 / 2.0])
+    counts = g.axis_edge_counts()
+    np.testing.assert_allclose(g.conductance[: counts[0]], 4.0)
+    np.testing.assert_allclose(g.conductance[counts[0] :], 0.25)
+
+
+@pytest.mark.parametrize("shape, periodic", GRIDS.values(), ids=GRIDS.keys())
+def test_grid_laplacian_equals_general_graph(shape, periodic):
+    rng = np.random.default_rng(3)
+    g = GridGraph(shape, spacing=rng.uniform(0.5, 2, len(shape)), periodic=periodic)
+    general = Graph(g.positions, g.edges, g.conductance)
+    blocked = rng.random(g.n_nodes) < 0.3
+    lg = g.laplacian(blocked).toarray()
+    np.testing.assert_allclose(lg, general.laplacian(blocked).toarray())
+    np.testing.assert_allclose(lg.sum(axis=1), 0, atol=1e-12)  # Laplacian rows sum to zero
+    assert np.all(lg[blocked] == 0) and np.all(lg[:, blocked] == 0)  # Neumann: edges removed
+
+
+@pytest.mark.parametrize("shape, periodic", GRIDS.values(), ids=GRIDS.keys())
+def test_structured_degree_and_matvec_match_csr(shape, periodic):
+    rng = np.random.default_rng(4)
+    g = GridGraph(shape, spacing=rng.uniform(0.5, 2, len(shape)), periodic=periodic)
+    blocked = rng.random(g.n_nodes) < 0.3
+    w = g.adjacency(blocked)
+    v = rng.normal(size=g.n_nodes)
+    np.testing.assert_allclose(g.degree(blocked), np.asarray(w.sum(axis=1)).ravel())
+    np.testing.assert_allclose(g.adjacency_matvec(v, blocked), w @ v)
+    np.testing.assert_allclose(g.adjacency_matvec(v), g.adjacency() @ v)
+
+
+@settings(max_examples=30, deadline=None)
+@given(
+    shape=st.lists(st.integers(3, 9), min_size=1, max_size=3),
+    periodic_bits=st.integers(0, 7),
+    density=st.floats(0.0, 0.7),
+    seed=st.integers(0, 2**31),
+)
+def test_components_match_scipy(shape, periodic_bits, density, seed):
+    rng = np.random.default_rng(seed)
+    periodic = [bool(periodic_bits >> a & 1) for a in range(len(shape))]
+    g = GridGraph(shape, periodic=periodic)
+    blocked = rng.random(g.n_nodes) < density
+    n_comp, labels = g.connected_components(blocked)
+    # oracle: scipy on the materialised free subgraph
+    _, ref = csgraph.connected_components(g.adjacency(blocked), directed=False)
+    free = ~blocked
+    assert np.all(labels[blocked] == -1)
+    if free.any():
+        assert n_comp == len(np.unique(ref[free]))
+        # same partition: label pairs are in one-to-one correspondence
+        pairs = set(zip(labels[free], ref[free], strict=True))
+        assert len(pairs) == n_comp
+        assert set(labels[free]) == set(range(n_comp))
+    else:
+        assert n_comp == 0
+
+
+def test_graph_merges_duplicates_and_canonicalises():
+    pos = np.zeros((4, 2))
+    g = Graph(pos, [[0, 1], [1, 0], [2, 3], [3, 1]], conductance=[1.0, 2.0, 0.5, 4.0])
+    np.testing.assert_array_equal(g.edges, [[0, 1], [1, 3], [2, 3]])
+    np.testing.assert_allclose(g.conductance, [3.0, 4.0, 0.5])  # parallel connections add
+    np.testing.assert_array_equal(g.neighbors(1), [0, 3])
+    lap = g.laplacian().toarray()
+    np.testing.assert_allclose(lap.sum(axis=1), 0)
+    assert lap[0, 1] == -3.0
+
+
+def test_graph_components_and_blocking():
+    pos = np.zeros((5, 1))
+    g = Graph(pos, [[0, 1], [1, 2], [3, 4]])
+    n, labels = g.connected_components()
+    assert n == 2 and labels[0] == labels[2] != labels[3]
+    n, labels = g.connected_components(np.array([False, True, False, False, False]))
+    assert n == 3 and labels[1] == -1 and labels[0] != labels[2]
+
+
+@pytest.mark.parametrize("shape, periodic", GRIDS.values(), ids=GRIDS.keys())
+def test_index_cell_locate_roundtrip(shape, periodic):
+    g = GridGraph(shape, spacing=0.25, origin=-1.0, periodic=periodic)
+    idx = np.arange(g.n_nodes)
+    cells = g.cell(idx)
+    np.testing.assert_array_equal(g.index(cells), idx)
+    np.testing.assert_array_equal(g.locate(g.positions), cells)
+    # a point a little off a cell centre still maps to that cell
+    jitter = np.random.default_rng(0).uniform(-0.12, 0.12, g.positions.shape)
+    np.testing.assert_array_equal(g.locate(g.positions + jitter), cells)
+    assert g.index(cells[-1]) == g.n_nodes - 1
+
+
+def test_locate_wraps_periodic_axes_and_clips_others():
+    g = GridGraph((4, 4), spacing=1.0, periodic=(True, False))
+    np.testing.assert_array_equal(g.locate([4.2, 1.0]), [0, 1])  # 4 cells: 4.2 wraps to 0
+    np.testing.assert_array_equal(g.locate([-1.0, 9.0], clip=True), [3, 3])
+    np.testing.assert_array_equal(g.index([-1, 2]), g.index([3, 2]))
+
+
+def test_large_grid_is_lazy():
+    g = GridGraph((5000, 5000, 10))  # 250 M cells: fine as long as nothing is materialised
+    assert g.n_nodes == 250_000_000
+    assert g.n_edges == sum(g.axis_edge_counts())
+    assert g.index([4999, 4999, 9]) == g.n_nodes - 1
+    assert isinstance(g.cell(7), np.ndarray)
+
+
+def test_adjacency_is_symmetric():
+    g = GridGraph((5, 6), periodic=True)
+    w = g.adjacency(np.random.default_rng(1).random(30) < 0.2)
+    assert (abs(w - w.T)).max() == 0
+    assert sp.isspmatrix_csr(w) or w.format == "csr"
