@@ -94,22 +94,36 @@ fig.savefig(os.path.join(args.out, "plan_speed_profile.png"), dpi=110, bbox_inch
 plt.close(fig)
 
 # %% Neumann (the paper) vs Dirichlet obstacles: hugging walls vs keeping clearance
-blocked, start, goal = maps["blocks"]
-fig, axes = plt.subplots(1, 2, figsize=(12, 5.5))
+# A room with a few boxes (the border stays Neumann in both variants: only blocked cells are
+# clamped in the Dirichlet one).
+room = np.zeros((40, 64), dtype=bool)
+room[12:30, 24:36] = True
+room[0:6, 44:48] = True
+room[34:40, 14:18] = True
+room_graph = planners.GridGraph(room.shape)
+s, t = room_graph.index(np.array([22, 3])), room_graph.index(np.array([18, 60]))
+fig, axes = plt.subplots(1, 2, figsize=(12, 4.2))
 for ax, boundary in zip(axes, ("neumann", "dirichlet"), strict=True):
-    s, t = graph.index(np.array(start)), graph.index(np.array(goal))
-    result = planners.solve_activity(graph, s, t, blocked, boundary=boundary)
-    certificate = planners.certify_map(graph, result, tolerance=1e-7)
-    field = planners.speed_field(graph, result)
-    shortest = planners.shortest_path(graph, s, t, blocked).length
-    line = planners.streamline(field, graph.positions[s], result=result,
-                               max_length=4.0 * shortest)
-    c = clearance(blocked, line)
-    print(f"[{boundary}] certificate {'ok' if certificate.ok else 'FAILED'} "
-          f"({certificate.message}); streamline {line.status}, length {line.length:.1f}, "
-          f"clearance mean {c.mean():.2f} min {c.min():.2f} cells")
-    planners.plot_plan(graph, result, field=field, paths=[line], labels=[f"streamline, {boundary}"],
-                       title=f"{boundary} obstacles", ax=ax)
+    result = planners.solve_activity(room_graph, s, t, room, boundary=boundary)
+    certificate = planners.certify_map(room_graph, result, tolerance=1e-7)
+    field = planners.speed_field(room_graph, result)
+    line = planners.streamline(field, room_graph.positions[s], result=result, max_length=400.0)
+    c = clearance(room, line)
+    print(f"[room, {boundary}] certificate {'ok' if certificate.ok else 'FAILED'}; streamline "
+          f"{line.status}, length {line.length:.1f}, clearance mean {c.mean():.2f}, "
+          f"min {c.min():.2f} cells")
+    planners.plot_plan(room_graph, result, field=field, paths=[line],
+                       labels=[f"streamline, {boundary}"], title=f"{boundary} obstacles", ax=ax)
 fig.savefig(os.path.join(args.out, "plan_boundaries.png"), dpi=110, bbox_inches="tight")
 plt.close(fig)
+
+# The Dirichlet variant's known weakness: among many clamped obstacles the map decays so fast
+# away from the goal that it is flat to round-off near the plant.
+blocked, start, goal = maps["blocks"]
+graph = planners.GridGraph(blocked.shape)
+s, t = graph.index(np.array(start)), graph.index(np.array(goal))
+result = planners.solve_activity(graph, s, t, blocked, boundary="dirichlet")
+certificate = planners.certify_map(graph, result, tolerance=1e-7)
+print(f"[blocks, dirichlet] certificate {'ok' if certificate.ok else 'FAILED'} "
+      f"({certificate.message})")
 print(f"figures written to {args.out}/plan_*.png")
