@@ -22,13 +22,31 @@ because the coarse-coding weights are. ``Â_i = Σ_j W_ij d_ijᵀ / s`` and
 ``P_i = Σ_j V_ij d_ijᵀ / h`` are what the interneuron-to-control connections of node ``i``
 add up to.
 
-Learning is a local, Hebbian-type delta rule (Widrow-Hoff): during exploration the control
-neuron ``k`` is clamped to the action ``u_k`` that was applied, and each connection from an
-interneuron with activity ``y`` changes by ``Δ = η (u_k − û_k) y`` - the product of the
-presynaptic activity and the postsynaptic error, nothing else. The default ``rule="nlms"``
-divides by the control neuron's total input energy ``ε + Σ y²`` (divisive normalisation at the
-postsynaptic neuron), which makes the rule stable for any ``0 < η < 2`` whatever the scale of
-the inputs; ``rule="lms"`` is the plain rule.
+Learning is a local, Hebbian-type delta rule (Widrow-Hoff). During exploration each control
+neuron ``k`` is clamped to the action ``u_k`` that was applied, and a connection from an
+interneuron with activity ``y = g_i f`` (``f`` its ungated response) changes by
+
+    ΔW = η · y · (u_k − û_k^(i)) / (ε + ‖f_i‖²),
+
+the product of the presynaptic activity and a postsynaptic error, scaled by the input energy
+of the compartment (divisive normalisation, which makes the rule stable for any
+``0 < η < 2`` whatever the units of the inputs). Three rules differ only in the error:
+
+* ``rule="local"`` (default): ``û_k^(i)`` is the part of the control neuron's input that
+  comes from node ``i``'s own interneurons and bias (a dendritic compartment per node), so
+  every node fits a local linear model of the data in its receptive field - locally
+  weighted regression. Neighbouring local models then agree where they overlap, and the
+  *slope* of the blended b̂(q) is right, not only its value. That slope is what decides
+  whether SDS holds the bioreactor at its unstable set point: with the network-error rules
+  below the value of Φ̂ was accurate to 0.3 % but ∂b̂/∂c was off by a factor 6-10 and
+  the loop settled into a small limit cycle around the second set point.
+* ``rule="nlms"``: the error of the whole control neuron, ``û_k = Σ_i g_i û_k^(i)``, and the
+  normalisation by the whole input energy;
+* ``rule="lms"``: the whole neuron's error, no normalisation (the textbook rule).
+
+Every rule uses only the presynaptic activity and quantities held at the postsynaptic
+neuron. An optional per-node annealing (``annealing``) slows a node's synapses down with its
+own accumulated activity.
 """
 
 from __future__ import annotations
@@ -346,9 +364,10 @@ class PDAMap:
     learning_rate : float, default 1.0
         η of the delta rule (``0 < η < 2`` for ``rule="nlms"``).
     rule : {"local", "nlms", "lms"}, default "local"
-        Normalised (divisive normalisation at the control neuron) or plain Widrow-Hoff.
+        The error of the delta rule: per node compartment (local, normalised), of the whole
+        control neuron (normalised), or plain Widrow-Hoff (see the module docstring).
     normalization_floor : float, default 1e-3
-        ε in the normalised rule's ``η/(ε + Σ y²)``.
+        ε in the normalised rules' ``η/(ε + Σ f²)``.
     velocity_scale : float or None, default None
         Sensory gain ``s`` of the velocity interneurons; ``None`` takes the RMS speed of the
         first training batch.

@@ -217,3 +217,19 @@ def test_network_drives_the_plant_from_an_activity_map(bioreactor_net):
                                bioreactor_net.phi_hat(q, 2.0 * g), rtol=1e-10, atol=1e-12)
     with pytest.raises(ValueError, match="activity"):
         bioreactor_net.drive(q, activity[:-1])
+
+
+def test_learned_b_hat_has_the_right_slope_at_the_set_points(bioreactor_net):
+    # Near a set point the closed loop sees ∂b̂/∂c − ∂b/∂c as an uncompensated part of the
+    # open-loop Jacobian, multiplied by B (‖B‖ ≈ 0.9). With ‖∂b/∂c‖ ≈ 7.5 there, a 10 %
+    # slope error leaves ≈ 0.7 1/s, inside the 1.3 1/s (λ + Λ) the SDS loop has to spare;
+    # the second set point is open-loop unstable, so this is what holds the plant there.
+    from pda_net import BIOREACTOR_SET_POINTS
+
+    true = sim.BioreactorPhiHat()
+    h = 1e-4  # central differences: O(h²) error, far below the tolerance
+    for c in BIOREACTOR_SET_POINTS[1:]:
+        def slope(f, c=c):
+            return np.column_stack([(f(c + h * e) - f(c - h * e)) / (2 * h) for e in np.eye(2)])
+        learned, exact = slope(bioreactor_net.phi_hat.b_hat), slope(true.b_hat)
+        assert np.linalg.norm(learned - exact) < 0.1 * np.linalg.norm(exact), (c, learned)
