@@ -481,3 +481,19 @@ def test_certified_discrete_moves_alone_reach_the_goal_safely(learned, patience)
     assert _min_distance_along(follow.path, obstacles, follow.step) >= margin - 1e-12
     steps = np.linalg.norm(np.diff(follow.path, axis=0), axis=1)
     assert steps.max() <= follow.step * (1 + 1e-12)
+
+
+def test_demo_runs_in_quick_mode(tmp_path):
+    """The obstacle-avoidance demo (short mode): figures written, both layouts reached, the
+    closed wall reported unreachable."""
+    import pathlib
+    import subprocess
+    import sys
+
+    demo = pathlib.Path(__file__).resolve().parents[1] / "demos" / "pda_obstacle_avoidance.py"
+    out = subprocess.run([sys.executable, str(demo), "--quick", "--out", str(tmp_path)],
+                         capture_output=True, text=True, timeout=120, check=True).stdout
+    for name in ("pda_geometry", "pda_planning_walls", "pda_planning_walls_moved"):
+        assert (tmp_path / f"{name}.png").stat().st_size > 10_000
+    assert out.count("path reached") == 2
+    assert "[closed wall] reachable False, path unreachable" in out
