@@ -23,7 +23,25 @@ from ._solve import (
 )
 from ._sources import node_weights
 
-__all__ = ["OnlinePlanner"]
+__all__ = ["OnlinePlanner", "warm_start"]
+
+
+def warm_start(graph, previous, previous_reached, unknown):
+    """Initial guess for a new problem from the previous map, shape (n_nodes,).
+
+    Nodes solved for before keep their activity; nodes that join the solved region (a freed
+    obstacle cell, a newly connected pocket) start at the conductance-weighted mean of their
+    previously solved neighbours (0 if none), not at the fill value they held.
+    """
+    known = previous_reached & unknown
+    x0 = np.where(known, previous, 0.0)
+    new = unknown & ~known
+    if new.any():
+        weight = graph.adjacency_matvec(known.astype(float))
+        total = graph.adjacency_matvec(x0)
+        fill = np.divide(total, weight, out=np.zeros_like(total), where=weight > 0)
+        x0 = np.where(new, fill, x0)
+    return x0
 
 
 class OnlinePlanner:
@@ -62,7 +80,6 @@ class OnlinePlanner:
         self._components = None  # (n_comp, labels) for the current obstacles
         self._solver = None
         self._solver_key = None
-        self._x = None  # last solution over the unknowns (un-normalised)
         self.result = None
         self.setups = 0
 
@@ -142,11 +159,12 @@ class OnlinePlanner:
             self._solver = self._solver_cls(problem.operator)
             self._solver_key = key
             self.setups += 1
-        result = run_solver(
-            self._solver, problem, self._x, self.rtol, max_cycles, time_budget, start
-        )
-        # keep the raw solution (the map before normalisation is as good a start)
-        self._x = np.where(problem.operator.unknown, result.activity, 0.0)
+        x0 = None
+        if self.result is not None and self.result.reachable:
+            x0 = warm_start(
+                self.graph, self.result.activity, self.result.reached, problem.operator.unknown
+            )
+        result = run_solver(self._solver, problem, x0, self.rtol, max_cycles, time_budget, start)
         result.info["setups"] = self.setups
         self.result = result
         return result
