@@ -5,7 +5,8 @@ For each map (random blocks and a serpentine maze at 512² and 1024², random bl
 Neumann obstacles, relative residual 1e-8) is solved by
 
 * ``planners.solve_activity`` cold (``method="auto"``: the grid multigrid),
-* ``planners.solve_activity`` warm after the plant moves by one cell (previous map as initial),
+* a warm re-plan after the plant moves by one cell: ``planners.OnlinePlanner.update`` (previous
+  map as the start, solver set-up kept), and for reference ``solve_activity(initial=...)``,
 * pyamg (smoothed aggregation and Ruge-Stuben, each preconditioning CG; setup + solve, the
   faster of the two is reported) on the same grounded Laplacian,
 * scipy's sparse direct solve (SuperLU, COLAMD ordering; 2-D only: 3-D fill-in is hopeless),
@@ -28,7 +29,14 @@ import time
 
 import numpy as np
 
-from planners import GridGraph, random_blocks, serpentine_maze, solve_activity
+from planners import (
+    GridGraph,
+    OnlinePlanner,
+    descent_path,
+    random_blocks,
+    serpentine_maze,
+    solve_activity,
+)
 from planners._baselines import free_adjacency
 from planners._jit import njit
 
@@ -201,7 +209,29 @@ def run_case(name, blocked, *, repeat, rtol, with_direct, with_pyamg):
     flat = blocked.reshape(-1)
     cold_seconds, cold = best_of(repeat, lambda: solve_activity(graph, s, t, flat, rtol=rtol))
     s2 = graph.index(np.array(moved(blocked, start_cell)))
-    warm_seconds, warm = best_of(
+    # Warm re-plan as on-line use does it: an OnlinePlanner keeps the map and the solver's
+    # set-up (the obstacles do not change); each timed update follows a one-cell plant move
+    # (back and forth between two neighbouring cells).
+    online = OnlinePlanner(graph, rtol=rtol)
+    online.set_blocked(flat)
+    online.set_sink(t)
+    online.set_source(s)
+    online.update()
+    warm_seconds, warm = np.inf, None
+    for k in range(max(repeat, 2)):
+        online.set_source(s2 if k % 2 == 0 else s)
+        begin = time.perf_counter()
+        result = online.update()
+        elapsed = time.perf_counter() - begin
+        if elapsed < warm_seconds:
+            warm_seconds, warm = elapsed, result
+    # The on-line mode: a fixed budget of cycles per control tick after the move.
+    online.set_source(s2 if online.result is not None and online.result.source[s] > 0 else s)
+    begin = time.perf_counter()
+    budget = online.update(max_cycles=2)
+    budget_seconds = time.perf_counter() - begin
+    budget_path = descent_path(graph, budget)
+    warm_start_seconds, warm_start = best_of(
         repeat, lambda: solve_activity(graph, s2, t, flat, rtol=rtol, initial=cold.activity)
     )
     row = {
@@ -214,12 +244,21 @@ def run_case(name, blocked, *, repeat, rtol, with_direct, with_pyamg):
         "cold_residual": cold.residual,
         "warm_s": warm_seconds,
         "warm_it": warm.iterations,
+        "warm_residual": warm.residual,
+        "budget2_s": budget_seconds,
+        "budget2_residual": budget.residual,
+        "budget2_descent_reaches_goal": bool(budget_path.reached),
+        "initial_only_s": warm_start_seconds,
+        "initial_only_it": warm_start.iterations,
         "sweep_nominal_s": graph.n_nodes / NOMINAL_CELLS_PER_SECOND,
         "sweep_measured_s": measured_sweep_seconds(~blocked),
     }
     matrix, rhs = grounded_system(graph, flat, s, t, cold.reached)
-    row["pyamg_s"], row["pyamg_note"] = (time_pyamg(matrix, rhs, rtol) if with_pyamg
-                                         else (None, "skipped"))
+    row["pyamg_s"], row["pyamg_note"] = None, "skipped"
+    if with_pyamg:  # best of two runs (each is set-up + solve)
+        runs = [time_pyamg(matrix, rhs, rtol) for _ in range(min(repeat, 2))]
+        row["pyamg_s"], row["pyamg_note"] = min(runs, key=lambda r: np.inf if r[0] is None
+                                                else r[0])
     row["direct_s"] = time_direct(matrix, rhs) if (with_direct and blocked.ndim == 2) else None
     row["dijkstra_s"] = min(time_dijkstra(graph, flat, t) for _ in range(repeat))
     return row
@@ -250,8 +289,13 @@ def print_table(rows):
     print("sweeps = cold time / one sweep, measured numba / nominal 1.7 Gcell/s; "
           "pyamg = best of SA and RS with CG, setup + solve")
     for r in rows:
-        print(f"  {r['case']}: solver {r['method']}, residual {r['cold_residual']:.1e}, "
-              f"pyamg {r['pyamg_note']}, one measured sweep {1e3 * r['sweep_measured_s']:.2f} ms")
+        print(f"  {r['case']}: solver {r['method']}, residual {r['cold_residual']:.1e} "
+              f"(warm {r['warm_residual']:.1e}), pyamg {r['pyamg_note']}, one measured sweep "
+              f"{1e3 * r['sweep_measured_s']:.2f} ms; solve_activity(initial=previous map) "
+              f"without set-up reuse {r['initial_only_s']:.3f} s, {r['initial_only_it']} it; "
+              f"on-line update with 2 cycles {1e3 * r['budget2_s']:.1f} ms, residual "
+              f"{r['budget2_residual']:.1e}, descent "
+              f"{'reaches' if r['budget2_descent_reaches_goal'] else 'MISSES'} the goal")
 
 
 def print_targets(rows, quick):
