@@ -71,13 +71,16 @@ class MapCertificate:
     message: str
 
 
-def certify_map(graph, result, *, tolerance=1e-9):
+def certify_map(graph, result, *, source=None, sink=None, tolerance=1e-9):
     """Check an :class:`~planners.ActivityResult` (see the module docstring).
 
     Parameters
     ----------
     graph : Graph or GridGraph
     result : ActivityResult
+    source, sink : int, sequence of int or weights, optional
+        The plant and goal as requested (default: the result's weights). Pass them to check an
+        "unreachable" verdict too: such a result carries no plant or goal weight.
     tolerance : float, default 1e-9
         Relative tolerance of value comparisons.
 
@@ -89,9 +92,13 @@ def certify_map(graph, result, *, tolerance=1e-9):
         raise TypeError("result must be an ActivityResult")
     if not (np.isfinite(tolerance) and tolerance >= 0):
         raise ValueError(f"tolerance must be >= 0, got {tolerance!r}")
+    from ._sources import node_weights
+
     blocked = np.asarray(result.blocked, dtype=bool)
-    source_nodes = np.flatnonzero(np.asarray(result.source) > 0)
-    sink_nodes = np.flatnonzero(np.asarray(result.sink) > 0)
+    source = result.source if source is None else node_weights(source, graph.n_nodes, "source")
+    sink = result.sink if sink is None else node_weights(sink, graph.n_nodes, "sink")
+    source_nodes = np.flatnonzero(np.asarray(source) > 0)
+    sink_nodes = np.flatnonzero(np.asarray(sink) > 0)
     plant = source_nodes if source_nodes.size else None
     reachable_bfs = False
     if plant is not None and sink_nodes.size:

@@ -82,9 +82,10 @@ def _solve(blocked, start, goal, method="direct"):
 def test_certificate_holds_on_random_maps(problem):
     blocked, start, goal = problem
     graph, s, t, result = _solve(blocked, start, goal)
-    certificate = certify_map(graph, result)
+    certificate = certify_map(graph, result, source=s, sink=t)
     assert certificate.ok, certificate.message
     assert certificate.bfs_reachable == bfs_reachable(graph, s, t, blocked)
+    assert certificate.bfs_reachable == result.reachable
     assert certificate.descent_reached == certificate.bfs_reachable
     assert certificate.local_minima.size == 0
 
@@ -151,8 +152,9 @@ def test_certificate_detects_a_trap():
 def test_certificate_detects_a_wrong_unreachable_verdict():
     blocked = np.zeros((5, 5), dtype=bool)
     graph, s, t, result = _solve(blocked, (0, 0), (4, 4))
-    lying = dataclasses.replace(result, reachable=False)
-    certificate = certify_map(graph, lying)
+    n = graph.n_nodes
+    lying = dataclasses.replace(result, reachable=False, source=np.zeros(n), sink=np.zeros(n))
+    certificate = certify_map(graph, lying, source=s, sink=t)
     assert certificate.bfs_reachable and not certificate.ok
 
 
