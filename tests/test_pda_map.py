@@ -53,14 +53,14 @@ def test_kernel_matches_numpy_twin(grid_geometry, rule, annealing):
     q, qdot, u, _ = _affine_plant(rng, 200)
     pda = PDAMap(rule=rule, learning_rate=0.05 if rule == "lms" else 1.0,
                  velocity_scale=1.0).set_geometry(nodes, edges)
-    index, weight, x, r = (None,) * 4
     pda._init_weights(qdot, 2)
     index, weight, x, r = pda._inputs(q, qdot)
     rates = np.array([pda.learning_rate, pda.normalization_floor,
                       {"lms": 0, "nlms": 1, "local": 2}[rule], annealing])
     outs = []
     for core in (_delta_rule_kernel, _delta_rule_numpy):
-        W = rng.normal(size=pda.connection_weights_.shape) * 0 + 0.1
+        # Non-zero starting weights, so that every term of the prediction is exercised.
+        W = np.full(pda.connection_weights_.shape, 0.1)
         b = np.full(pda.bias_weights_.shape, -0.2)
         activity = np.zeros(nodes.shape[0])
         residual = np.empty_like(u)
