@@ -6,8 +6,9 @@ uniform samples) at 100, 1 000 and 10 000 nodes in 2-D and 3-D, side by side wit
 
 * MiniSom (``MiniSom.update`` per sample after ``winner``: the online SOM; a Gaussian
   neighbourhood update touches every node, which is what a SOM is),
-* scikit-learn's ``MiniBatchKMeans.partial_fit`` (batches of 1024; its k-means++ initialisation
-  is excluded from the timing),
+* scikit-learn's ``MiniBatchKMeans.partial_fit`` (batches of 1024, one OpenMP thread like ours;
+  its k-means++ initialisation is excluded from the timing; it is a batch method with
+  vectorised distance computations, so it wins at small node counts),
 
 at equal node counts (MiniSom on the most nearly square grid with that many nodes). Ours is
 timed on a warm layer (initialised and compiled), so the numbers are steady-state throughput.
@@ -31,6 +32,17 @@ import numpy as np
 
 from pda_net._geometry import GeometryLayer
 from pda_net._lateral import LateralConnections
+
+
+def _single_thread():
+    """Limit BLAS/OpenMP pools to one thread (threadpoolctl comes with scikit-learn)."""
+    try:
+        from threadpoolctl import threadpool_limits
+    except ImportError:
+        import contextlib
+
+        return contextlib.nullcontext()
+    return threadpool_limits(1)
 
 
 def _grid_shape(n):
@@ -60,10 +72,11 @@ def bench_minisom(n, dim, samples, rng):
     som = MiniSom(rows, cols, dim, sigma=1.0, learning_rate=0.5, random_seed=0)
     X = rng.random((samples, dim))
     som.random_weights_init(X)
-    start = time.perf_counter()
-    for t, x in enumerate(X):
-        som.update(x, som.winner(x), t, samples)
-    seconds = time.perf_counter() - start
+    with _single_thread():  # like ours (NumPy's BLAS pool)
+        start = time.perf_counter()
+        for t, x in enumerate(X):
+            som.update(x, som.winner(x), t, samples)
+        seconds = time.perf_counter() - start
     return samples / seconds
 
 
@@ -73,13 +86,16 @@ def bench_minibatch_kmeans(n, dim, samples, rng):
     except ImportError:
         return float("nan")
     batch = 1024
-    km = MiniBatchKMeans(n_clusters=n, batch_size=batch, n_init=1, random_state=0)
-    km.partial_fit(rng.random((max(n, batch), dim)))  # k-means++ initialisation, not timed
-    X = rng.random((samples, dim))
-    start = time.perf_counter()
-    for s in range(0, samples, batch):
-        km.partial_fit(X[s:s + batch])
-    seconds = time.perf_counter() - start
+    # One OpenMP thread, like ours: on this shared 2-core machine its default thread pool
+    # oversubscribes the cores and runs ~30× slower, which would flatter us.
+    with _single_thread():
+        km = MiniBatchKMeans(n_clusters=n, batch_size=batch, n_init=1, random_state=0)
+        km.partial_fit(rng.random((max(n, batch), dim)))  # k-means++ init, not timed
+        X = rng.random((samples, dim))
+        start = time.perf_counter()
+        for s in range(0, samples, batch):
+            km.partial_fit(X[s:s + batch])
+        seconds = time.perf_counter() - start
     return samples / seconds
 
 
