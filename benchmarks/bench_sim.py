@@ -109,15 +109,28 @@ def _controller():
     return sim.ArmSDS(sim.ArmPhiHat(sim.ArmParams.nominal()), THETA_D, **GAINS)
 
 
-def compiled_rate(duration, sensor, repeats=3):
-    best = 0.0
+def _timed(function, repeats=3):
+    """Best (wall, CPU) seconds of ``function()`` over ``repeats`` calls.
+
+    CPU time of the process is what "per core" means on a machine shared with other jobs:
+    it does not count the time the scheduler gives to them.
+    """
+    wall, cpu = np.inf, np.inf
     for _ in range(repeats):
-        t0 = time.perf_counter()
-        result = sim.simulate("arm", _controller(), X0, duration, step=STEP, sensor=sensor,
-                              record_every=10**9, engine="compiled")
-        elapsed = time.perf_counter() - t0
-        best = max(best, result.n_steps / elapsed)
-    return best
+        w0, c0 = time.perf_counter(), time.process_time()
+        function()
+        wall = min(wall, time.perf_counter() - w0)
+        cpu = min(cpu, time.process_time() - c0)
+    return wall, cpu
+
+
+def compiled_rate(duration, sensor):
+    """(steps per wall second, steps per CPU second) of the compiled ArmSDS loop."""
+    n_steps = round(duration / STEP)
+    wall, cpu = _timed(lambda: sim.simulate("arm", _controller(), X0, duration, step=STEP,
+                                            sensor=sensor, record_every=10**9,
+                                            engine="compiled"))
+    return n_steps / wall, n_steps / cpu
 
 
 # %% the batch sweep
@@ -134,13 +147,10 @@ def batch_tasks(duration):
     return tasks
 
 
-def batch_time(tasks, n_jobs, backend, repeats=2):
-    best = np.inf
-    for _ in range(repeats):
-        t0 = time.perf_counter()
-        sim.run_batch(tasks, n_jobs=n_jobs, progress=False, backend=backend)
-        best = min(best, time.perf_counter() - t0)
-    return best
+def batch_time(tasks, n_jobs, backend):
+    """(wall seconds, CPU seconds of this process) of one batch (processes: wall only)."""
+    return _timed(lambda: sim.run_batch(tasks, n_jobs=n_jobs, progress=False,
+                                        backend=backend), repeats=2)
 
 
 # %%
@@ -160,58 +170,61 @@ def main(argv=None):
     twin = numpy_sds_loop(2000, p_nom, p_nom, GAINS)
     twin_diff = float(np.max(np.abs(twin[-1] - reference.state[-1])))
 
-    rate_exact = compiled_rate(compiled_duration, "exact")
-    rate_fd = compiled_rate(compiled_duration, "finite_difference")
+    wall_exact, rate_exact = compiled_rate(compiled_duration, "exact")
+    wall_fd, rate_fd = compiled_rate(compiled_duration, "finite_difference")
     twin_fd = numpy_sds_loop(2000, p_nom, p_nom, GAINS, "finite_difference")
     reference_fd = sim.simulate("arm", _controller(), X0, 20.0, step=STEP,
                                 sensor="finite_difference")
     twin_diff = max(twin_diff, float(np.max(np.abs(twin_fd[-1] - reference_fd.state[-1]))))
     rate_numpy = {}
     for sensor in ("exact", "finite_difference"):
-        elapsed = np.inf
-        for _ in range(3):  # best of three, as for the compiled loop
-            t0 = time.perf_counter()
-            numpy_sds_loop(numpy_steps, p_nom, p_nom, GAINS, sensor)
-            elapsed = min(elapsed, time.perf_counter() - t0)
-        rate_numpy[sensor] = numpy_steps / elapsed
-    t0 = time.perf_counter()
-    python_run = sim.simulate("arm", _controller(), X0, numpy_steps * STEP / 4, step=STEP,
-                              record_every=10**9, engine="python")
-    rate_python = python_run.n_steps / (time.perf_counter() - t0)
+        _, cpu = _timed(lambda s=sensor: numpy_sds_loop(numpy_steps, p_nom, p_nom, GAINS, s))
+        rate_numpy[sensor] = numpy_steps / cpu
+    python_steps = numpy_steps // 4
+    _, cpu = _timed(lambda: sim.simulate("arm", _controller(), X0, python_steps * STEP,
+                                         step=STEP, record_every=10**9, engine="python"),
+                    repeats=1)
+    rate_python = python_steps / cpu
 
     tasks = batch_tasks(batch_duration)
     n_steps_batch = sum(round(t["duration"] / STEP) for t in tasks)
     sim.run_batch(tasks[:2], n_jobs=2, progress=False)  # warm the pool path
-    t_one = batch_time(tasks, 1, "threads")
-    t_threads = batch_time(tasks, 2, "threads")
-    t_procs = batch_time(tasks, 2, "processes")
+    t_one, cpu_one = batch_time(tasks, 1, "threads")
+    t_threads, cpu_threads = batch_time(tasks, 2, "threads")
+    t_procs, _ = batch_time(tasks, 2, "processes")
 
     rows = [
-        ("compiled ArmSDS, exact sensor [M steps/s, 1 core]", f"{rate_exact / 1e6:.2f}",
+        ("compiled ArmSDS, exact sensor [M steps/CPU-s]", f"{rate_exact / 1e6:.2f}", ">= 5"),
+        ("compiled ArmSDS, finite-difference sensor [M steps/CPU-s]", f"{rate_fd / 1e6:.2f}",
          ">= 5"),
-        ("compiled ArmSDS, finite-difference sensor [M steps/s]", f"{rate_fd / 1e6:.2f}",
-         ">= 5"),
-        ("plain NumPy loop, exact sensor [k steps/s]", f"{rate_numpy['exact'] / 1e3:.1f}", ""),
-        ("plain NumPy loop, finite-difference sensor [k steps/s]",
+        ("  (the same per wall second, exact / finite-difference)",
+         f"{wall_exact / 1e6:.2f} / {wall_fd / 1e6:.2f}", ""),
+        ("plain NumPy loop, exact sensor [k steps/CPU-s]", f"{rate_numpy['exact'] / 1e3:.1f}",
+         ""),
+        ("plain NumPy loop, finite-difference sensor [k steps/CPU-s]",
          f"{rate_numpy['finite_difference'] / 1e3:.1f}", ""),
         ("compiled / NumPy (exact sensor)", f"{rate_exact / rate_numpy['exact']:.0f}x",
          ">= 300x"),
         ("compiled / NumPy (finite-difference sensor)",
          f"{rate_fd / rate_numpy['finite_difference']:.0f}x", ">= 300x"),
-        ("sim Python engine (validated public calls) [k steps/s]", f"{rate_python / 1e3:.1f}",
-         ""),
-        ("compiled / sim Python engine", f"{rate_exact / rate_python:.0f}x", ""),
-        (f"batch: {len(tasks)} tasks, {n_steps_batch / 1e6:.1f} M steps, 1 worker [s]",
+        ("sim Python engine (validated public calls) [k steps/CPU-s]",
+         f"{rate_python / 1e3:.1f}", ""),
+        ("compiled / sim Python engine (exact sensor)", f"{rate_exact / rate_python:.0f}x", ""),
+        (f"batch: {len(tasks)} tasks, {n_steps_batch / 1e6:.1f} M steps, 1 worker [wall s]",
          f"{t_one:.2f}", ""),
-        ("batch, 2 threads [s] / speed-up", f"{t_threads:.2f} / {t_one / t_threads:.2f}x",
+        ("batch, 2 threads [wall s] / speed-up", f"{t_threads:.2f} / {t_one / t_threads:.2f}x",
          ">= 1.8x"),
-        ("batch, 2 processes [s] / speed-up", f"{t_procs:.2f} / {t_one / t_procs:.2f}x",
+        ("batch, 2 threads: CPU s / wall s (cores in use)", f"{cpu_threads / t_threads:.2f}",
+         "2"),
+        ("batch, 2 processes [wall s] / speed-up", f"{t_procs:.2f} / {t_one / t_procs:.2f}x",
          ">= 1.8x"),
-        ("max |x_numpy − x_compiled| after 20 s, both sensors", f"{twin_diff:.1e}", "round-off"),
+        ("max |x_numpy − x_compiled| after 20 s, both sensors", f"{twin_diff:.1e}",
+         "round-off"),
     ]
     width = max(len(r[0]) for r in rows)
-    print(f"sim closed-loop benchmark  (cpus: {os.cpu_count()}, load average before: "
-          f"{load_before:.2f})")
+    print(f"sim closed-loop benchmark  (cpus: {os.cpu_count()}, load average before/after: "
+          f"{load_before:.2f}/{os.getloadavg()[0]:.2f}; wall-time figures suffer from other "
+          "jobs on a shared machine, CPU-time rates much less)")
     print(f"{'quantity':<{width}}  {'measured':>16}  {'target':>9}")
     print("-" * (width + 29))
     for name, value, target in rows:

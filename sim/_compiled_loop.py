@@ -13,7 +13,7 @@ small integer codes; parameters and gains come packed in arrays:
 
 ``codes`` (int64)
     plant, law, Φ̂, speed field, integrator, sensor, stop, substeps, n_steps, record_every,
-    has_initial_control, has_bounds.
+    has_initial_control, has_bounds, has_noise.
 ``reals`` (float64)
     step h, control period T, divergence bound, Λ, λf, speed-field gain, speed-field kv,
     stop tolerance.
@@ -119,6 +119,7 @@ def _closed_loop(codes, reals, plant_params, change_steps, phi_params, sf_target
     record_every = codes[9]
     has_initial_control = codes[10] == 1
     has_bounds = codes[11] == 1
+    has_noise = codes[12] == 1
     h = reals[0]
     T = reals[1]
     bound = reals[2]
@@ -196,8 +197,9 @@ def _closed_loop(codes, reals, plant_params, change_steps, phi_params, sf_target
                 else:
                     for j in range(nq):
                         qdot[j] = 0.0
-            for j in range(nq):
-                qdot[j] = qdot[j] + noise[k, j]
+            if has_noise:
+                for j in range(nq):
+                    qdot[j] = qdot[j] + noise[k, j]
             # control law, into the candidates u_new, w_new, e_new (committed if finite)
             if law == LAW_CONSTANT:
                 for j in range(m):
@@ -406,6 +408,7 @@ def run_compiled(p) -> SimulationResult:
         plant_code, law, phi_code, sf_code, INTEGRATORS[p.integrator], p.sensor.code,
         STOP_ARM_REACHED if p.stop is not None else STOP_NONE, p.substeps, p.n_steps,
         p.record_every, int(p.initial_control is not None), int(has_bounds),
+        int(p.noise is not None),
     ], dtype=np.int64)
     reals = np.array([p.step, p.control_period, p.bound, feedback_gain, feedforward_gain,
                       sf_gain, sf_kv, stop_tol], dtype=np.float64)
@@ -418,10 +421,12 @@ def run_compiled(p) -> SimulationResult:
     out_w = np.empty((n_rec_max, m))
     out_e = np.empty((n_rec_max, error_dim))
     counters = np.zeros(3, dtype=np.int64)
+    # without noise a dummy row (the kernel does not read it): no (n_ticks, nq) array of zeros
+    noise = np.zeros((1, nq)) if p.noise is None else np.ascontiguousarray(p.noise)
     _closed_loop(codes, reals, plant_params, change_steps, phi_params,
                  np.ascontiguousarray(sf_target, dtype=np.float64),
                  np.ascontiguousarray(stop_target, dtype=np.float64), vectors,
-                 np.ascontiguousarray(p.x0), np.ascontiguousarray(p.noise), out_t, out_x, out_u,
+                 np.ascontiguousarray(p.x0), noise, out_t, out_x, out_u,
                  out_w, out_e, counters)
     n_rec, status_code, steps_done = (int(c) for c in counters)
     h = p.step

@@ -253,7 +253,7 @@ def _run_python(p: _Problem) -> SimulationResult:
             plant = plant.with_params(changes.pop(0)[1])
         if i % n == 0:
             qdot = sensor.measure(plant, x, held, previous_signal, p.control_period,
-                                  p.noise[i // n])
+                                  None if p.noise is None else p.noise[i // n])
             if observe is not None and held is not None:
                 observe(plant.phi_state(x), qdot, held)
             try:

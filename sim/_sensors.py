@@ -72,10 +72,10 @@ class Sensor:
     def __repr__(self):
         return f"Sensor({self.kind!r}, noise_std={self.noise_std})"
 
-    def draw_noise(self, n_ticks: int, dim: int) -> np.ndarray:
-        """The noise of a whole run, ndarray of shape (n_ticks, dim) (zeros without noise)."""
+    def draw_noise(self, n_ticks: int, dim: int) -> np.ndarray | None:
+        """The noise of a whole run, ndarray of shape (n_ticks, dim), or None without noise."""
         if self.noise_std == 0.0:
-            return np.zeros((n_ticks, dim))
+            return None
         return self.noise_std * self.rng.standard_normal((n_ticks, dim))
 
     def measure(self, plant, x, held_control, previous_signal, control_period, noise_row):
@@ -92,7 +92,7 @@ class Sensor:
             The measured signal ``y`` at the previous tick (None at the first).
         control_period : float
             T.
-        noise_row : ndarray of shape (plant.phi_state_dim,)
+        noise_row : ndarray of shape (plant.phi_state_dim,) or None
         """
         if self.kind == "exact":
             if held_control is None:
@@ -104,7 +104,7 @@ class Sensor:
                 value = np.zeros(plant.phi_state_dim)
             else:
                 value = (plant.measured_signal(x) - previous_signal) / control_period
-        return value + noise_row
+        return value if noise_row is None else value + noise_row
 
 
 SENSORS = tuple(SENSOR_KINDS)
