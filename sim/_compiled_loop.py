@@ -66,9 +66,11 @@ _CONTROLLER_TYPES = (GenericSDS, FirstOrderSDS, AnyOrderSDS, ArmSDS, FeedForward
 
 # ---------------------------------------------------------------------------------------
 # kernels (trusting; see the module docstring for the packed arguments)
+# The three dispatch helpers are inlined at the numba IR level (inline="always"): it saves
+# the call and reference-count overhead of passing arrays, ~10 % of a step of the arm loop.
 
 
-@njit
+@njit(inline="always")
 def _plant_rhs(plant, x, x_lo, x_hi, u, p, out, tmp3):
     """ẋ = F(x, u) into ``out``; ``x_lo``, ``x_hi`` are the views x[:3], x[3:] (arm)."""
     if plant == PLANT_BIOREACTOR:
@@ -80,7 +82,7 @@ def _plant_rhs(plant, x, x_lo, x_hi, u, p, out, tmp3):
             out[3 + i] = tmp3[i]
 
 
-@njit
+@njit(inline="always")
 def _phi(code, q, velocity, p, out):
     """Φ̂(q, velocity) into ``out``."""
     if code == 0:
@@ -89,7 +91,7 @@ def _phi(code, q, velocity, p, out):
         _arm_simplified_inverse_into(q, velocity, p, out)
 
 
-@njit
+@njit(inline="always")
 def _speed(code, x, target, gain, kv, out):
     """The speed field v(x) into ``out`` (same operation order as sim._speed_fields)."""
     n = out.shape[0]
