@@ -153,6 +153,28 @@ def batch_time(tasks, n_jobs, backend):
                                         backend=backend), repeats=2)
 
 
+def gil_check(duration):
+    """Progress of a pure-Python loop while a compiled run works in another thread, relative
+    to its progress alone: ~1 when the kernel releases the GIL and a core is free, ~0 if the
+    kernel held the GIL (the loop could not run at all)."""
+    import threading
+
+    def count(seconds):
+        n, t0 = 0, time.perf_counter()
+        while time.perf_counter() - t0 < seconds:
+            n += 1
+        return n
+
+    alone = count(0.3)
+    worker = threading.Thread(target=lambda: sim.simulate(
+        "arm", _controller(), X0, duration, step=STEP, record_every=10**9))
+    worker.start()
+    time.sleep(0.01)
+    beside = count(0.3)
+    worker.join()
+    return beside / alone
+
+
 # %%
 def main(argv=None):
     parser = argparse.ArgumentParser(description=__doc__.splitlines()[0])
@@ -192,6 +214,7 @@ def main(argv=None):
     t_one, cpu_one = batch_time(tasks, 1, "threads")
     t_threads, cpu_threads = batch_time(tasks, 2, "threads")
     t_procs, _ = batch_time(tasks, 2, "processes")
+    gil = gil_check(max(compiled_duration, 8_000.0))
 
     rows = [
         ("compiled ArmSDS, exact sensor [M steps/CPU-s]", f"{rate_exact / 1e6:.2f}", ">= 5"),
@@ -216,6 +239,7 @@ def main(argv=None):
          ">= 1.8x"),
         ("batch, 2 threads: CPU s / wall s (cores in use)", f"{cpu_threads / t_threads:.2f}",
          "2"),
+        ("Python progress beside a kernel thread (GIL released: ~1)", f"{gil:.2f}", "> 0"),
         ("batch, 2 processes [wall s] / speed-up", f"{t_procs:.2f} / {t_one / t_procs:.2f}x",
          ">= 1.8x"),
         ("max |x_numpy − x_compiled| after 20 s, both sensors", f"{twin_diff:.1e}",
