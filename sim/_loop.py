@@ -162,7 +162,7 @@ def simulate(plant, controller, initial_state, duration, *, step=0.01, control_p
     initial_state : array_like of shape (plant.state_dim,)
         ``x(0)`` (bioreactor ``c``, arm ``(θ, θ̇)``).
     duration : float
-        Simulated time in s (> 0).
+        Simulated time in s (> 0), rounded up to a whole number of steps.
     step : float, default 0.01
         Integration step ``h`` in s (> 0); the paper: 0.01.
     control_period : float, optional
