@@ -376,6 +376,14 @@ class CSRLevel:
     def smooth(self, x, b, reverse):
         csr_gauss_seidel(self.indptr, self.indices, self.data, self.inv_diag, x, b, reverse)
 
+    def astype(self, dtype):
+        """A copy whose values are stored in ``dtype`` (for the mixed-precision cycle)."""
+        out = object.__new__(CSRLevel)
+        out.indptr, out.indices, out.n = self.indptr, self.indices, self.n
+        for name in ("data", "diagonal", "excess", "inv_diag"):
+            setattr(out, name, getattr(self, name).astype(dtype))
+        return out
+
     def galerkin(self, aggregate, n_aggregates):
         return CSRLevel(
             *csr_galerkin(
@@ -401,7 +409,7 @@ class DenseCoarsest:
         self.inverse = (v[:, keep] / w[keep]) @ v[:, keep].T
 
     def solve(self, b, out):
-        out[:] = self.inverse @ b
+        out[:] = self.inverse @ b.astype(np.float64)
 
 
 class AggregationHierarchy:
@@ -428,6 +436,7 @@ class AggregationHierarchy:
         cycle="W",
         pre_smooth=1,
         post_smooth=1,
+        dtype=np.float64,
     ):
         self.levels = [finest]
         self.aggregates = []
@@ -435,6 +444,7 @@ class AggregationHierarchy:
         self.pre_smooth = pre_smooth
         self.post_smooth = post_smooth
         self.scale = 1.0
+        self.w_from = 1  # coarse levels from which the W-cycle repeats
         level = finest
         coords = keys  # block coordinates of the nodes of the level being aggregated next
         if first_aggregate is not None:
@@ -468,10 +478,20 @@ class AggregationHierarchy:
         self.coarsest = DenseCoarsest(level) if level.n <= 4000 else None
         if self.coarsest is None:
             raise RuntimeError("multigrid: coarsening stalled above 4000 nodes")
+        # The cycle may run in single precision: it only has to approximate A^-1 (to ~1e-3),
+        # and its kernels are memory-bound, so float32 halves their cost; the outer CG stays
+        # in double precision and keeps the accuracy (flexible CG absorbs the rounding).
+        self.dtype = np.dtype(dtype)
+        if self.dtype == np.float64:
+            self.cycle_levels = self.levels
+        else:
+            self.cycle_levels = [lv.astype(self.dtype) for lv in self.levels]
         # work vectors per level: x, b, and for the K-cycle c1, c2, v1, v2, r~
-        self.work = [(np.zeros(lv.n), np.zeros(lv.n)) for lv in self.levels]
+        self.work = [(np.zeros(lv.n, self.dtype), np.zeros(lv.n, self.dtype)) for lv in self.levels]
         self.kwork = [
-            tuple(np.zeros(lv.n) for _ in range(5)) if 0 < i < len(self.levels) - 1 else None
+            tuple(np.zeros(lv.n, self.dtype) for _ in range(5))
+            if 0 < i < len(self.levels) - 1
+            else None
             for i, lv in enumerate(self.levels)
         ]
 
@@ -483,13 +503,33 @@ class AggregationHierarchy:
         """Sum of all levels' sizes over the finest size (cost of one V-cycle in fine sweeps)."""
         return sum(lv.n for lv in self.levels) / self.levels[0].n
 
+    @property
+    def flexible(self):
+        """Whether the preconditioner is not an exactly symmetric linear map (K-cycle, or the
+        rounding of a single-precision cycle): the outer CG must then be flexible."""
+        return self.cycle == "K" or self.dtype != np.float64
+
     def precondition(self, r, z):
         """z = B r: one cycle from zero (B symmetric positive definite on the range)."""
-        z[:] = 0.0
-        self._cycle(0, z, r)
+        if self.dtype == np.float64:
+            z[:] = 0.0
+            self._cycle(0, z, r)
+            return
+        x0, b0 = self._top
+        b0[:] = r
+        x0[:] = 0.0
+        self._cycle(0, x0, b0)
+        z[:] = x0
+
+    @property
+    def _top(self):
+        if not hasattr(self, "_top_vectors"):
+            n = self.levels[0].n
+            self._top_vectors = (np.zeros(n, self.dtype), np.zeros(n, self.dtype))
+        return self._top_vectors
 
     def _cycle(self, lev, x, b):
-        levels = self.levels
+        levels = self.cycle_levels
         if lev == len(levels) - 1:
             self.coarsest.solve(b, x)
             return
@@ -505,7 +545,7 @@ class AggregationHierarchy:
             self._krylov_correction(lev + 1, bc, xc)
         else:
             # W-cycle: two coarse iterations
-            for _ in range(2 if (self.cycle == "W" and inner) else 1):
+            for _ in range(2 if (self.cycle == "W" and inner and lev + 1 >= self.w_from) else 1):
                 self._cycle(lev + 1, xc, bc)
         prolong_add(aggregate, xc, x, self.scale)
         for _ in range(self.post_smooth):
@@ -515,7 +555,7 @@ class AggregationHierarchy:
         """K-cycle (Notay & Vassilevski): two flexible-CG steps on level ``lev`` preconditioned
         by one cycle each; the energy-optimal combination of the two corrections. It replaces
         the fixed over-correction that unsmoothed aggregation needs."""
-        level = self.levels[lev]
+        level = self.cycle_levels[lev]
         c1, c2, v1, v2, rt = self.kwork[lev]
         c1[:] = 0.0
         self._cycle(lev, c1, r)
@@ -572,7 +612,7 @@ def pcg(level, hierarchy, b, x, rtol, max_iter, deadline):
     target = (rtol * bnorm) ** 2
     status = "converged"
     iterations = 0
-    flexible = hierarchy.cycle == "K"  # nonlinear preconditioner: flexible CG
+    flexible = hierarchy.flexible  # nonlinear/rounded preconditioner: flexible CG
     r_old = np.empty(n) if flexible else None
     if rr > target:
         hierarchy.precondition(r, z)

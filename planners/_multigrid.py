@@ -14,7 +14,7 @@ import time
 
 import numpy as np
 
-from ._graph_solver import AggregationHierarchy, CSRLevel, _sort_row, members_of, pcg
+from ._graph_solver import AggregationHierarchy, CSRLevel, _sort_row, pcg
 from ._grid import GridGraph
 from ._jit import njit
 from ._solver_base import ActivitySolver
@@ -269,71 +269,84 @@ def grid3_red_black(x, b, inv_diag, c0, c1, c2, reverse):
 
 
 @njit
-def _root(parent, i):
-    while parent[i] != i:
-        parent[i] = parent[parent[i]]
-        i = parent[i]
-    return i
+def _block_cells(n0, n1, n2, bi, bj, bk, cells):
+    """Flat indices of the cells of block (bi, bj, bk) in local (di, dj, dk) order; count."""
+    m = 0
+    for di in range(2):
+        i = 2 * bi + di
+        if i >= n0:
+            continue
+        for dj in range(2):
+            j = 2 * bj + dj
+            if j >= n1:
+                continue
+            for dk in range(2):
+                k = 2 * bk + dk
+                if k < n2:
+                    cells[m] = (i * n1 + j) * n2 + k
+                    m += 1
+    return m
 
 
 @njit
 def grid_block_aggregate(active, c0, c1, c2):
-    """Connected pieces of the active cells of each 2x2x2 block (numbered in block C order).
+    """Connected pieces of the active cells of each 2x2x2 block.
 
-    Returns (aggregate (n,) int64 with -1 for inactive cells, n_aggregates, block coordinates
-    (n_aggregates, 3)).
+    Aggregates are numbered block by block in C order of the blocks (the pieces of one block
+    get consecutive numbers), which ``grid_galerkin`` relies on. Returns (aggregate (n,) int64
+    with -1 for inactive cells, n_aggregates, block coordinates (n_aggregates, 3)).
     """
     n0, n1, n2 = active.shape
-    n = n0 * n1 * n2
-    parent = np.arange(n)
-    for i in range(n0):
-        for j in range(n1):
-            for k in range(n2):
-                if not active[i, j, k]:
-                    continue
-                here = (i * n1 + j) * n2 + k
-                # +1 neighbours inside the same block (never across a wrap)
-                if i % 2 == 0 and i + 1 < n0 and c0[i, j, k] != 0.0:
-                    a = _root(parent, here)
-                    bb = _root(parent, here + n1 * n2)
-                    parent[max(a, bb)] = min(a, bb)
-                if j % 2 == 0 and j + 1 < n1 and c1[i, j, k] != 0.0:
-                    a = _root(parent, here)
-                    bb = _root(parent, here + n2)
-                    parent[max(a, bb)] = min(a, bb)
-                if k % 2 == 0 and k + 1 < n2 and c2[i, j, k] != 0.0:
-                    a = _root(parent, here)
-                    bb = _root(parent, here + 1)
-                    parent[max(a, bb)] = min(a, bb)
-    aggregate = np.full(n, -1, dtype=np.int64)
-    coords = np.empty((n, 3), dtype=np.int64)
-    count = 0
+    flat_active = active.ravel()
+    f = (c0.ravel(), c1.ravel(), c2.ravel())
+    stride = (n1 * n2, n2, 1)
+    aggregate = np.full(n0 * n1 * n2, -1, dtype=np.int64)
     b0, b1, b2 = (n0 + 1) // 2, (n1 + 1) // 2, (n2 + 1) // 2
-    # visit blocks in C order so that aggregates are numbered block by block
+    coords = np.empty((b0 * b1 * b2 * 4, 3), dtype=np.int64)  # <= 4 pieces per block
+    cells = np.empty(8, dtype=np.int64)
+    parent = np.empty(8, dtype=np.int64)
+    label = np.empty(8, dtype=np.int64)
+    count = 0
     for bi in range(b0):
         for bj in range(b1):
             for bk in range(b2):
-                for di in range(2):
-                    i = 2 * bi + di
-                    if i >= n0:
+                m = _block_cells(n0, n1, n2, bi, bj, bk, cells)
+                for u in range(m):
+                    parent[u] = u
+                # union cells joined by an edge inside the block
+                for u in range(m):
+                    cu = cells[u]
+                    if not flat_active[cu]:
                         continue
-                    for dj in range(2):
-                        j = 2 * bj + dj
-                        if j >= n1:
-                            continue
-                        for dk in range(2):
-                            k = 2 * bk + dk
-                            if k >= n2 or not active[i, j, k]:
-                                continue
-                            here = (i * n1 + j) * n2 + k
-                            r = _root(parent, here)
-                            if aggregate[r] < 0:
-                                aggregate[r] = count
-                                coords[count, 0] = bi
-                                coords[count, 1] = bj
-                                coords[count, 2] = bk
-                                count += 1
-                            aggregate[here] = aggregate[r]
+                    for v in range(u + 1, m):
+                        cv = cells[v]
+                        d = cv - cu
+                        for a in range(3):
+                            if d == stride[a] and f[a][cu] != 0.0:
+                                ru = u
+                                while parent[ru] != ru:
+                                    ru = parent[ru]
+                                rv = v
+                                while parent[rv] != rv:
+                                    rv = parent[rv]
+                                if ru != rv:
+                                    parent[max(ru, rv)] = min(ru, rv)
+                for u in range(m):
+                    label[u] = -1
+                for u in range(m):
+                    cu = cells[u]
+                    if not flat_active[cu]:
+                        continue
+                    r = u
+                    while parent[r] != r:
+                        r = parent[r]
+                    if label[r] < 0:
+                        label[r] = count
+                        coords[count, 0] = bi
+                        coords[count, 1] = bj
+                        coords[count, 2] = bk
+                        count += 1
+                    aggregate[cu] = label[r]
     return aggregate, count, coords[:count].copy()
 
 
@@ -341,8 +354,9 @@ def grid_block_aggregate(active, c0, c1, c2):
 def grid_galerkin(shape, diag, excess, c0, c1, c2, aggregate, n_aggregates):
     """P^T A P of the stencil operator for piecewise-constant P.
 
-    Returns the coarse CSR level arrays (indptr, indices (int32), off-diagonal data, diagonal,
-    excess) with sorted rows.
+    Works block by block (the aggregates of a block are consecutive, see
+    ``grid_block_aggregate``). Returns the coarse CSR level arrays (indptr, indices (int32),
+    off-diagonal data, diagonal, excess) with sorted rows.
     """
     n0, n1, n2 = shape[0], shape[1], shape[2]
     d = diag.ravel()
@@ -350,60 +364,78 @@ def grid_galerkin(shape, diag, excess, c0, c1, c2, aggregate, n_aggregates):
     f0 = c0.ravel()
     f1 = c1.ravel()
     f2 = c2.ravel()
-    ptr, members = members_of(aggregate, n_aggregates)
     marker = np.full(n_aggregates, -1, dtype=np.int64)
     position = np.zeros(n_aggregates, dtype=np.int64)
     nbr = np.empty(6, dtype=np.int64)
     cond = np.empty(6)
-    cap = 6 * members.size  # each member has at most 6 neighbours
+    cells = np.empty(8, dtype=np.int64)
+    cap = 0  # every coarse entry comes from at least one fine half-edge
+    for t in range(f0.size):
+        cap += (f0[t] != 0.0) + (f1[t] != 0.0) + (f2[t] != 0.0)
+    cap = 2 * cap + 1
     indices = np.empty(cap, dtype=np.int32)
     data = np.zeros(cap)
     c_diag = np.zeros(n_aggregates)
     c_excess = np.zeros(n_aggregates)
     indptr = np.zeros(n_aggregates + 1, dtype=np.int64)
     nxt = 0
-    for big in range(n_aggregates):
-        lo = nxt
-        for m in range(ptr[big], ptr[big + 1]):
-            here = members[m]
-            k = here % n2
-            j = (here // n2) % n1
-            i = here // (n1 * n2)
-            ip = i + 1 if i < n0 - 1 else 0
-            im = i - 1 if i > 0 else n0 - 1
-            jp = j + 1 if j < n1 - 1 else 0
-            jm = j - 1 if j > 0 else n1 - 1
-            kp = k + 1 if k < n2 - 1 else 0
-            km = k - 1 if k > 0 else n2 - 1
-            nbr[0] = (ip * n1 + j) * n2 + k
-            cond[0] = f0[here]
-            nbr[1] = (im * n1 + j) * n2 + k
-            cond[1] = f0[nbr[1]]
-            nbr[2] = (i * n1 + jp) * n2 + k
-            cond[2] = f1[here]
-            nbr[3] = (i * n1 + jm) * n2 + k
-            cond[3] = f1[nbr[3]]
-            nbr[4] = (i * n1 + j) * n2 + kp
-            cond[4] = f2[here]
-            nbr[5] = (i * n1 + j) * n2 + km
-            cond[5] = f2[nbr[5]]
-            c_diag[big] += d[here]
-            c_excess[big] += ex[here]
-            for t in range(6):
-                if cond[t] == 0.0:
-                    continue
-                other = aggregate[nbr[t]]
-                if other == big:
-                    c_diag[big] -= cond[t]
-                    continue
-                if marker[other] != big:
-                    marker[other] = big
-                    position[other] = nxt
-                    indices[nxt] = other
-                    nxt += 1
-                data[position[other]] -= cond[t]
-        _sort_row(indices, data, lo, nxt)
-        indptr[big + 1] = nxt
+    big = 0
+    b0, b1, b2 = (n0 + 1) // 2, (n1 + 1) // 2, (n2 + 1) // 2
+    for bi in range(b0):
+        for bj in range(b1):
+            for bk in range(b2):
+                m = _block_cells(n0, n1, n2, bi, bj, bk, cells)
+                lo_agg = n_aggregates
+                hi_agg = -1
+                for u in range(m):
+                    a = aggregate[cells[u]]
+                    if a >= 0:
+                        lo_agg = min(lo_agg, a)
+                        hi_agg = max(hi_agg, a)
+                for big in range(lo_agg, hi_agg + 1):
+                    lo = nxt
+                    for u in range(m):
+                        here = cells[u]
+                        if aggregate[here] != big:
+                            continue
+                        k = here % n2
+                        j = (here // n2) % n1
+                        i = here // (n1 * n2)
+                        ip = i + 1 if i < n0 - 1 else 0
+                        im = i - 1 if i > 0 else n0 - 1
+                        jp = j + 1 if j < n1 - 1 else 0
+                        jm = j - 1 if j > 0 else n1 - 1
+                        kp = k + 1 if k < n2 - 1 else 0
+                        km = k - 1 if k > 0 else n2 - 1
+                        nbr[0] = (ip * n1 + j) * n2 + k
+                        cond[0] = f0[here]
+                        nbr[1] = (im * n1 + j) * n2 + k
+                        cond[1] = f0[nbr[1]]
+                        nbr[2] = (i * n1 + jp) * n2 + k
+                        cond[2] = f1[here]
+                        nbr[3] = (i * n1 + jm) * n2 + k
+                        cond[3] = f1[nbr[3]]
+                        nbr[4] = (i * n1 + j) * n2 + kp
+                        cond[4] = f2[here]
+                        nbr[5] = (i * n1 + j) * n2 + km
+                        cond[5] = f2[nbr[5]]
+                        c_diag[big] += d[here]
+                        c_excess[big] += ex[here]
+                        for t in range(6):
+                            if cond[t] == 0.0:
+                                continue
+                            other = aggregate[nbr[t]]
+                            if other == big:
+                                c_diag[big] -= cond[t]
+                                continue
+                            if marker[other] != big:
+                                marker[other] = big
+                                position[other] = nxt
+                                indices[nxt] = other
+                                nxt += 1
+                            data[position[other]] -= cond[t]
+                    _sort_row(indices, data, lo, nxt)
+                    indptr[big + 1] = nxt
     return indptr, indices[:nxt].copy(), data[:nxt].copy(), c_diag, c_excess
 
 
@@ -466,6 +498,16 @@ class GridLevel:
         s = self.shape
         self._smooth(x.reshape(s), b.reshape(s), self.inv_diag, *self.c, reverse)
 
+    def astype(self, dtype):
+        """A copy whose values are stored in ``dtype`` (for the mixed-precision cycle)."""
+        out = object.__new__(GridLevel)
+        out.__dict__.update(self.__dict__)
+        out.diag = self.diag.astype(dtype)
+        out.excess = self.excess.astype(dtype)
+        out.inv_diag = self.inv_diag.astype(dtype)
+        out.c = tuple(c.astype(dtype) for c in self.c)
+        return out
+
     def galerkin(self, aggregate, n_aggregates):
         shape3 = (1,) * (3 - len(self.shape)) + self.shape
         zeros = (np.zeros(shape3),) * (3 - len(self.shape))
@@ -498,6 +540,8 @@ class GridMultigridSolver(ActivitySolver):
     #: of two-grid convergence. Below 2 the two-level iteration stays convergent, so the
     #: preconditioner stays positive definite (measured: 25 -> 13 CG iterations at 1024^2).
     correction_scale = 1.9
+    #: precision of the multigrid cycle (the outer CG is always float64)
+    cycle_dtype = np.float64
 
     @classmethod
     def supports(cls, graph):
@@ -507,7 +551,12 @@ class GridMultigridSolver(ActivitySolver):
         op = self.operator
         graph = op.graph
         self.structured = graph.dim <= 3
-        opts = {"cycle": self.cycle, "pre_smooth": self.pre_smooth, "post_smooth": self.post_smooth}
+        opts = {
+            "cycle": self.cycle,
+            "pre_smooth": self.pre_smooth,
+            "post_smooth": self.post_smooth,
+            "dtype": self.cycle_dtype,
+        }
         self.hierarchy = None
         if self.structured:
             shape = tuple(graph.shape) if graph.dim > 1 else (1, graph.n_nodes)
