@@ -444,7 +444,6 @@ class AggregationHierarchy:
         self.pre_smooth = pre_smooth
         self.post_smooth = post_smooth
         self.scale = 1.0
-        self.w_from = 1  # coarse levels from which the W-cycle repeats
         level = finest
         coords = keys  # block coordinates of the nodes of the level being aggregated next
         if first_aggregate is not None:
@@ -495,6 +494,44 @@ class AggregationHierarchy:
             for i, lv in enumerate(self.levels)
         ]
 
+        self._pack()
+
+    def _pack(self):
+        """Concatenate the CSR levels below the finest into flat arrays so that the coarse
+        part of a V/W-cycle runs as one compiled recursive call (Python would otherwise visit
+        2^levels coarse levels per W-cycle); the work vectors become views into them."""
+        coarse = self.cycle_levels[1:]
+        self._packed = None
+        if not coarse or not all(isinstance(lv, CSRLevel) for lv in coarse):
+            return
+        sizes = [lv.n for lv in coarse]
+        offs = np.concatenate([[0], np.cumsum(sizes), [sum(sizes)]]).astype(np.int64)
+        ipo = np.concatenate([[0], np.cumsum([lv.n + 1 for lv in coarse])]).astype(np.int64)
+        io = np.concatenate([[0], np.cumsum([lv.indices.size for lv in coarse])]).astype(np.int64)
+        aggs = self.aggregates[1:]
+        ao = np.concatenate([[0], np.cumsum([a.size for a in aggs])]).astype(np.int64)
+        dtype = self.dtype
+        x_all = np.zeros(offs[-1], dtype)
+        b_all = np.zeros(offs[-1], dtype)
+        self._packed = (
+            offs,
+            ipo,
+            io,
+            np.concatenate([lv.indptr for lv in coarse]),
+            np.concatenate([lv.indices for lv in coarse]).astype(np.int32),
+            np.concatenate([lv.data for lv in coarse]).astype(dtype),
+            np.concatenate([lv.inv_diag for lv in coarse]).astype(dtype),
+            np.concatenate([lv.excess for lv in coarse]).astype(dtype),
+            ao,
+            np.concatenate(aggs).astype(np.int64) if aggs else np.zeros(0, np.int64),
+            x_all,
+            b_all,
+            self.coarsest.inverse.astype(dtype),
+        )
+        for lev in range(1, len(self.levels)):
+            lo, hi = offs[lev - 1], offs[lev]
+            self.work[lev] = (x_all[lo:hi], b_all[lo:hi])
+
     @property
     def n_levels(self):
         return len(self.levels)
@@ -529,6 +566,20 @@ class AggregationHierarchy:
         return self._top_vectors
 
     def _cycle(self, lev, x, b):
+        if lev >= 1 and self._packed is not None and self.cycle != "K":
+            # x, b are this level's work vectors, i.e. views into the packed arrays
+            p = self._packed
+            coarse_cycle(
+                lev - 1,
+                len(self.levels) - 1,
+                *p[:12],
+                p[12],
+                self.scale,
+                self.cycle == "W",
+                self.pre_smooth,
+                self.post_smooth,
+            )
+            return
         levels = self.cycle_levels
         if lev == len(levels) - 1:
             self.coarsest.solve(b, x)
@@ -545,7 +596,7 @@ class AggregationHierarchy:
             self._krylov_correction(lev + 1, bc, xc)
         else:
             # W-cycle: two coarse iterations
-            for _ in range(2 if (self.cycle == "W" and inner and lev + 1 >= self.w_from) else 1):
+            for _ in range(2 if (self.cycle == "W" and inner) else 1):
                 self._cycle(lev + 1, xc, bc)
         prolong_add(aggregate, xc, x, self.scale)
         for _ in range(self.post_smooth):
@@ -579,6 +630,85 @@ class AggregationHierarchy:
             combine(out, c1, alpha1 / rho1, c2, 0.0)
             return
         combine(out, c1, alpha1 / rho1 - gamma * alpha2 / (rho1 * rho2), c2, alpha2 / rho2)
+
+
+@njit
+def coarse_cycle(
+    lev,
+    n_levels,
+    offs,
+    ipo,
+    io,
+    indptr_all,
+    indices_all,
+    data_all,
+    inv_diag_all,
+    excess_all,
+    ao,
+    aggregate_all,
+    x_all,
+    b_all,
+    inverse,
+    scale,
+    w_cycle,
+    pre,
+    post,
+):
+    """One V/W-cycle on packed CSR level ``lev`` (0 = first coarse level), recursively.
+
+    Same algorithm as :meth:`AggregationHierarchy._cycle`, compiled: level ``l`` occupies
+    ``offs[l]:offs[l+1]`` of ``x_all``/``b_all``, its CSR arrays the ``ipo``/``io`` slices,
+    its aggregates (to level ``l+1``) the ``ao`` slice; ``inverse`` solves the coarsest.
+    """
+    x = x_all[offs[lev] : offs[lev + 1]]
+    b = b_all[offs[lev] : offs[lev + 1]]
+    if lev == n_levels - 1:
+        n = x.size
+        for i in range(n):
+            s = 0.0
+            for j in range(n):
+                s += inverse[i, j] * b[j]
+            x[i] = s
+        return 0
+    ip = indptr_all[ipo[lev] : ipo[lev + 1]]
+    idx = indices_all[io[lev] : io[lev + 1]]
+    dat = data_all[io[lev] : io[lev + 1]]
+    inv_diag = inv_diag_all[offs[lev] : offs[lev + 1]]
+    excess = excess_all[offs[lev] : offs[lev + 1]]
+    aggregate = aggregate_all[ao[lev] : ao[lev + 1]]
+    xc = x_all[offs[lev + 1] : offs[lev + 2]]
+    bc = b_all[offs[lev + 1] : offs[lev + 2]]
+    for _ in range(pre):
+        csr_gauss_seidel(ip, idx, dat, inv_diag, x, b, False)
+    csr_residual_restrict(ip, idx, dat, excess, x, b, aggregate, bc)
+    xc[:] = 0.0
+    repeats = 2 if (w_cycle and lev + 1 < n_levels - 1) else 1
+    for _ in range(repeats):
+        coarse_cycle(
+            lev + 1,
+            n_levels,
+            offs,
+            ipo,
+            io,
+            indptr_all,
+            indices_all,
+            data_all,
+            inv_diag_all,
+            excess_all,
+            ao,
+            aggregate_all,
+            x_all,
+            b_all,
+            inverse,
+            scale,
+            w_cycle,
+            pre,
+            post,
+        )
+    prolong_add(aggregate, xc, x, scale)
+    for _ in range(post):
+        csr_gauss_seidel(ip, idx, dat, inv_diag, x, b, True)
+    return 0
 
 
 @njit
