@@ -725,8 +725,14 @@ def combine(out, a, alpha, b, beta):
         out[i] = alpha * a[i] + beta * b[i]
 
 
-def pcg(level, hierarchy, b, x, rtol, max_iter, deadline):
+def pcg(level, hierarchy, b, x, rtol, max_iter, deadline, restarts=3):
     """Preconditioned conjugate gradients on ``level`` (the finest), in place on ``x``.
+
+    The recurrence residual can drift from the true one; when the recurrence says converged
+    but the true residual ``b - A x`` does not, CG restarts from the true residual (at most
+    ``restarts`` times). If a restart no longer halves the true residual, the map has hit the
+    floating-point floor of its own size (a long maze: activities ~1e5 with differences ~1
+    carry only ~1e-11 absolute precision per node) and the status is ``"stagnated"``.
 
     Returns (iterations, status, relative residual of the final x).
     """
@@ -734,17 +740,21 @@ def pcg(level, hierarchy, b, x, rtol, max_iter, deadline):
     r = np.empty(n)
     z = np.empty(n)
     q = np.empty(n)
-    level.residual(x, b, r)
     bnorm = np.sqrt(dot(b, b))
     if bnorm == 0.0:
         return 0, "converged", 0.0
-    rr = dot(r, r)
     target = (rtol * bnorm) ** 2
-    status = "converged"
     iterations = 0
     flexible = hierarchy.flexible  # nonlinear/rounded preconditioner: flexible CG
     r_old = np.empty(n) if flexible else None
-    if rr > target:
+    previous = np.inf
+    for _ in range(restarts + 1):
+        status = "converged"
+        level.residual(x, b, r)
+        rr = dot(r, r)
+        if rr <= target or rr > 0.25 * previous:
+            break  # done, or the last restart did not halve the true residual
+        previous = rr
         hierarchy.precondition(r, z)
         p = z.copy()
         rz = dot(r, z)
@@ -770,10 +780,12 @@ def pcg(level, hierarchy, b, x, rtol, max_iter, deadline):
             beta = (rz_new - dot(z, r_old)) / rz if flexible else rz_new / rz
             cg_direction(p, z, beta)
             rz = rz_new
+        if status != "converged":
+            break
     level.residual(x, b, r)
     residual = float(np.sqrt(dot(r, r)) / bnorm)
-    if status == "converged" and residual > rtol * 10:
-        status = "max_iter"  # round-off stagnation; reported honestly
+    if status == "converged" and residual > rtol:
+        status = "stagnated"
     return iterations, status, residual
 
 

@@ -26,7 +26,9 @@ class ActivityResult:
     reachable : bool
         The plant and the goal share a free component.
     status : str
-        ``"converged"``, ``"unreachable"``, ``"max_iter"`` or ``"time_budget"``.
+        ``"converged"``, ``"unreachable"``, ``"max_iter"``, ``"time_budget"``, or
+        ``"stagnated"`` (the true residual stalls above ``rtol`` at the floating-point floor
+        of a map with a very large range, e.g. a long maze; ``residual`` says how close).
     message : str
     residual : float
         Relative residual ``||s - L a|| / ||s||`` (2-norm over the system's unknowns).

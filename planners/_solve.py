@@ -314,7 +314,8 @@ def solve_activity(
     -------
     ActivityResult
         ``status`` is "converged", "unreachable" (plant and goal in different components; the
-        map is then all zeros and ``reached`` all False), "max_iter" or "time_budget".
+        map is then all zeros and ``reached`` all False), "max_iter", "time_budget" or
+        "stagnated" (residual stalled above ``rtol`` at the floating-point floor).
 
     Raises
     ------
