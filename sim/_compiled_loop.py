@@ -325,6 +325,9 @@ def _closed_loop(codes, reals, plant_params, change_steps, phi_params, sf_target
         for j in range(n_err):
             out_e[n_rec, j] = err[j]
         n_rec += 1
+    # hand the integrator back, as the Python engine leaves it in the controller
+    for j in range(m):
+        vectors[1, j] = w[j]
     counters[0] = n_rec
     counters[1] = status
     counters[2] = steps_done
@@ -431,6 +434,7 @@ def run_compiled(p) -> SimulationResult:
                  np.ascontiguousarray(p.x0), noise, out_t, out_x, out_u,
                  out_w, out_e, counters)
     n_rec, status_code, steps_done = (int(c) for c in counters)
+    controller.w = vectors[1].copy()
     h = p.step
     if status_code == STATUS_COMPLETED:
         status, message, t_final = "completed", f"completed {steps_done} steps", steps_done * h

@@ -64,8 +64,13 @@ def _run_kwargs(plant, sensor, integrator):
 @pytest.mark.parametrize("plant, make", _controllers())
 def test_compiled_and_python_engines_agree(plant, make, sensor, integrator):
     kwargs = _run_kwargs(plant, sensor, integrator)
-    compiled = sim.simulate(plant, make(), engine="compiled", **kwargs)
-    python = sim.simulate(plant, make(), engine="python", **kwargs)
+    compiled_controller, python_controller = make(), make()
+    compiled = sim.simulate(plant, compiled_controller, engine="compiled", **kwargs)
+    python = sim.simulate(plant, python_controller, engine="python", **kwargs)
+    # both engines leave the integrator in the controller where the run ended, so a
+    # second phase can continue from it
+    np.testing.assert_allclose(compiled_controller.w, python_controller.w, rtol=0,
+                               atol=1e-9 * max(1.0, float(np.max(np.abs(python_controller.w)))))
     assert compiled.engine == "compiled" and python.engine == "python"
     assert (compiled.status, compiled.n_steps, compiled.t_final) == (
         python.status, python.n_steps, python.t_final)

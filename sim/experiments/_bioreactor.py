@@ -421,12 +421,11 @@ def run_bioreactor_case(name: str, protocol: BioreactorProtocol | None = None
     for target in protocol.targets:
         target = np.asarray(target, dtype=float)
         controller = _case_controller(name, protocol, target, integrator)
-        # The Python engine: it leaves the controller's integrator where the run ended, which
-        # phase 2 continues from; the compiled engine (as of this writing) does not write w
-        # back into the controller. 10^4 steps per phase take well under a second.
+        # either engine leaves the controller's integrator where the run ended; phase 2
+        # continues from it
         result = sim.simulate(plant, controller, state, protocol.phase_duration,
                               step=protocol.step, control_period=protocol.control_period,
-                              sensor=protocol.sensor, engine="python")
+                              sensor=protocol.sensor)
         results.append(result)
         pieces.append((result.t + offset, result.state, result.control,
                        np.broadcast_to(target, result.state.shape)))
