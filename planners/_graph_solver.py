@@ -8,26 +8,39 @@ stalls there. *Aggregation* multigrid builds each coarse level from groups of co
 nodes ("aggregates") with piecewise-constant interpolation ``P``; the coarse operator is the
 Galerkin product ``P^T A P``, which for a Laplacian is again a Laplacian whose conductances are
 the sums of the fine conductances between aggregates. Because an aggregate is always
-*connected* (it never straddles a wall), the coarse levels see the maze's topology exactly.
-Unsmoothed aggregation is not an h-independent solver on its own; used as the preconditioner
-of conjugate gradients with a W-cycle (cheap: each level has far fewer nodes) the iteration
-count grows only slowly with size. It is symmetric (forward Gauss-Seidel before, backward
-after, exact coarsest solve), so plain CG applies.
+*connected* (it never straddles a wall), the coarse levels see the maze's topology exactly,
+and the coarse operators cost one pass over the fine edges to build (no sparse products).
+
+Unsmoothed aggregation under-corrects smooth errors; two remedies are implemented: a fixed
+over-correction of every coarse correction inside a W-cycle (grids: factor 1.9, 25 -> 13 CG
+iterations at 1024^2 with random blocks, 165 -> 17 on a serpentine maze) and the K-cycle of
+Notay & Vassilevski (two flexible-CG steps per coarse level; used for general graphs, where it
+measured 16 iterations against 20 for the W-cycle on a 50k-node Delaunay graph). The W-cycle
+is symmetric (forward Gauss-Seidel before, backward after, exact coarsest solve), so it
+preconditions plain CG; the K-cycle is nonlinear and runs under flexible CG. The coarse part
+of a V/W-cycle runs as one compiled recursive call over the packed CSR levels.
 
 Two ways to form aggregates:
 
-* ``"blocks"`` (grids, and any graph with a natural cell coordinate): the nodes of one
+* ``"blocks"`` (grids, and graphs whose positions give cells): the nodes of one
   ``2 x 2 (x 2)`` block of cells, split into their connected pieces; the block coordinate is
-  halved at every level.
-* ``"greedy"`` (general graphs): the standard greedy scheme -- a node whose neighbours are all
-  free becomes a seed and takes them all; leftovers join the neighbouring aggregate they are
-  most strongly connected to. Aggregates are connected by construction.
+  halved at every level. Graph nodes are renumbered cell by cell for memory locality.
+* ``"greedy"`` (general graphs, dim > 3): the standard greedy scheme -- a node whose
+  neighbours are all free becomes a seed and takes them all; leftovers join the neighbouring
+  aggregate they are most strongly connected to. Aggregates are connected by construction.
 
+Accuracy: products are evaluated in difference form (see the CSR kernels), and CG restarts
+from the true residual when its recurrence drifts, so the reported residual is the true one.
 The pure-Neumann operator is singular (constants per component); the right-hand side is
 consistent, CG never sees the null space in the residual, and the coarsest level is solved
 with the pseudo-inverse.
 
-Every kernel here has a slow NumPy/scipy twin in :mod:`planners._kernels_reference`.
+Why not a sparse factorisation on graphs: SuperLU ("direct") is the better choice up to ~20k
+nodes and is what ``"auto"`` picks there (factor once, re-solve in milliseconds when only
+plant and goal move); on a 200k-node Delaunay graph it took 2.3-3.8 s against 1.3-1.8 s for
+this solver (shared 2-core machine), and fill-in grows faster than the graph.
+
+Every kernel here has a slow NumPy/scipy twin in :mod:`planners._solver_reference`.
 """
 
 import time

@@ -2,12 +2,18 @@
 
 The finest level, which costs most, is the grid itself: a (2d+1)-point stencil with one
 conductance array per axis (zero where an edge is cut by an obstacle, at a non-periodic border,
-or leads out of the solved region) and red-black Gauss-Seidel smoothing, with no index arrays
-to load. 1-D and 2-D grids run as 3-D ones with leading axes of length 1. The first coarse level
-aggregates the connected pieces of each 2 x 2 x 2 block of cells; from there the coarse levels
-are CSR matrices aggregated the same way on the halved block coordinates (see
+or leads out of the solved region; the wrap conductance on a periodic axis) and red-black
+Gauss-Seidel smoothing, with no index arrays to load. 1-D grids run as (1, n). The first coarse
+level aggregates the connected pieces of each 2 x 2 (x 2) block of cells; from there the coarse
+levels are CSR matrices aggregated the same way on the halved block coordinates (see
 :mod:`planners._graph_solver` for the design and why aggregates must be connected). Grids with
 more than three axes start from the CSR level directly.
+
+Measured on the shared 2-core machine (``benchmarks/bench_planners.py``): 10-13 CG iterations
+to rtol 1e-8 at 512^2 and 1024^2 (random blocks, serpentine maze) and 13 at 128^3; one
+iteration costs about 20 sweep-equivalents at 1024^2, two thirds of it on the coarse CSR levels
+of the W-cycle. A single-precision cycle (``cycle_dtype``, off by default) and a colour-ordered
+renumbering of the coarse levels (removed) were tried and measured no faster.
 """
 
 import time
