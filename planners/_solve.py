@@ -110,35 +110,47 @@ class Problem:
         if labels is None:
             n_comp, labels = graph.connected_components(blocked)
         self.free_labels = labels
-        free = labels >= 0
-        src_mass = np.bincount(labels[free], weights=source_w[free], minlength=n_comp)
-        snk_mass = np.bincount(labels[free], weights=sink_w[free], minlength=n_comp)
+        # plant and goal occupy few nodes: work on their indices, not on n-long masks
+        src_idx = np.flatnonzero(source_w)
+        snk_idx = np.flatnonzero(sink_w)
+        src_lab, snk_lab = labels[src_idx], labels[snk_idx]  # never -1: checked free
+        src_mass = np.bincount(src_lab, weights=source_w[src_idx], minlength=n_comp)
+        snk_mass = np.bincount(snk_lab, weights=sink_w[snk_idx], minlength=n_comp)
         live = (src_mass > 0) & (snk_mass > 0)
-        self.reachable = bool(live.any())
-        comp_live = np.zeros(n_comp + 1, dtype=bool)
-        comp_live[:-1] = live
-        reached = comp_live[labels]  # labels == -1 picks the trailing False
-        self.reached = reached
+        live_ids = np.flatnonzero(live)
+        self.reachable = bool(live_ids.size)
+        self.n_components = int(live_ids.size)
         messages = []
         dropped = src_mass[~live].sum() + snk_mass[~live].sum()
         if self.reachable and dropped > 0:
             messages.append(
                 f"weight {dropped:.3g} of plant/goal lies in components without the other; dropped"
             )
-        # renumber the live components 0..k-1
-        new_id = np.full(n_comp + 1, -1, dtype=np.int64)
-        new_id[:-1][live] = np.arange(int(live.sum()))
-        self.labels = new_id[labels]
-        self.n_components = int(live.sum())
-        source = np.where(reached, source_w, 0.0)
-        sink = np.where(reached, sink_w, 0.0)
+        if live_ids.size == 1:  # the usual case: one component, no table look-ups
+            reached = labels == live_ids[0]
+            self.labels = np.where(reached, 0, -1)
+        else:
+            new_id = np.full(n_comp + 1, -1, dtype=np.int64)  # index -1 -> trailing -1
+            new_id[live_ids] = np.arange(live_ids.size)
+            self.labels = new_id[labels]
+            reached = self.labels >= 0
+        self.reached = reached
+        new_of = np.full(n_comp, -1, dtype=np.int64)
+        new_of[live_ids] = np.arange(live_ids.size)
+        keep_src = live[src_lab]
+        keep_snk = live[snk_lab]
+        source = np.zeros(n)
+        sink = np.zeros(n)
         if self.reachable:
-            source /= source.sum()
+            w_src = source_w[src_idx][keep_src]
+            w_src = w_src / w_src.sum()
+            source[src_idx[keep_src]] = w_src
             # per live component the outflow must balance its inflow (solvability)
-            lab = self.labels[reached]
-            inflow = np.bincount(lab, weights=source[reached], minlength=self.n_components)
-            outflow = np.bincount(lab, weights=sink[reached], minlength=self.n_components)
-            sink[reached] *= (inflow / outflow)[lab]
+            inflow = np.bincount(new_of[src_lab[keep_src]], weights=w_src, minlength=live_ids.size)
+            lab_snk = new_of[snk_lab[keep_snk]]
+            w_snk = sink_w[snk_idx][keep_snk]
+            outflow = np.bincount(lab_snk, weights=w_snk, minlength=live_ids.size)
+            sink[snk_idx[keep_snk]] = w_snk * (inflow / outflow)[lab_snk]
         self.source = source
         self.sink = sink
         self.message = "; ".join(messages)
@@ -151,8 +163,10 @@ class Problem:
             diagonal = graph.degree(~reached)
             rhs = source - sink
             singular = True
+            labels_unknown = self.labels
         else:
-            unknown = reached & ~(sink > 0)
+            unknown = reached.copy()
+            unknown[snk_idx[keep_snk]] = False
             diagonal = np.where(unknown, graph.degree(None), 0.0)
             # clamped obstacle neighbours move to the right-hand side; goal (0) adds nothing
             to_obstacle = graph.adjacency_matvec(blocked.astype(float))
@@ -161,32 +175,34 @@ class Problem:
             if not rhs.any():
                 messages.append("Dirichlet field is flat: no obstacle touches the reached space")
                 self.message = "; ".join(messages)
-        labels_unknown = np.where(unknown, self.labels, -1)
-        self.operator = Operator(
-            graph, unknown, np.where(unknown, diagonal, 0.0), labels_unknown, singular
-        )
+            labels_unknown = np.where(unknown, self.labels, -1)
+        # Neumann: degree(~reached) is already 0 outside the reached nodes
+        self.operator = Operator(graph, unknown, diagonal, labels_unknown, singular)
         self.rhs = rhs
 
     def activity(self, x):
         """Normalised map from a solution ``x`` over the unknowns (see ActivityResult)."""
         n = self.graph.n_nodes
-        a = np.zeros(n)
         if not self.reachable:
-            return a
+            return np.zeros(n)
         reached = self.reached
         if self.boundary == "neumann":
+            if self.n_components == 1:
+                low = x[reached].min()
+                a = np.where(reached, x - low, 0.0)
+                a[~reached] = a.max()
+                return a
+            a = np.zeros(n)
             a[reached] = x[reached]
             lab = self.labels[reached]
             low = np.full(self.n_components, np.inf)
             np.minimum.at(low, lab, a[reached])
             a[reached] -= low[lab]
-            high = a[reached].max()
-            a[~reached] = high
-        else:
-            unknown = self.operator.unknown
-            a[:] = DIRICHLET_HIGH
-            a[unknown] = x[unknown]
-            a[reached & ~unknown] = 0.0
+            a[~reached] = a[reached].max()
+            return a
+        unknown = self.operator.unknown
+        a = np.where(unknown, x, DIRICHLET_HIGH)
+        a[reached & ~unknown] = 0.0
         return a
 
 
