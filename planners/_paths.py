@@ -13,9 +13,10 @@
   but at a convex obstacle corner linear interpolation mixes in the flow that passes the
   corner and would cut up to half a cell into the corner box. There the step *slides*: the
   components that would enter the box are dropped, as a wall constraint would do (the count
-  is ``info["slides"]``). If sliding leaves less than a quarter step (a corner pins the
-  streamline), the step heads for the node the discrete descent takes from the nearest node
-  instead (``info["descent_hops"]``). The border of a grid is a wall too.
+  is ``info["slides"]``). If less than a quarter step is left (a corner pins the
+  streamline, or the directions within one step oppose each other where flow meets a wall),
+  the streamline goes straight to the node the discrete descent takes from the nearest node
+  and resumes the field there (``info["descent_hops"]``). The border of a grid is a wall too.
 
 Both return a :class:`Path` with a status: ``"reached"``, ``"unreachable"`` (the map says
 plant and goal are disconnected), ``"stuck"`` (a node without a strictly lower neighbour: a
@@ -332,7 +333,9 @@ def streamline(
     length = 0.0
     status, message = "max_length", f"no goal within arc length {max_length:g}"
     scale = field.velocity_scale
-    slides = hops = 0
+    slides = hops = steps_taken = 0
+    hop_target = None
+    max_steps = int(4 * max_length / step) + 10  # moves can be shorter than a step
     positions = np.asarray(graph.positions, dtype=float)
     successors = None
     if result is not None:
@@ -351,6 +354,24 @@ def streamline(
         if np.linalg.norm(raw(q)) <= stall * scale:
             status, message = "stalled", f"the field vanishes at {np.round(q, 3).tolist()}"
             break
+        if hop_target is not None:
+            # Finish a committed hop to a descent node before trusting the field again.
+            toward = _wrap_delta(graph, (positions[hop_target] - q)[None])[0]
+            distance = float(np.linalg.norm(toward))
+            move = toward if distance <= step else step * toward / distance
+            if distance <= step:
+                hop_target = None
+            if not is_free(q + move):  # cannot happen between axis neighbours; be safe
+                status = "collision"
+                message = f"a descent hop would enter a wall at {np.round(q, 3).tolist()}"
+                break
+            q = q + move
+            length += float(np.linalg.norm(move))
+            points.append(q.copy())
+            steps_taken += 1
+            if steps_taken > max_steps:
+                break
+            continue
         k1 = direction(q)
         k2 = direction(q + 0.5 * step * k1)
         k3 = direction(q + 0.5 * step * k2)
@@ -361,20 +382,26 @@ def streamline(
             # in free cells.
             move = _slide(move, lambda m, q=q: is_free(q + m))
             slides += 1
-            if np.linalg.norm(move) < 0.25 * step and successors is not None:
-                # Pinned in a corner by the interpolation: head for the node the discrete
-                # descent takes from the nearest node (the interneurons' own choice).
-                node = int(nearest(q[None])[0])
-                target = successors[node] if successors[node] >= 0 else node
-                toward = _wrap_delta(graph, (positions[target] - q)[None])[0]
-                if np.linalg.norm(toward) > 0:
-                    distance = float(np.linalg.norm(toward))
-                    move = min(step, distance) * toward / distance
-                    hops += 1
-            if np.linalg.norm(move) < 1e-3 * step or not is_free(q + move):
-                status = "stalled"
-                message = f"the field pushes into a wall at {np.round(q, 3).tolist()}"
-                break
+        if np.linalg.norm(move) < 0.25 * step and successors is not None:
+            # Pinned: a wall took most of the move, or the interpolated directions oppose each
+            # other within one step (flow meeting a wall face). Head for the node the discrete
+            # descent takes from the nearest node (the interneurons' own choice).
+            node = int(nearest(q[None])[0])
+            target = successors[node] if successors[node] >= 0 else node
+            toward = _wrap_delta(graph, (positions[target] - q)[None])[0]
+            distance = float(np.linalg.norm(toward))
+            if distance > 1e-3 * step:
+                move = min(step, distance) * toward / distance
+                hops += 1
+                if distance > step:
+                    hop_target = int(target)
+        if np.linalg.norm(move) < 1e-3 * step or not is_free(q + move):
+            status = "stalled"
+            message = f"the field pushes into a wall at {np.round(q, 3).tolist()}"
+            break
+        steps_taken += 1
+        if steps_taken > max_steps:
+            break
         q = q + move
         length += float(np.linalg.norm(move))
         points.append(q.copy())

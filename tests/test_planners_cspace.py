@@ -217,3 +217,10 @@ def test_planning_in_configuration_space_avoids_the_obstacle():
     cells = graph.cell(path.nodes)
     check = _slow_point_check(m, obstacles, 12, cells=cells)
     assert not check.any()
+    # and the continuous streamline of the speed field, across the periodic seams if need be
+    from planners import speed_field, streamline
+
+    line = streamline(speed_field(graph, result), graph.positions[s], result=result)
+    assert line.reached, line.message
+    visited = np.unique(m.cell(line.positions), axis=0)
+    assert not m.occupied[tuple(visited.T)].any()

@@ -272,3 +272,18 @@ def test_load_map_reads_dark_as_obstacle(tmp_path):
 def test_map_generators_reject_bad_arguments(call, error, fragment):
     with pytest.raises(error, match=fragment):
         call()
+
+
+@pytest.mark.parametrize("seed", range(4))
+def test_streamline_reaches_the_goal_in_3d_obstacle_fields(seed):
+    rng = np.random.default_rng(100 + seed)
+    for _ in range(20):  # redraw until the corners are connected
+        blocked = random_blocks((10, 11, 12), 0.25, block_size=(1, 4), seed=rng,
+                                keep_free=[(0, 0, 0), (9, 10, 11)])
+        graph, s, t, result = _plan(blocked, (0, 0, 0), (9, 10, 11))
+        if result.reachable:
+            break
+    line = streamline(speed_field(graph, result), graph.positions[s], result=result)
+    assert line.reached, line.message
+    cells = graph.locate(line.positions, clip=True)
+    assert not blocked[tuple(cells.T)].any()
