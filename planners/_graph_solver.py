@@ -411,18 +411,87 @@ class CSRLevel:
         )
 
 
+@njit
+def grounded_inverse(a, ground):
+    """Symmetric inverse of ``a`` with the ``ground`` rows/columns removed (zero there).
+
+    Dense Cholesky in plain loops: the coarsest level has at most a few hundred nodes, and
+    LAPACK through a multi-threaded BLAS costs tens of milliseconds per call for such sizes
+    on a busy machine (measured: 44 ms for a 64 x 64 ``eigh``), more than the whole cycle.
+    """
+    n = a.shape[0]
+    keep = np.flatnonzero(~ground)
+    m = keep.size
+    l = np.zeros((m, m))
+    for i in range(m):
+        for j in range(m):
+            l[i, j] = a[keep[i], keep[j]]
+    for j in range(m):  # in-place Cholesky, lower triangle
+        s = l[j, j]
+        for k in range(j):
+            s -= l[j, k] * l[j, k]
+        d = np.sqrt(s) if s > 0 else 0.0
+        l[j, j] = d
+        for i in range(j + 1, m):
+            s = l[i, j]
+            for k in range(j):
+                s -= l[i, k] * l[j, k]
+            l[i, j] = s / d if d > 0 else 0.0
+        for i in range(j):
+            l[i, j] = 0.0
+    inv_l = np.zeros((m, m))  # inverse of the triangular factor
+    for j in range(m):
+        inv_l[j, j] = 1.0 / l[j, j] if l[j, j] > 0 else 0.0
+        for i in range(j + 1, m):
+            s = 0.0
+            for k in range(j, i):
+                s -= l[i, k] * inv_l[k, j]
+            inv_l[i, j] = s / l[i, i] if l[i, i] > 0 else 0.0
+    out = np.zeros((n, n))
+    for i in range(m):
+        for j in range(m):
+            s = 0.0
+            for k in range(max(i, j), m):
+                s += inv_l[k, i] * inv_l[k, j]
+            out[keep[i], keep[j]] = s
+    return out
+
+
 class DenseCoarsest:
-    """Exact (pseudo-)inverse of the coarsest operator; symmetric, so the cycle stays so."""
+    """Exact solve on the coarsest level; symmetric, so the cycle stays so.
+
+    A pure-Neumann component is singular (constants); one node per such component is grounded,
+    which solves every consistent right-hand side exactly (the answer differs from the
+    pseudo-inverse's by a constant per component, which CG never sees).
+    """
 
     def __init__(self, level):
-        a = level.to_scipy().toarray()
-        w, v = np.linalg.eigh(a)
-        scale = max(float(np.abs(w).max()), 1e-300)
-        keep = w > 1e-10 * scale  # the null space of a Neumann Laplacian: constants
-        self.inverse = (v[:, keep] / w[keep]) @ v[:, keep].T
+        from scipy.sparse import csgraph
+
+        m = level.to_scipy()
+        n_comp, labels = csgraph.connected_components(m, directed=False)
+        ground = np.zeros(level.n, dtype=bool)
+        excess = np.bincount(labels, weights=np.abs(level.excess), minlength=n_comp)
+        scale = np.bincount(labels, weights=level.diagonal, minlength=n_comp)
+        for c in range(n_comp):
+            if excess[c] <= 1e-12 * max(scale[c], 1e-300):
+                ground[np.flatnonzero(labels == c)[0]] = True
+        self.inverse = grounded_inverse(np.ascontiguousarray(m.toarray()), ground)
 
     def solve(self, b, out):
-        out[:] = self.inverse @ b.astype(np.float64)
+        out[:] = dense_matvec(self.inverse, b)
+
+
+@njit
+def dense_matvec(a, x):
+    n = a.shape[0]
+    out = np.zeros(n)
+    for i in range(n):
+        s = 0.0
+        for j in range(n):
+            s += a[i, j] * x[j]
+        out[i] = s
+    return out
 
 
 class AggregationHierarchy:
@@ -450,6 +519,7 @@ class AggregationHierarchy:
         pre_smooth=1,
         post_smooth=1,
         dtype=np.float64,
+        fine_smooth=None,
     ):
         self.levels = [finest]
         self.aggregates = []
@@ -457,6 +527,9 @@ class AggregationHierarchy:
         self.pre_smooth = pre_smooth
         self.post_smooth = post_smooth
         self.scale = 1.0
+        # sweeps before and after on the finest level (its structured sweep is the cheapest
+        # work per node of the whole cycle, so more of it buys iterations cheaply)
+        self.fine_smooth = pre_smooth if fine_smooth is None else fine_smooth
         level = finest
         coords = keys  # block coordinates of the nodes of the level being aggregated next
         if first_aggregate is not None:
@@ -598,7 +671,7 @@ class AggregationHierarchy:
             self.coarsest.solve(b, x)
             return
         level = levels[lev]
-        for _ in range(self.pre_smooth):
+        for _ in range(self.fine_smooth if lev == 0 else self.pre_smooth):
             level.smooth(x, b, False)
         xc, bc = self.work[lev + 1]
         aggregate = self.aggregates[lev]
@@ -612,7 +685,7 @@ class AggregationHierarchy:
             for _ in range(2 if (self.cycle == "W" and inner) else 1):
                 self._cycle(lev + 1, xc, bc)
         prolong_add(aggregate, xc, x, self.scale)
-        for _ in range(self.post_smooth):
+        for _ in range(self.fine_smooth if lev == 0 else self.post_smooth):
             level.smooth(x, b, True)
 
     def _krylov_correction(self, lev, r, out):

@@ -541,6 +541,9 @@ class GridMultigridSolver(ActivitySolver):
     cycle = "W"
     pre_smooth = 1
     post_smooth = 1
+    #: red-black sweeps before and after on the structured finest level: 2 instead of 1 took
+    #: 13 -> 9 iterations at 1024^2 (random blocks), 18 -> 16 on the serpentine maze
+    fine_smooth = 2
     #: factor on every coarse correction. Piecewise-constant interpolation under-corrects smooth
     #: errors (by about half in 2-D); scaling the correction (Braess; Blaheta) restores most
     #: of two-grid convergence. Below 2 the two-level iteration stays convergent, so the
@@ -562,6 +565,7 @@ class GridMultigridSolver(ActivitySolver):
             "pre_smooth": self.pre_smooth,
             "post_smooth": self.post_smooth,
             "dtype": self.cycle_dtype,
+            "fine_smooth": self.fine_smooth if self.structured else None,
         }
         self.hierarchy = None
         if self.structured:
