@@ -130,3 +130,13 @@ def test_replanning_animation_writes_every_frame(tmp_path):
     gif = animate_replanning(graph, frames, tmp_path / "a.gif", fps=5)
     with Image.open(gif) as image:
         assert image.format == "GIF" and image.n_frames == 3
+
+
+def test_serpentine_plan_is_the_one_corridor(tmp_path):
+    from planners import serpentine_maze
+
+    code, report = _plan(tmp_path, "--maze", "15", "--maze-kind", "serpentine")
+    blocked = serpentine_maze(15)
+    free = np.argwhere(~blocked)
+    _check_plan(report, blocked, tuple(free[0]), tuple(free[-1]))
+    assert code == 0 and report["path_length"] == report["shortest_length"]

@@ -11,7 +11,10 @@ the start, unit outflow at the goal); the baseline is Dijkstra's shortest path o
      "shortest_length": float, "solve_seconds": float, "iterations": int, "residual": float}
 
 When the goal cannot be reached, ``path`` is ``[]`` and both lengths are ``null`` (JSON has
-no infinity). Exit code 0 for a finished plan (reachable or not), 2 for bad arguments.
+no infinity). Exit code 0 for a finished plan (reachable or not), 1 when the goal is reachable
+but the descent does not get there (``path`` ``[]``, ``path_length`` ``null``; this happens
+with ``--boundary dirichlet`` in mazes, whose map is flat to round-off far from the goal),
+2 for bad arguments.
 """
 
 from __future__ import annotations
