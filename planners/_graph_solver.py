@@ -541,7 +541,9 @@ class AggregationHierarchy:
                 for _ in range(4):  # halve the cells until the level shrinks enough
                     coords = coords // 2
                     dims = coords.max(axis=0) + 1
-                    key = np.ravel_multi_index(tuple(coords.T), tuple(dims)).astype(np.int64)
+                    key = np.ravel_multi_index(tuple(coords.T), tuple(dims)).astype(
+                        np.int64, copy=False
+                    )
                     aggregate, n_agg = csr_block_aggregate(
                         level.indptr, level.indices, level.data, key
                     )
@@ -604,15 +606,15 @@ class AggregationHierarchy:
             ipo,
             io,
             np.concatenate([lv.indptr for lv in coarse]),
-            np.concatenate([lv.indices for lv in coarse]).astype(np.int32),
-            np.concatenate([lv.data for lv in coarse]).astype(dtype),
-            np.concatenate([lv.inv_diag for lv in coarse]).astype(dtype),
-            np.concatenate([lv.excess for lv in coarse]).astype(dtype),
+            np.concatenate([lv.indices for lv in coarse]).astype(np.int32, copy=False),
+            np.concatenate([lv.data for lv in coarse]).astype(dtype, copy=False),
+            np.concatenate([lv.inv_diag for lv in coarse]).astype(dtype, copy=False),
+            np.concatenate([lv.excess for lv in coarse]).astype(dtype, copy=False),
             ao,
-            np.concatenate(aggs).astype(np.int64) if aggs else np.zeros(0, np.int64),
+            np.concatenate(aggs).astype(np.int64, copy=False) if aggs else np.zeros(0, np.int64),
             x_all,
             b_all,
-            self.coarsest.inverse.astype(dtype),
+            self.coarsest.inverse.astype(dtype, copy=False),
         )
         for lev in range(1, len(self.levels)):
             lo, hi = offs[lev - 1], offs[lev]

@@ -275,8 +275,9 @@ def grid3_red_black(x, b, inv_diag, c0, c1, c2, reverse):
 
 
 @njit
-def _block_cells(n0, n1, n2, bi, bj, bk, cells):
-    """Flat indices of the cells of block (bi, bj, bk) in local (di, dj, dk) order; count."""
+def _block_cells(n0, n1, n2, bi, bj, bk, cells, ci, cj, ck):
+    """Cells of block (bi, bj, bk) in local (di, dj, dk) order: flat indices into ``cells``
+    and coordinates into ``ci, cj, ck``; returns their number."""
     m = 0
     for di in range(2):
         i = 2 * bi + di
@@ -290,6 +291,9 @@ def _block_cells(n0, n1, n2, bi, bj, bk, cells):
                 k = 2 * bk + dk
                 if k < n2:
                     cells[m] = (i * n1 + j) * n2 + k
+                    ci[m] = i
+                    cj[m] = j
+                    ck[m] = k
                     m += 1
     return m
 
@@ -310,13 +314,16 @@ def grid_block_aggregate(active, c0, c1, c2):
     b0, b1, b2 = (n0 + 1) // 2, (n1 + 1) // 2, (n2 + 1) // 2
     coords = np.empty((b0 * b1 * b2 * 4, 3), dtype=np.int64)  # <= 4 pieces per block
     cells = np.empty(8, dtype=np.int64)
+    ci = np.empty(8, dtype=np.int64)
+    cj = np.empty(8, dtype=np.int64)
+    ck = np.empty(8, dtype=np.int64)
     parent = np.empty(8, dtype=np.int64)
     label = np.empty(8, dtype=np.int64)
     count = 0
     for bi in range(b0):
         for bj in range(b1):
             for bk in range(b2):
-                m = _block_cells(n0, n1, n2, bi, bj, bk, cells)
+                m = _block_cells(n0, n1, n2, bi, bj, bk, cells, ci, cj, ck)
                 for u in range(m):
                     parent[u] = u
                 # union cells joined by an edge inside the block
@@ -375,10 +382,10 @@ def grid_galerkin(shape, diag, excess, c0, c1, c2, aggregate, n_aggregates):
     nbr = np.empty(6, dtype=np.int64)
     cond = np.empty(6)
     cells = np.empty(8, dtype=np.int64)
-    cap = 0  # every coarse entry comes from at least one fine half-edge
-    for t in range(f0.size):
-        cap += (f0[t] != 0.0) + (f1[t] != 0.0) + (f2[t] != 0.0)
-    cap = 2 * cap + 1
+    ci = np.empty(8, dtype=np.int64)
+    cj = np.empty(8, dtype=np.int64)
+    ck = np.empty(8, dtype=np.int64)
+    cap = 8 * n_aggregates + 64  # grown below if a level needs more (rarely)
     indices = np.empty(cap, dtype=np.int32)
     data = np.zeros(cap)
     c_diag = np.zeros(n_aggregates)
@@ -390,7 +397,7 @@ def grid_galerkin(shape, diag, excess, c0, c1, c2, aggregate, n_aggregates):
     for bi in range(b0):
         for bj in range(b1):
             for bk in range(b2):
-                m = _block_cells(n0, n1, n2, bi, bj, bk, cells)
+                m = _block_cells(n0, n1, n2, bi, bj, bk, cells, ci, cj, ck)
                 lo_agg = n_aggregates
                 hi_agg = -1
                 for u in range(m):
@@ -399,14 +406,19 @@ def grid_galerkin(shape, diag, excess, c0, c1, c2, aggregate, n_aggregates):
                         lo_agg = min(lo_agg, a)
                         hi_agg = max(hi_agg, a)
                 for big in range(lo_agg, hi_agg + 1):
+                    if nxt + 48 > cap:  # a row has at most 6 entries per cell of the block
+                        cap *= 2
+                        grown_i = np.empty(cap, dtype=np.int32)
+                        grown_d = np.zeros(cap)
+                        grown_i[:nxt] = indices[:nxt]
+                        grown_d[:nxt] = data[:nxt]
+                        indices, data = grown_i, grown_d
                     lo = nxt
                     for u in range(m):
                         here = cells[u]
                         if aggregate[here] != big:
                             continue
-                        k = here % n2
-                        j = (here // n2) % n1
-                        i = here // (n1 * n2)
+                        i, j, k = ci[u], cj[u], ck[u]
                         ip = i + 1 if i < n0 - 1 else 0
                         im = i - 1 if i > 0 else n0 - 1
                         jp = j + 1 if j < n1 - 1 else 0
