@@ -527,6 +527,7 @@ class AggregationHierarchy:
         self.pre_smooth = pre_smooth
         self.post_smooth = post_smooth
         self.scale = 1.0
+        self.top_repeats = 2  # coarse iterations under the finest level (W-cycle: 2)
         # sweeps before and after on the finest level (its structured sweep is the cheapest
         # work per node of the whole cycle, so more of it buys iterations cheaply)
         self.fine_smooth = pre_smooth if fine_smooth is None else fine_smooth
@@ -684,7 +685,8 @@ class AggregationHierarchy:
             self._krylov_correction(lev + 1, bc, xc)
         else:
             # W-cycle: two coarse iterations
-            for _ in range(2 if (self.cycle == "W" and inner) else 1):
+            repeats = (self.top_repeats if lev == 0 else 2) if (self.cycle == "W" and inner) else 1
+            for _ in range(repeats):
                 self._cycle(lev + 1, xc, bc)
         prolong_add(aggregate, xc, x, self.scale)
         for _ in range(self.fine_smooth if lev == 0 else self.post_smooth):
