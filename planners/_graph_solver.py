@@ -647,6 +647,14 @@ class AggregationHierarchy:
         self._cycle(0, x0, b0)
         z[:] = x0
 
+    def cg_vectors(self, n):
+        """Five float64 work vectors of length ``n`` for :func:`pcg`, allocated once."""
+        vectors = getattr(self, "_cg_vectors", None)
+        if vectors is None or vectors[0].size != n:
+            vectors = tuple(np.empty(n) for _ in range(5))
+            self._cg_vectors = vectors
+        return vectors
+
     @property
     def _top(self):
         if not hasattr(self, "_top_vectors"):
@@ -827,16 +835,13 @@ def pcg(level, hierarchy, b, x, rtol, max_iter, deadline, restarts=3):
     Returns (iterations, status, relative residual of the final x).
     """
     n = b.size
-    r = np.empty(n)
-    z = np.empty(n)
-    q = np.empty(n)
+    r, z, q, p, r_old = hierarchy.cg_vectors(n)  # kept between solves: no page faults
     bnorm = np.sqrt(dot(b, b))
     if bnorm == 0.0:
         return 0, "converged", 0.0
     target = (rtol * bnorm) ** 2
     iterations = 0
     flexible = hierarchy.flexible  # nonlinear/rounded preconditioner: flexible CG
-    r_old = np.empty(n) if flexible else None
     previous = np.inf
     for _ in range(restarts + 1):
         status = "converged"
@@ -846,7 +851,7 @@ def pcg(level, hierarchy, b, x, rtol, max_iter, deadline, restarts=3):
             break  # done, or the last restart did not halve the true residual
         previous = rr
         hierarchy.precondition(r, z)
-        p = z.copy()
+        p[:] = z
         rz = dot(r, z)
         while True:
             if max_iter is not None and iterations >= max_iter:
