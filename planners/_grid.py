@@ -213,10 +213,31 @@ class GridGraph(Graph):
             yield k, v, fwd, bwd
 
     def degree(self, blocked=None):
+        """Weighted degree per cell (see :meth:`Graph.degree`), computed axis by axis.
+
+        The last result is cached (read-only) with its mask: on-line re-planning asks for the
+        same obstacles at every control tick.
+        """
+        mask = check_blocked(blocked, self.n_nodes, shape=self._shape)
+        key = mask.tobytes()
+        cached = getattr(self, "_degree_cache", None)
+        if cached is not None and cached[0] == key:
+            return cached[1]
+        free = ~mask.reshape(self._shape)
         out = np.zeros(self._shape)
-        for k, _, fwd, bwd in self._axis_views(np.zeros(self._shape), blocked):
-            out += self._axis_conductance[k] * (fwd.astype(float) + bwd)
-        return out.reshape(-1)
+        for k in range(self.dim):
+            fwd = free & np.roll(free, -1, axis=k)  # the edge (cell, cell + e_k) is kept
+            if not self._periodic[k]:
+                idx = [slice(None)] * self.dim
+                idx[k] = -1
+                fwd[tuple(idx)] = False
+            c = self._axis_conductance[k]
+            out += c * fwd
+            out += c * np.roll(fwd, 1, axis=k)
+        out = out.reshape(-1)
+        out.setflags(write=False)
+        self._degree_cache = (key, out)
+        return out
 
     def adjacency_matvec(self, values, blocked=None):
         out = np.zeros(self._shape)
