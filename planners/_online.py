@@ -13,6 +13,7 @@ import time
 import numpy as np
 
 from ._graph import check_blocked
+from ._grid import GridGraph
 from ._solve import (
     BOUNDARIES,
     Problem,
@@ -24,6 +25,9 @@ from ._solve import (
 from ._sources import node_weights
 
 __all__ = ["OnlinePlanner", "warm_start"]
+
+#: largest general graph for which ``method="auto"`` re-plans with a reused factorisation
+ONLINE_DIRECT_MAX_NODES = 300_000
 
 
 def warm_start(graph, previous, previous_reached, unknown):
@@ -51,6 +55,9 @@ class OnlinePlanner:
     ----------
     graph : Graph or GridGraph
     method : str or ActivitySolver subclass, default "auto"
+        ``"auto"``: multigrid on grids; on other graphs the sparse factorisation (reused
+        while the obstacles stay, so a plant or goal move costs one pair of triangular
+        solves) up to ``ONLINE_DIRECT_MAX_NODES`` nodes, aggregation multigrid above.
     rtol : float, default 1e-8
         Target relative residual of each update.
     boundary : {"neumann", "dirichlet"}, default "neumann"
@@ -66,6 +73,10 @@ class OnlinePlanner:
 
     def __init__(self, graph, *, method="auto", rtol=1e-8, boundary="neumann"):
         self.graph = check_graph(graph)
+        if isinstance(method, str) and method == "auto" and not isinstance(graph, GridGraph):
+            # re-plans reuse the set-up: a factorisation re-solves in milliseconds (measured
+            # on a 200k-node Delaunay graph: 77 ms per plant move against 0.57 s for amg)
+            method = "direct" if graph.n_nodes <= ONLINE_DIRECT_MAX_NODES else "amg"
         self._solver_cls = resolve_method(method, graph)
         if not (np.isfinite(rtol) and 0 < rtol < 1):
             raise ValueError(f"rtol must be in (0, 1), got {rtol}")
