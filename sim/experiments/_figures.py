@@ -74,9 +74,11 @@ def plot_bioreactor_open_loop(experiment):
                      f"u = {experiment.euler_hopf_u:.4f}")
     ax.set_xlabel("flow rate u (feed = 0.0004)")
     ax.set_ylabel("max ‖c − c_eq‖ on the attractor")
-    ax.set_title(f"supercritical Hopf: amplitude² ∝ u − u_H (fit: u_H = "
+    ax.set_title(f"supercritical Hopf: amplitude ∝ √(u − u_H) (fit: u_H = "
                  f"{scan.fitted_hopf_u:.4f})", fontsize=9)
     ax.legend(fontsize=7)
+    # the 3-D axes' labels reach into their neighbour's space: widen the gaps
+    fig.subplots_adjust(left=0.02, right=0.98, top=0.84, wspace=0.32)
     fig.suptitle(f"Fig. 4 — open-loop bioreactor (Hopf bifurcation at u = "
                  f"{experiment.hopf_u:.4f}; paper: 0.829)")
     return fig
