@@ -1,0 +1,81 @@
+"""The demos run in their short mode, write their pictures, and show what they claim.
+
+(``reproduce_section3.py`` and ``pda_obstacle_avoidance.py`` have their own tests in
+``test_reproduction.py`` and ``test_pda_planning.py``.)
+"""
+
+import json
+import subprocess
+import sys
+from pathlib import Path
+
+import pytest
+
+DEMOS = Path(__file__).resolve().parents[1] / "demos"
+PNG_MAGIC = b"\x89PNG\r\n\x1a\n"
+GIF_MAGIC = (b"GIF87a", b"GIF89a")
+
+
+def _run_demo(name, out, *extra):
+    completed = subprocess.run(
+        [sys.executable, str(DEMOS / name), "--quick", "--out", str(out), *extra],
+        capture_output=True, text=True, timeout=300,
+    )
+    assert completed.returncode == 0, completed.stderr[-2000:]
+    return completed.stdout
+
+
+def _assert_pictures(out, names):
+    for name in names:
+        data = (out / name).read_bytes()
+        magic_ok = data.startswith(PNG_MAGIC) if name.endswith(".png") else \
+            data.startswith(GIF_MAGIC)
+        # a picture with axes, lines and text is tens of kB; a blank canvas is a few kB
+        assert magic_ok and len(data) > 10_000, name
+
+
+def test_plan_maze_demo(tmp_path):
+    stdout = _run_demo("plan_maze.py", tmp_path)
+    _assert_pictures(tmp_path, ["plan_maze.png", "plan_blocks.png", "plan_boundaries.png",
+                                "plan_speed_profile.png"])
+    assert "reach" in stdout.lower()
+
+
+def test_replanning_animation_demo(tmp_path):
+    _run_demo("replanning_animation.py", tmp_path)
+    _assert_pictures(tmp_path, ["replanning.gif", "replanning_residual.png"])
+
+
+def test_learned_vs_analytic_demo(tmp_path):
+    report = tmp_path / "numbers.json"
+    _run_demo("pda_learned_vs_analytic.py", tmp_path, "--json", str(report))
+    _assert_pictures(tmp_path, ["bioreactor_A_hat.png", "bioreactor_runs.png",
+                                "arm_A_hat.png", "arm_runs_perturbed.png"])
+    numbers = json.loads(report.read_text())
+    bio, arm = numbers["bioreactor_runs"], numbers["arm_runs"]
+    # the claims of issue 4: SDS with the learned Φ̂ within 0.5 % of both set points, and
+    # at θd on the nominal and the perturbed arm
+    assert bio["SDS / learned"]["final_error"] < 0.5
+    for arm_kind in ("nominal", "perturbed"):
+        assert arm[f"SDS / learned / {arm_kind}"]["reached"]
+    # feed-forward alone cannot compensate the doubled masses: it never reaches θd
+    assert not arm["feed-forward / learned / perturbed"]["reached"]
+
+
+def test_online_training_demo(tmp_path):
+    report = tmp_path / "numbers.json"
+    _run_demo("pda_online_training.py", tmp_path, "--json", str(report))
+    _assert_pictures(tmp_path, ["arm_online.png", "bioreactor_online.png"])
+    numbers = json.loads(report.read_text())
+    # Corollary 2.5: while Φ̂ learns on-line the sign-properness margins stay positive and
+    # no run diverges
+    for run in numbers["arm"]["on-line"]:
+        assert run["status"] == "completed"
+        assert run["min_cross"] > 0 and run["min_gram"] > 0
+
+
+@pytest.mark.parametrize("demo", sorted(p.name for p in DEMOS.glob("*.py")))
+def test_every_demo_has_a_title_sections_and_a_quick_mode(demo):
+    text = (DEMOS / demo).read_text()
+    assert text.lstrip().startswith(('"""', "#!")), "title docstring"
+    assert "# %%" in text and "--quick" in text
