@@ -26,8 +26,10 @@ its coupling ``sin(θ2 + θ3)`` and the missing factor 2 on ``M2 L1 L2 cos θ2 c
 break the energy identity; its b3 and gravity magnitudes agree with the model here.
 
 Public functions validate their arguments and compute with NumPy; the ``_arm_*_into`` numba
-kernels are their trusting, allocation-free twins that the compiled closed loop calls with
-``p = params.as_array() = [J, M1, M2, L1, L2, k, g]``.
+kernels are their trusting, allocation-free twins, with ``p = params.as_array() =
+[J, M1, M2, L1, L2, k, g]``. They are built on ``_arm_trig`` and the ``_arm_*_from_trig``
+kernels (one formula per quantity), which the compiled closed loop calls directly to evaluate
+the sines and cosines, M and h once per state.
 """
 
 from __future__ import annotations
@@ -222,86 +224,69 @@ def _forward_kinematics(theta, P: ArmParams):
 
 # ---------------------------------------------------------------------------------------
 # numba kernels (trusting, allocation-free; p = [J, M1, M2, L1, L2, k, g])
+#
+# M, C and G depend on θ only through (cos θ2, sin θ2, cos θ3, sin θ3) (θ1 is cyclic). The
+# ``*_from_trig`` kernels hold the one formula of each quantity and take that tuple, so a
+# caller that needs several quantities at one θ (the closed loop: the plant's M and h, the
+# model's M̂) pays for the trigonometry once; the ``*_into`` kernels of θ are built on them.
+# They return tuples of scalars (no allocation): M as its nonzero entries
+# ``(M11, M22, M23, M33)`` (M = diag(M11, [[M22, M23], [M23, M33]])), G and h as 3-tuples.
 
 
 @njit
-def _arm_inertia_into(theta, p, out33):
-    """M(θ) into ``out33`` (shape (3, 3)); twin of :func:`arm_inertia`."""
+def _arm_trig(theta):
+    """``(cos θ2, sin θ2, cos θ3, sin θ3)``, the trigonometry every arm kernel needs."""
+    return math.cos(theta[1]), math.sin(theta[1]), math.cos(theta[2]), math.sin(theta[2])
+
+
+@njit
+def _arm_inertia_from_trig(trig, p):
+    """The nonzero entries ``(M11, M22, M23, M33)`` of M(θ), θ given by ``_arm_trig(θ)``."""
     J, M1, M2, L1, L2 = p[0], p[1], p[2], p[3], p[4]
-    c2 = math.cos(theta[1])
-    s2 = math.sin(theta[1])
-    c3 = math.cos(theta[2])
-    s3 = math.sin(theta[2])
+    c2, s2, c3, s3 = trig
     r1 = L1 * c2
     r2 = r1 + L2 * c3
     m23 = M2 * L1 * L2 * (c2 * c3 + s2 * s3)  # cos(θ2 − θ3) from the sines and cosines we have
-    out33[0, 0] = J + M1 * r1 * r1 + M2 * r2 * r2
-    out33[0, 1] = 0.0
-    out33[0, 2] = 0.0
-    out33[1, 0] = 0.0
-    out33[1, 1] = (M1 + M2) * L1 * L1
-    out33[1, 2] = m23
-    out33[2, 0] = 0.0
-    out33[2, 1] = m23
-    out33[2, 2] = M2 * L2 * L2
+    return J + M1 * r1 * r1 + M2 * r2 * r2, (M1 + M2) * L1 * L1, m23, M2 * L2 * L2
 
 
 @njit
-def _arm_gravity_into(theta, p, out3):
-    """G(θ) into ``out3`` (shape (3,)); twin of :func:`arm_gravity`."""
+def _arm_gravity_from_trig(trig, p):
+    """G(θ) = (0, (M1 + M2) g L1 cos θ2, M2 g L2 cos θ3) as a 3-tuple."""
     M1, M2, L1, L2, g = p[1], p[2], p[3], p[4], p[6]
-    out3[0] = 0.0
-    out3[1] = (M1 + M2) * g * L1 * math.cos(theta[1])
-    out3[2] = M2 * g * L2 * math.cos(theta[2])
+    c2, _, c3, _ = trig
+    return 0.0, (M1 + M2) * g * L1 * c2, M2 * g * L2 * c3
 
 
 @njit
-def _arm_terms(theta, thetadot, p):
-    """The block entries of M and the bias h = C + G + kθ̇, sharing one sin/cos per angle.
-
-    Returns ``(M11, M22, M23, M33, h1, h2, h3)``; a tuple of scalars, so no allocation.
-    """
-    J, M1, M2, L1, L2, k, g = p[0], p[1], p[2], p[3], p[4], p[5], p[6]
-    c2 = math.cos(theta[1])
-    s2 = math.sin(theta[1])
-    c3 = math.cos(theta[2])
-    s3 = math.sin(theta[2])
+def _arm_bias_from_trig(trig, thetadot, p):
+    """h(θ, θ̇) = C(θ, θ̇) + G(θ) + k θ̇ as a 3-tuple."""
+    M1, M2, L1, L2, k = p[1], p[2], p[3], p[4], p[5]
+    c2, s2, c3, s3 = trig
     w1 = thetadot[0]
     w2 = thetadot[1]
     w3 = thetadot[2]
     r1 = L1 * c2
     r2 = r1 + L2 * c3
-    m2l1l2 = M2 * L1 * L2
-    m23 = m2l1l2 * (c2 * c3 + s2 * s3)  # M2 L1 L2 cos(θ2 − θ3)
-    b3 = m2l1l2 * (s3 * c2 - c3 * s2)  # M2 L1 L2 sin(θ3 − θ2)
-    q = L1 * s2 * (M1 * r1 + M2 * r2)
-    s = M2 * L2 * s3 * r2
-    m11 = J + M1 * r1 * r1 + M2 * r2 * r2
-    m22 = (M1 + M2) * L1 * L1
-    m33 = M2 * L2 * L2
-    h1 = -2.0 * w1 * (q * w2 + s * w3) + k * w1
-    h2 = q * w1 * w1 - b3 * w3 * w3 + (M1 + M2) * g * r1 + k * w2
-    h3 = s * w1 * w1 + b3 * w2 * w2 + M2 * g * L2 * c3 + k * w3
-    return m11, m22, m23, m33, h1, h2, h3
+    b3 = M2 * L1 * L2 * (s3 * c2 - c3 * s2)  # M2 L1 L2 sin(θ3 − θ2)
+    q = L1 * s2 * (M1 * r1 + M2 * r2)  # −½ ∂M11/∂θ2
+    s = M2 * L2 * s3 * r2  # −½ ∂M11/∂θ3
+    _, g2, g3 = _arm_gravity_from_trig(trig, p)
+    return (-2.0 * w1 * (q * w2 + s * w3) + k * w1,
+            q * w1 * w1 - b3 * w3 * w3 + g2 + k * w2,
+            s * w1 * w1 + b3 * w2 * w2 + g3 + k * w3)
 
 
 @njit
-def _arm_bias_into(theta, thetadot, p, out3):
-    """h(θ, θ̇) = C + G + kθ̇ into ``out3`` (shape (3,)); twin of :func:`arm_bias`."""
-    _, _, _, _, h1, h2, h3 = _arm_terms(theta, thetadot, p)
-    out3[0] = h1
-    out3[1] = h2
-    out3[2] = h3
+def _arm_accel_into(inertia, bias, torque, out3):
+    """θ̈ = M⁻¹(u − h) into ``out3`` from M's entries and h already evaluated at (θ, θ̇).
 
-
-@njit
-def _arm_forward_into(theta, thetadot, torque, p, out3):
-    """θ̈ = M⁻¹(u − h) into ``out3`` (shape (3,)); twin of :func:`arm_forward_dynamics`.
-
-    M = diag(M11, [[M22, M23], [M23, M33]]): θ̈1 is a division and the 2×2 block is solved by
-    Cramer's rule with det = M22 M33 − M23² = M2 L1² L2² (M1 + M2 sin²(θ2 − θ3)) > 0.
+    One evaluation of M and h serves any number of torques (the closed loop solves for the
+    held and the new control at the same state). θ̈1 is a division and the 2×2 block is
+    solved by Cramer's rule with det = M22 M33 − M23² = M2 L1² L2² (M1 + M2 sin²(θ2 − θ3)) > 0.
     """
-    m11, m22, m23, m33, h1, h2, h3 = _arm_terms(theta, thetadot, p)
+    m11, m22, m23, m33 = inertia
+    h1, h2, h3 = bias
     r1 = torque[0] - h1
     r2 = torque[1] - h2
     r3 = torque[2] - h3
@@ -312,23 +297,58 @@ def _arm_forward_into(theta, thetadot, torque, p, out3):
 
 
 @njit
-def _arm_simplified_inverse_into(theta, thetaddot, p, out3):
-    """Ψ0(θ, θ̈) = M(θ)θ̈ + G(θ) into ``out3`` (shape (3,)); twin of
-    :func:`arm_simplified_inverse_dynamics`."""
-    J, M1, M2, L1, L2, g = p[0], p[1], p[2], p[3], p[4], p[6]
-    c2 = math.cos(theta[1])
-    s2 = math.sin(theta[1])
-    c3 = math.cos(theta[2])
-    s3 = math.sin(theta[2])
-    r1 = L1 * c2
-    r2 = r1 + L2 * c3
-    m23 = M2 * L1 * L2 * (c2 * c3 + s2 * s3)
+def _arm_simplified_inverse_from_trig_into(trig, thetaddot, p, out3):
+    """Ψ0(θ, θ̈) = M(θ)θ̈ + G(θ) into ``out3`` (shape (3,)), θ given by ``_arm_trig(θ)``."""
+    m11, m22, m23, m33 = _arm_inertia_from_trig(trig, p)
+    _, g2, g3 = _arm_gravity_from_trig(trig, p)
     a1 = thetaddot[0]
     a2 = thetaddot[1]
     a3 = thetaddot[2]
-    out3[0] = (J + M1 * r1 * r1 + M2 * r2 * r2) * a1
-    out3[1] = (M1 + M2) * L1 * (L1 * a2 + g * c2) + m23 * a3
-    out3[2] = m23 * a2 + M2 * L2 * (L2 * a3 + g * c3)
+    out3[0] = m11 * a1
+    out3[1] = m22 * a2 + m23 * a3 + g2
+    out3[2] = m23 * a2 + m33 * a3 + g3
+
+
+@njit
+def _arm_inertia_into(theta, p, out33):
+    """M(θ) into ``out33`` (shape (3, 3)); twin of :func:`arm_inertia`."""
+    m11, m22, m23, m33 = _arm_inertia_from_trig(_arm_trig(theta), p)
+    out33[0, 0] = m11
+    out33[0, 1] = 0.0
+    out33[0, 2] = 0.0
+    out33[1, 0] = 0.0
+    out33[1, 1] = m22
+    out33[1, 2] = m23
+    out33[2, 0] = 0.0
+    out33[2, 1] = m23
+    out33[2, 2] = m33
+
+
+@njit
+def _arm_gravity_into(theta, p, out3):
+    """G(θ) into ``out3`` (shape (3,)); twin of :func:`arm_gravity`."""
+    out3[0], out3[1], out3[2] = _arm_gravity_from_trig(_arm_trig(theta), p)
+
+
+@njit
+def _arm_bias_into(theta, thetadot, p, out3):
+    """h(θ, θ̇) = C + G + kθ̇ into ``out3`` (shape (3,)); twin of :func:`arm_bias`."""
+    out3[0], out3[1], out3[2] = _arm_bias_from_trig(_arm_trig(theta), thetadot, p)
+
+
+@njit
+def _arm_forward_into(theta, thetadot, torque, p, out3):
+    """θ̈ = M⁻¹(u − h) into ``out3`` (shape (3,)); twin of :func:`arm_forward_dynamics`."""
+    trig = _arm_trig(theta)
+    _arm_accel_into(_arm_inertia_from_trig(trig, p), _arm_bias_from_trig(trig, thetadot, p),
+                    torque, out3)
+
+
+@njit
+def _arm_simplified_inverse_into(theta, thetaddot, p, out3):
+    """Ψ0(θ, θ̈) = M(θ)θ̈ + G(θ) into ``out3`` (shape (3,)); twin of
+    :func:`arm_simplified_inverse_dynamics`."""
+    _arm_simplified_inverse_from_trig_into(_arm_trig(theta), thetaddot, p, out3)
 
 
 # ---------------------------------------------------------------------------------------

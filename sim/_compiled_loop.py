@@ -7,6 +7,11 @@ step by step and in the same floating-point order where the formulas are written
 (speed fields, control laws, integrators), so both engines agree to round-off; the plant and
 Φ̂ kernels are the ``_*_into`` twins of :mod:`sim._bioreactor` and :mod:`sim._arm`.
 
+For the arm every step evaluates the trigonometry of θ, M(θ) and h(θ, θ̇) once, at the state
+the step starts from (``_arm_trig``, ``_arm_*_from_trig``): the exact sensor's θ̈ under the
+held control, the integrator's (first) stage under the new control and the model's M̂(θ) (its
+own parameters, the same θ) all reuse them. Sine and cosine were most of a step's time.
+
 The kernel is allocation-free in its loop (scratch arrays are made once before it), releases
 the GIL (``nogil``, so :func:`sim._batch.run_batch` can run it in threads) and dispatches on
 small integer codes; parameters and gains come packed in arrays:
@@ -28,7 +33,14 @@ import math
 import numpy as np
 
 from sim._analytic import ArmPhiHat, BioreactorPhiHat
-from sim._arm import _arm_forward_into, _arm_inertia_into, _arm_simplified_inverse_into
+from sim._arm import (
+    _arm_accel_into,
+    _arm_bias_from_trig,
+    _arm_forward_into,
+    _arm_inertia_from_trig,
+    _arm_simplified_inverse_from_trig_into,
+    _arm_trig,
+)
 from sim._bioreactor import _C1_SINGULAR, _bioreactor_inverse_into, _bioreactor_rhs_into
 from sim._controllers import (
     LAW_CONSTANT,
@@ -67,7 +79,11 @@ _CONTROLLER_TYPES = (GenericSDS, FirstOrderSDS, AnyOrderSDS, ArmSDS, FeedForward
 # ---------------------------------------------------------------------------------------
 # kernels (trusting; see the module docstring for the packed arguments)
 # The three dispatch helpers are inlined at the numba IR level (inline="always"): it saves
-# the call and reference-count overhead of passing arrays, ~10 % of a step of the arm loop.
+# the call overhead of passing arrays. Each array argument of an inlined helper still costs
+# an incref/decref pair per use that numba's reference-count pruning does not remove across
+# the helper's branches, so the Euler step and the exact sensor (every step) call the arm's
+# kernels directly instead of going through ``_plant_rhs``: measured 150 -> 60 ns per step of
+# the ArmSDS loop (benchmarks/bench_sim.py), together with the shared M and h.
 
 
 @njit(inline="always")
@@ -83,12 +99,12 @@ def _plant_rhs(plant, x, x_lo, x_hi, u, p, out, tmp3):
 
 
 @njit(inline="always")
-def _phi(code, q, velocity, p, out):
-    """Φ̂(q, velocity) into ``out``."""
+def _phi(code, q, arm_trig, velocity, p, out):
+    """Φ̂(q, velocity) into ``out``; ``arm_trig`` is ``_arm_trig(q)`` (arm only)."""
     if code == 0:
         _bioreactor_inverse_into(q, velocity, p, out)
     else:
-        _arm_simplified_inverse_into(q, velocity, p, out)
+        _arm_simplified_inverse_from_trig_into(arm_trig, velocity, p, out)
 
 
 @njit(inline="always")
@@ -151,7 +167,6 @@ def _closed_loop(codes, reals, plant_params, change_steps, phi_params, sf_target
     w = vectors[1].copy()
     w_used = w.copy()
     ff = np.empty(m)
-    M_hat = np.empty((3, 3))
     u_new = np.empty(m)
     w_new = np.empty(m)
     e_new = np.empty(nq)
@@ -161,6 +176,10 @@ def _closed_loop(codes, reals, plant_params, change_steps, phi_params, sf_target
     err = np.zeros(nq)
     y_prev = np.zeros(nq)
     has_held = has_initial_control
+    # the arm's trigonometry, M and h at the state each step starts from (typed here)
+    trig = (0.0, 0.0, 0.0, 0.0)
+    inertia = (0.0, 0.0, 0.0, 0.0)
+    bias = (0.0, 0.0, 0.0)
     if has_initial_control:
         for j in range(m):
             held[j] = vectors[4, j]
@@ -184,6 +203,10 @@ def _closed_loop(codes, reals, plant_params, change_steps, phi_params, sf_target
                 ci += 1
             prow = ci
             p = plant_params[prow]
+        if plant == PLANT_ARM:
+            trig = _arm_trig(x_lo)
+            inertia = _arm_inertia_from_trig(trig, p)
+            bias = _arm_bias_from_trig(trig, x_hi, p)
         if i % substeps == 0:
             k = i // substeps
             # measurement of q̇ (ċ or θ̈)
@@ -193,9 +216,10 @@ def _closed_loop(codes, reals, plant_params, change_steps, phi_params, sf_target
                     qdot[j] = (y - y_prev[j]) / T if k > 0 else 0.0
             else:
                 if has_held:
-                    _plant_rhs(plant, x, x_lo, x_hi, held, p, k1, tmp3)
-                    for j in range(nq):
-                        qdot[j] = k1[j] if plant == PLANT_BIOREACTOR else k1[3 + j]
+                    if plant == PLANT_ARM:
+                        _arm_accel_into(inertia, bias, held, qdot)  # θ̈ under the held u
+                    else:
+                        _bioreactor_rhs_into(x, held, p, qdot)  # ċ
                 else:
                     for j in range(nq):
                         qdot[j] = 0.0
@@ -215,29 +239,32 @@ def _closed_loop(codes, reals, plant_params, change_steps, phi_params, sf_target
                 _speed(sf_code, x, sf_target, sf_gain, sf_kv, v)
                 if law == LAW_DIFFERENCE and phi_code == 1:
                     # Ψ̂0(θ, a) − Ψ̂0(θ, θ̈) = M̂(θ)(a − θ̈): one inertia evaluation instead of
-                    # two Ψ̂0 calls (equal up to round-off, Φ̂ being linear in its velocity)
-                    _arm_inertia_into(q, phi_params, M_hat)
+                    # two Ψ̂0 calls (equal up to round-off, Φ̂ being linear in its velocity);
+                    # M̂ = diag(M̂11, [[M̂22, M̂23], [M̂23, M̂33]])
+                    m11, m22, m23, m33 = _arm_inertia_from_trig(trig, phi_params)
+                    e1 = v[0] - qdot[0]
+                    e2 = v[1] - qdot[1]
+                    e3 = v[2] - qdot[2]
+                    d_arm = (m11 * e1, m22 * e2 + m23 * e3, m23 * e2 + m33 * e3)
                     for j in range(m):
-                        d = 0.0
-                        for c in range(nq):
-                            d += M_hat[j, c] * (v[c] - qdot[c])
+                        d = d_arm[j]
                         u_new[j] = lam_f * d + w[j]
                         w_new[j] = w[j] + lam_T * d
                 elif law == LAW_FIRST_ORDER:
-                    _phi(phi_code, q, v, phi_params, ff)
-                    _phi(phi_code, q, qdot, phi_params, fb)
+                    _phi(phi_code, q, trig, v, phi_params, ff)
+                    _phi(phi_code, q, trig, qdot, phi_params, fb)
                     for j in range(m):
                         u_new[j] = ff[j] + w[j]
                         w_new[j] = w[j] + lam_T * (ff[j] - fb[j])
                 elif law == LAW_DIFFERENCE:
-                    _phi(phi_code, q, v, phi_params, ff)
-                    _phi(phi_code, q, qdot, phi_params, fb)
+                    _phi(phi_code, q, trig, v, phi_params, ff)
+                    _phi(phi_code, q, trig, qdot, phi_params, fb)
                     for j in range(m):
                         d = ff[j] - fb[j]
                         u_new[j] = lam_f * d + w[j]
                         w_new[j] = w[j] + lam_T * d
                 else:
-                    _phi(phi_code, q, v, phi_params, ff)
+                    _phi(phi_code, q, trig, v, phi_params, ff)
                     for j in range(m):
                         u_new[j] = lam_f * ff[j]
                         w_new[j] = w[j]
@@ -276,9 +303,16 @@ def _closed_loop(codes, reals, plant_params, change_steps, phi_params, sf_target
                 out_e[n_rec, j] = err[j]
             n_rec += 1
             last_recorded = i
-        # one integration step with u held
+        # one integration step with u held; its (first) stage k1 = F(x, u) is at x, where the
+        # arm's M and h are known
+        if plant == PLANT_ARM:
+            _arm_accel_into(inertia, bias, u, tmp3)
+            for j in range(3):
+                k1[j] = x_hi[j]
+                k1[3 + j] = tmp3[j]
+        else:
+            _bioreactor_rhs_into(x, u, p, k1)
         if rk4:
-            _plant_rhs(plant, x, x_lo, x_hi, u, p, k1, tmp3)
             for j in range(nx):
                 xt[j] = x[j] + 0.5 * h * k1[j]
             _plant_rhs(plant, xt, xt_lo, xt_hi, u, p, k2, tmp3)
@@ -291,7 +325,6 @@ def _closed_loop(codes, reals, plant_params, change_steps, phi_params, sf_target
             for j in range(nx):
                 x_new[j] = x[j] + (h / 6.0) * (k1[j] + 2.0 * k2[j] + 2.0 * k3[j] + k4[j])
         else:
-            _plant_rhs(plant, x, x_lo, x_hi, u, p, k1, tmp3)
             for j in range(nx):
                 x_new[j] = x[j] + h * k1[j]
         diverged = False

@@ -15,11 +15,17 @@ from hypothesis import strategies as st
 
 from sim._arm import (
     ArmParams,
+    _arm_accel_into,
+    _arm_bias_from_trig,
     _arm_bias_into,
     _arm_forward_into,
+    _arm_gravity_from_trig,
     _arm_gravity_into,
+    _arm_inertia_from_trig,
     _arm_inertia_into,
+    _arm_simplified_inverse_from_trig_into,
     _arm_simplified_inverse_into,
+    _arm_trig,
     _bias,
     _forward,
     _gravity,
@@ -350,6 +356,54 @@ def test_kernels_equal_numpy_twins(rng, params):
         _arm_simplified_inverse_into(theta, thetaddot, p, out3)
         np.testing.assert_allclose(out3, _simplified_inverse(theta, thetaddot, params),
                                    rtol=1e-13, atol=1e-11)
+
+
+def _block(inertia):
+    """The 3×3 matrix of the entries ``(M11, M22, M23, M33)`` the trig kernels return."""
+    m11, m22, m23, m33 = inertia
+    return np.array([[m11, 0.0, 0.0], [0.0, m22, m23], [0.0, m23, m33]])
+
+
+@PRESETS
+def test_trig_kernels_equal_numpy_twins(rng, params):
+    p = params.as_array()
+    out3 = np.empty(3)
+    for _ in range(50):
+        theta, thetadot = _random_state(rng)
+        thetaddot = rng.uniform(-5.0, 5.0, 3)
+        trig = _arm_trig(theta)
+        # libm (numba) and NumPy's own sin/cos are both within ~1 ulp (2.2e-16 on [-1, 1])
+        np.testing.assert_allclose(trig, [np.cos(theta[1]), np.sin(theta[1]),
+                                          np.cos(theta[2]), np.sin(theta[2])],
+                                   rtol=0, atol=4e-16)
+        # Tolerances as in test_kernels_equal_numpy_twins (same formulas, other order).
+        np.testing.assert_allclose(_block(_arm_inertia_from_trig(trig, p)),
+                                   _inertia(theta, params), rtol=1e-13, atol=1e-12)
+        np.testing.assert_allclose(_arm_gravity_from_trig(trig, p), _gravity(theta, params),
+                                   rtol=1e-13, atol=1e-11)
+        np.testing.assert_allclose(_arm_bias_from_trig(trig, thetadot, p),
+                                   _bias(theta, thetadot, params), rtol=1e-13, atol=1e-11)
+        _arm_simplified_inverse_from_trig_into(trig, thetaddot, p, out3)
+        np.testing.assert_allclose(out3, _simplified_inverse(theta, thetaddot, params),
+                                   rtol=1e-13, atol=1e-11)
+
+
+@PRESETS
+def test_one_evaluation_of_m_and_h_serves_several_torques(rng, params):
+    # The closed loop evaluates M and h once per state and solves them for the held and the
+    # new control; each solve must be the forward dynamics of its own torque. Tolerance as
+    # for _arm_forward_into (cond(M) ≲ 1e3, torques ≲ 200 N m).
+    p = params.as_array()
+    out3 = np.empty(3)
+    for _ in range(50):
+        theta, thetadot = _random_state(rng)
+        trig = _arm_trig(theta)
+        inertia = _arm_inertia_from_trig(trig, p)
+        bias = _arm_bias_from_trig(trig, thetadot, p)
+        for torque in rng.uniform(-200.0, 200.0, (2, 3)):
+            _arm_accel_into(inertia, bias, torque, out3)
+            np.testing.assert_allclose(out3, _forward(theta, thetadot, torque, params),
+                                       rtol=1e-10, atol=1e-10)
 
 
 # --------------------------------------------------------------------------- bad input

@@ -84,6 +84,26 @@ def test_compiled_and_python_engines_agree(plant, make, sensor, integrator):
         np.testing.assert_allclose(a, b, rtol=0, atol=1e-9 * scale, err_msg=name)
 
 
+@pytest.mark.parametrize("sensor", ["exact", "finite_difference"])
+def test_engines_agree_with_control_every_step(sensor):
+    # Control period = step: every step the compiled loop evaluates the arm's M and h once and
+    # solves them for two torques (the exact sensor's held control, the Euler step's new one).
+    # Tolerance as in test_compiled_and_python_engines_agree: round-off in a contracting loop.
+    def run(engine):
+        controller = sim.ArmSDS(ARM_PHI, THETA_D, **ARM_GAINS)
+        return sim.simulate("arm", controller, X0_ARM, 4.0, step=0.01, control_period=0.01,
+                            sensor=sensor, engine=engine,
+                            parameter_changes=[(2.0, sim.ArmParams.perturbed())])
+
+    a, b = run("compiled"), run("python")
+    assert a.engine == "compiled" and a.status == b.status == "completed"
+    for name in ("state", "control", "integrator", "tracking_error"):
+        ref = getattr(b, name)
+        np.testing.assert_allclose(getattr(a, name), ref, rtol=0,
+                                   atol=1e-9 * max(1.0, float(np.max(np.abs(ref)))),
+                                   err_msg=name)
+
+
 def test_engines_agree_with_sensor_noise():
     def run(engine):
         sensor = sim.Sensor("finite_difference", noise_std=0.05,
