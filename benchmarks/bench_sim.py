@@ -182,7 +182,9 @@ def main(argv=None):
     args = parser.parse_args(argv)
     compiled_duration = 2_000.0 if args.quick else 20_000.0  # 0.2 M / 2 M steps
     numpy_steps = 2_000 if args.quick else 20_000
-    batch_duration = 200.0 if args.quick else 2_000.0  # per task: 20 k / 200 k steps
+    # per task: 60 k / 600 k steps, ~0.5 s for the batch on one core: long enough that the
+    # pool's start-up does not decide the speed-up
+    batch_duration = 600.0 if args.quick else 6_000.0
 
     load_before = os.getloadavg()[0]
     p_nom = sim.ArmParams.nominal().as_array()
