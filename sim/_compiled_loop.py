@@ -78,24 +78,12 @@ _CONTROLLER_TYPES = (GenericSDS, FirstOrderSDS, AnyOrderSDS, ArmSDS, FeedForward
 
 # ---------------------------------------------------------------------------------------
 # kernels (trusting; see the module docstring for the packed arguments)
-# The three dispatch helpers are inlined at the numba IR level (inline="always"): it saves
-# the call overhead of passing arrays. Each array argument of an inlined helper still costs
-# an incref/decref pair per use that numba's reference-count pruning does not remove across
-# the helper's branches, so the Euler step and the exact sensor (every step) call the arm's
-# kernels directly instead of going through ``_plant_rhs``: measured 150 -> 60 ns per step of
-# the ArmSDS loop (benchmarks/bench_sim.py), together with the shared M and h.
-
-
-@njit(inline="always")
-def _plant_rhs(plant, x, x_lo, x_hi, u, p, out, tmp3):
-    """ẋ = F(x, u) into ``out``; ``x_lo``, ``x_hi`` are the views x[:3], x[3:] (arm)."""
-    if plant == PLANT_BIOREACTOR:
-        _bioreactor_rhs_into(x, u, p, out)
-    else:
-        _arm_forward_into(x_lo, x_hi, u, p, tmp3)
-        for i in range(3):
-            out[i] = x_hi[i]
-            out[3 + i] = tmp3[i]
+# The two dispatch helpers are inlined at the numba IR level (inline="always"): it saves the
+# call overhead of passing arrays. Each array argument of an inlined helper still costs an
+# incref/decref pair per call that numba's reference-count pruning does not remove across
+# the helper's branches, so the integrator stages and the exact sensor, which run every
+# step, call the plant kernels directly (no ``_plant_rhs`` helper): with the shared M and h,
+# the ArmSDS loop went from 176 to ~60 ns per step (benchmarks/bench_sim.py).
 
 
 @njit(inline="always")
@@ -157,10 +145,8 @@ def _closed_loop(codes, reals, plant_params, change_steps, phi_params, sf_target
     x = x0.copy()
     x_new = np.empty(nx)
     xt = np.empty(nx)
-    k1 = np.empty(nx)
-    k2 = np.empty(nx)
-    k3 = np.empty(nx)
-    k4 = np.empty(nx)
+    ks = np.empty((4, nx))  # the integrator's stage derivatives k1..k4 (Euler: k1 only)
+    rhs = np.empty(nx)
     tmp3 = np.empty(3)
     u = np.zeros(m)
     held = np.zeros(m)
@@ -303,30 +289,38 @@ def _closed_loop(codes, reals, plant_params, change_steps, phi_params, sf_target
                 out_e[n_rec, j] = err[j]
             n_rec += 1
             last_recorded = i
-        # one integration step with u held; its (first) stage k1 = F(x, u) is at x, where the
+        # one integration step with u held; its first stage k1 = F(x, u) is at x, where the
         # arm's M and h are known
         if plant == PLANT_ARM:
             _arm_accel_into(inertia, bias, u, tmp3)
             for j in range(3):
-                k1[j] = x_hi[j]
-                k1[3 + j] = tmp3[j]
+                ks[0, j] = x_hi[j]
+                ks[0, 3 + j] = tmp3[j]
         else:
-            _bioreactor_rhs_into(x, u, p, k1)
+            _bioreactor_rhs_into(x, u, p, rhs)
+            for j in range(nx):
+                ks[0, j] = rhs[j]
         if rk4:
+            # stages 2-4: k_s = F(x + c h k_(s-1), u), c = 1/2, 1/2, 1
+            for s in range(1, 4):
+                c = 1.0 if s == 3 else 0.5
+                for j in range(nx):
+                    xt[j] = x[j] + c * h * ks[s - 1, j]
+                if plant == PLANT_ARM:
+                    _arm_forward_into(xt_lo, xt_hi, u, p, tmp3)
+                    for j in range(3):
+                        ks[s, j] = xt_hi[j]
+                        ks[s, 3 + j] = tmp3[j]
+                else:
+                    _bioreactor_rhs_into(xt, u, p, rhs)
+                    for j in range(nx):
+                        ks[s, j] = rhs[j]
             for j in range(nx):
-                xt[j] = x[j] + 0.5 * h * k1[j]
-            _plant_rhs(plant, xt, xt_lo, xt_hi, u, p, k2, tmp3)
-            for j in range(nx):
-                xt[j] = x[j] + 0.5 * h * k2[j]
-            _plant_rhs(plant, xt, xt_lo, xt_hi, u, p, k3, tmp3)
-            for j in range(nx):
-                xt[j] = x[j] + h * k3[j]
-            _plant_rhs(plant, xt, xt_lo, xt_hi, u, p, k4, tmp3)
-            for j in range(nx):
-                x_new[j] = x[j] + (h / 6.0) * (k1[j] + 2.0 * k2[j] + 2.0 * k3[j] + k4[j])
+                x_new[j] = x[j] + (h / 6.0) * (ks[0, j] + 2.0 * ks[1, j] + 2.0 * ks[2, j]
+                                               + ks[3, j])
         else:
             for j in range(nx):
-                x_new[j] = x[j] + h * k1[j]
+                x_new[j] = x[j] + h * ks[0, j]
         diverged = False
         for j in range(nx):
             if not (abs(x_new[j]) <= bound):  # also catches NaN
