@@ -386,8 +386,19 @@ class CSRLevel:
             self.indptr, self.indices, self.data, self.excess, x, b, aggregate, coarse
         )
 
-    def smooth(self, x, b, reverse):
-        csr_gauss_seidel(self.indptr, self.indices, self.data, self.inv_diag, x, b, reverse)
+    def smooth(self, x, b, reverse, sweeps=1):
+        for _ in range(sweeps):
+            csr_gauss_seidel(self.indptr, self.indices, self.data, self.inv_diag, x, b, reverse)
+
+    def smooth_restrict(self, x, b, sweeps, aggregate, coarse):
+        """``sweeps`` forward sweeps, then coarse = P^T (b - A x)."""
+        self.smooth(x, b, False, sweeps)
+        self.residual_restrict(x, b, aggregate, coarse)
+
+    def prolong_smooth(self, x, b, sweeps, aggregate, coarse, scale):
+        """x += scale P coarse, then ``sweeps`` backward sweeps."""
+        prolong_add(aggregate, coarse, x, scale)
+        self.smooth(x, b, True, sweeps)
 
     def astype(self, dtype):
         """A copy whose values are stored in ``dtype`` (for the mixed-precision cycle)."""
@@ -682,11 +693,11 @@ class AggregationHierarchy:
             self.coarsest.solve(b, x)
             return
         level = levels[lev]
-        for _ in range(self.fine_smooth if lev == 0 else self.pre_smooth):
-            level.smooth(x, b, False)
         xc, bc = self.work[lev + 1]
         aggregate = self.aggregates[lev]
-        level.residual_restrict(x, b, aggregate, bc)
+        level.smooth_restrict(
+            x, b, self.fine_smooth if lev == 0 else self.pre_smooth, aggregate, bc
+        )
         xc[:] = 0.0
         inner = lev + 1 < len(levels) - 1  # the coarsest solve is exact: once suffices
         if self.cycle == "K" and inner:
@@ -696,9 +707,8 @@ class AggregationHierarchy:
             repeats = (self.top_repeats if lev == 0 else 2) if (self.cycle == "W" and inner) else 1
             for _ in range(repeats):
                 self._cycle(lev + 1, xc, bc)
-        prolong_add(aggregate, xc, x, self.scale)
-        for _ in range(self.fine_smooth if lev == 0 else self.post_smooth):
-            level.smooth(x, b, True)
+        sweeps = self.fine_smooth if lev == 0 else self.post_smooth
+        level.prolong_smooth(x, b, sweeps, aggregate, xc, self.scale)
 
     def _krylov_correction(self, lev, r, out):
         """K-cycle (Notay & Vassilevski): two flexible-CG steps on level ``lev`` preconditioned

@@ -136,42 +136,155 @@ def grid2_residual_restrict(x, b, excess, c0, c1, aggregate, coarse):
                 )
 
 
+@njit(inline="always")
+def _rb_row2(x, b, inv_diag, c0, c1, i, colour, reverse, tmp):
+    """One colour of one row of a 2-D red-black sweep (see :func:`grid2_red_black`)."""
+    n0, n1 = x.shape
+    im = i - 1 if i > 0 else n0 - 1
+    ip = i + 1 if i < n0 - 1 else 0
+    first = (colour + i) % 2
+    last = n1 - 1 if (n1 - 1 - first) % 2 == 0 else n1 - 2
+    lo = first if first > 0 else 2  # interior cells: skip the border j = 0 ...
+    hi = last if last < n1 - 1 else last - 2  # ... and j = n1 - 1
+    do_first = first == 0
+    do_last = last == n1 - 1 and n1 > 1
+    if reverse and do_last:
+        j = n1 - 1
+        x[i, j] = (b[i, j] + _nsum2(x, c0, c1, i, im, ip, j, j - 1, 0)) * inv_diag[i, j]
+    if not reverse and do_first:
+        x[i, 0] = (b[i, 0] + _nsum2(x, c0, c1, i, im, ip, 0, n1 - 1, 1 % n1)) * inv_diag[i, 0]
+    # The interior cells of one colour depend only on the other colour, so the update is
+    # computed for the whole interior in one contiguous (SIMD) loop and stored for this colour
+    # by a strided copy; the same expression per cell, so the result is bit-identical to the
+    # cell-by-cell loop, and faster than a stride-2 loop, which does not vectorise.
+    for j in range(1, n1 - 1):
+        tmp[j] = (b[i, j] + _nsum2(x, c0, c1, i, im, ip, j, j - 1, j + 1)) * inv_diag[i, j]
+    for j in range(lo, hi + 1, 2):
+        x[i, j] = tmp[j]
+    if reverse and do_first:
+        x[i, 0] = (b[i, 0] + _nsum2(x, c0, c1, i, im, ip, 0, n1 - 1, 1 % n1)) * inv_diag[i, 0]
+    if not reverse and do_last:
+        j = n1 - 1
+        x[i, j] = (b[i, j] + _nsum2(x, c0, c1, i, im, ip, j, j - 1, 0)) * inv_diag[i, j]
+
+
 @njit
-def grid2_red_black(x, b, inv_diag, c0, c1, reverse):
-    """Red-black Gauss-Seidel in place (2-D): red then black, or (reverse) its exact adjoint.
+def _wraps_axis0(c0):
+    """Whether any edge wraps around axis 0 (a periodic first axis with an open seam)."""
+    last = c0[c0.shape[0] - 1]
+    for v in last.ravel():
+        if v != 0.0:
+            return True
+    return False
+
+
+@njit
+def grid2_red_black(x, b, inv_diag, c0, c1, reverse, sweeps=1):
+    """``sweeps`` red-black Gauss-Seidel sweeps in place (2-D): red then black, or (reverse)
+    the exact adjoint, black then red with the rows and border cells in reverse order.
 
     On an odd periodic axis two wrap neighbours share a colour; the reverse sweep also reverses
     the order of rows and of the two border cells, so the pair of sweeps stays symmetric.
+
+    The ``2 * sweeps`` half-sweeps are pipelined over the rows: half-sweep ``s`` runs on row
+    ``r - s`` right after half-sweep ``s - 1`` has finished rows ``r - s - 1 .. r - s + 1``,
+    which is all a row depends on, so the result is exactly that of the half-sweeps one after
+    another, but the arrays stream through memory once instead of ``2 * sweeps`` times (the
+    sweep is memory-bound). A seam open across axis 0 couples the last row to the first, so
+    there the half-sweeps run one after another.
     """
+    n0 = x.shape[0]
+    tmp = np.empty_like(x[0])
+    stages = 2 * sweeps
+    if _wraps_axis0(c0):
+        for s in range(stages):
+            colour = 1 - s % 2 if reverse else s % 2
+            for ii in range(n0):
+                i = n0 - 1 - ii if reverse else ii
+                _rb_row2(x, b, inv_diag, c0, c1, i, colour, reverse, tmp)
+        return
+    for t in range(n0 + stages - 1):
+        for s in range(stages):
+            r = t - s
+            if r < 0 or r >= n0:
+                continue
+            colour = 1 - s % 2 if reverse else s % 2
+            i = n0 - 1 - r if reverse else r
+            _rb_row2(x, b, inv_diag, c0, c1, i, colour, reverse, tmp)
+
+
+@njit(inline="always")
+def _restrict_row2(x, b, excess, c0, c1, aggregate, coarse, i):
+    """coarse += P^T (b - A x) over row ``i`` (2-D)."""
     n0, n1 = x.shape
-    for half in range(2):
-        colour = 1 - half if reverse else half
-        for ii in range(n0):
-            i = n0 - 1 - ii if reverse else ii
-            im = i - 1 if i > 0 else n0 - 1
-            ip = i + 1 if i < n0 - 1 else 0
-            first = (colour + i) % 2
-            last = n1 - 1 if (n1 - 1 - first) % 2 == 0 else n1 - 2
-            lo = first if first > 0 else 2  # interior cells: skip the border j = 0 ...
-            hi = last if last < n1 - 1 else last - 2  # ... and j = n1 - 1
-            do_first = first == 0
-            do_last = last == n1 - 1 and n1 > 1
-            if reverse and do_last:
-                j = n1 - 1
-                x[i, j] = (b[i, j] + _nsum2(x, c0, c1, i, im, ip, j, j - 1, 0)) * inv_diag[i, j]
-            if not reverse and do_first:
-                x[i, 0] = (b[i, 0] + _nsum2(x, c0, c1, i, im, ip, 0, n1 - 1, 1 % n1)) * inv_diag[
-                    i, 0
-                ]
-            for j in range(lo, hi + 1, 2):
-                x[i, j] = (b[i, j] + _nsum2(x, c0, c1, i, im, ip, j, j - 1, j + 1)) * inv_diag[i, j]
-            if reverse and do_first:
-                x[i, 0] = (b[i, 0] + _nsum2(x, c0, c1, i, im, ip, 0, n1 - 1, 1 % n1)) * inv_diag[
-                    i, 0
-                ]
-            if not reverse and do_last:
-                j = n1 - 1
-                x[i, j] = (b[i, j] + _nsum2(x, c0, c1, i, im, ip, j, j - 1, 0)) * inv_diag[i, j]
+    im = i - 1 if i > 0 else n0 - 1
+    ip = i + 1 if i < n0 - 1 else 0
+    for j in range(n1):
+        jm = j - 1 if j > 0 else n1 - 1
+        jp = j + 1 if j < n1 - 1 else 0
+        a = aggregate[i, j]
+        if a >= 0:
+            coarse[a] += b[i, j] - excess[i, j] * x[i, j] - _dsum2(x, c0, c1, i, im, ip, j, jm, jp)
+
+
+@njit(inline="always")
+def _prolong_row(x, aggregate, coarse, scale, i):
+    """x += scale P coarse over row ``i`` (2-D; in 3-D a plane, flattened)."""
+    xi = x[i].ravel()
+    ai = aggregate[i].ravel()
+    for j in range(xi.size):
+        a = ai[j]
+        if a >= 0:
+            xi[j] += scale * coarse[a]
+
+
+@njit
+def grid2_smooth_restrict(x, b, inv_diag, excess, c0, c1, sweeps, aggregate, coarse):
+    """``sweeps`` forward red-black sweeps, then coarse = P^T (b - A x) (2-D), all in one pass
+    through memory: the residual of a row is one more stage of the pipeline of
+    :func:`grid2_red_black` (it needs the final values of the row and its two neighbours)."""
+    n0 = x.shape[0]
+    tmp = np.empty_like(x[0])
+    coarse[:] = 0.0
+    stages = 2 * sweeps
+    if _wraps_axis0(c0):
+        grid2_red_black(x, b, inv_diag, c0, c1, False, sweeps)
+        for i in range(n0):
+            _restrict_row2(x, b, excess, c0, c1, aggregate, coarse, i)
+        return
+    for t in range(n0 + stages):
+        for s in range(stages + 1):
+            i = t - s
+            if i < 0 or i >= n0:
+                continue
+            if s == stages:
+                _restrict_row2(x, b, excess, c0, c1, aggregate, coarse, i)
+            else:
+                _rb_row2(x, b, inv_diag, c0, c1, i, s % 2, False, tmp)
+
+
+@njit
+def grid2_prolong_smooth(x, b, inv_diag, c0, c1, sweeps, aggregate, coarse, scale):
+    """x += scale P coarse, then ``sweeps`` reverse red-black sweeps (2-D), in one pass (the
+    correction of a row is the first stage of the pipeline of :func:`grid2_red_black`)."""
+    n0 = x.shape[0]
+    tmp = np.empty_like(x[0])
+    stages = 2 * sweeps
+    if _wraps_axis0(c0):
+        for i in range(n0):
+            _prolong_row(x, aggregate, coarse, scale, i)
+        grid2_red_black(x, b, inv_diag, c0, c1, True, sweeps)
+        return
+    for t in range(n0 + stages):
+        for s in range(stages + 1):
+            r = t - s
+            if r < 0 or r >= n0:
+                continue
+            i = n0 - 1 - r
+            if s == 0:
+                _prolong_row(x, aggregate, coarse, scale, i)
+            else:
+                _rb_row2(x, b, inv_diag, c0, c1, i, s % 2, True, tmp)
 
 
 @njit
@@ -249,29 +362,137 @@ def grid3_residual_restrict(x, b, excess, c0, c1, c2, aggregate, coarse):
                     )
 
 
-@njit
-def grid3_red_black(x, b, inv_diag, c0, c1, c2, reverse):
-    """Red-black Gauss-Seidel in place (3-D); see :func:`grid2_red_black`."""
+@njit(inline="always")
+def _rb_plane3(x, b, inv_diag, c0, c1, c2, i, colour, reverse, tmp):
+    """One colour of one plane (fixed first index) of a 3-D red-black sweep."""
     n0, n1, n2 = x.shape
-    for half in range(2):
-        colour = 1 - half if reverse else half
-        for ii in range(n0):
-            i = n0 - 1 - ii if reverse else ii
-            im = i - 1 if i > 0 else n0 - 1
-            ip = i + 1 if i < n0 - 1 else 0
-            for jj in range(n1):
-                j = n1 - 1 - jj if reverse else jj
-                jm = j - 1 if j > 0 else n1 - 1
-                jp = j + 1 if j < n1 - 1 else 0
-                first = (colour + i + j) % 2
-                count = (n2 - first + 1) // 2
-                for kk in range(count):
-                    k = first + 2 * (count - 1 - kk) if reverse else first + 2 * kk
-                    km = k - 1 if k > 0 else n2 - 1
-                    kp = k + 1 if k < n2 - 1 else 0
-                    x[i, j, k] = (
-                        b[i, j, k] + _nsum3(x, c0, c1, c2, i, im, ip, j, jm, jp, k, km, kp)
-                    ) * inv_diag[i, j, k]
+    im = i - 1 if i > 0 else n0 - 1
+    ip = i + 1 if i < n0 - 1 else 0
+    for jj in range(n1):
+        j = n1 - 1 - jj if reverse else jj
+        jm = j - 1 if j > 0 else n1 - 1
+        jp = j + 1 if j < n1 - 1 else 0
+        first = (colour + i + j) % 2
+        last = n2 - 1 if (n2 - 1 - first) % 2 == 0 else n2 - 2
+        lo = first if first > 0 else 2  # interior cells, as in _rb_row2
+        hi = last if last < n2 - 1 else last - 2
+        do_first = first == 0
+        do_last = last == n2 - 1 and n2 > 1
+        if reverse and do_last:
+            k = n2 - 1
+            x[i, j, k] = (
+                b[i, j, k] + _nsum3(x, c0, c1, c2, i, im, ip, j, jm, jp, k, k - 1, 0)
+            ) * inv_diag[i, j, k]
+        if not reverse and do_first:
+            x[i, j, 0] = (
+                b[i, j, 0] + _nsum3(x, c0, c1, c2, i, im, ip, j, jm, jp, 0, n2 - 1, 1 % n2)
+            ) * inv_diag[i, j, 0]
+        for k in range(1, n2 - 1):  # contiguous (SIMD), stored by colour: see _rb_row2
+            tmp[k] = (
+                b[i, j, k] + _nsum3(x, c0, c1, c2, i, im, ip, j, jm, jp, k, k - 1, k + 1)
+            ) * inv_diag[i, j, k]
+        for k in range(lo, hi + 1, 2):
+            x[i, j, k] = tmp[k]
+        if reverse and do_first:
+            x[i, j, 0] = (
+                b[i, j, 0] + _nsum3(x, c0, c1, c2, i, im, ip, j, jm, jp, 0, n2 - 1, 1 % n2)
+            ) * inv_diag[i, j, 0]
+        if not reverse and do_last:
+            k = n2 - 1
+            x[i, j, k] = (
+                b[i, j, k] + _nsum3(x, c0, c1, c2, i, im, ip, j, jm, jp, k, k - 1, 0)
+            ) * inv_diag[i, j, k]
+
+
+@njit
+def grid3_red_black(x, b, inv_diag, c0, c1, c2, reverse, sweeps=1):
+    """``sweeps`` red-black Gauss-Seidel sweeps in place (3-D), pipelined over the planes of
+    the first axis; see :func:`grid2_red_black`."""
+    n0 = x.shape[0]
+    tmp = np.empty_like(x[0, 0])
+    stages = 2 * sweeps
+    if _wraps_axis0(c0):
+        for s in range(stages):
+            colour = 1 - s % 2 if reverse else s % 2
+            for ii in range(n0):
+                i = n0 - 1 - ii if reverse else ii
+                _rb_plane3(x, b, inv_diag, c0, c1, c2, i, colour, reverse, tmp)
+        return
+    for t in range(n0 + stages - 1):
+        for s in range(stages):
+            r = t - s
+            if r < 0 or r >= n0:
+                continue
+            colour = 1 - s % 2 if reverse else s % 2
+            i = n0 - 1 - r if reverse else r
+            _rb_plane3(x, b, inv_diag, c0, c1, c2, i, colour, reverse, tmp)
+
+
+@njit(inline="always")
+def _restrict_plane3(x, b, excess, c0, c1, c2, aggregate, coarse, i):
+    """coarse += P^T (b - A x) over plane ``i`` (3-D)."""
+    n0, n1, n2 = x.shape
+    im = i - 1 if i > 0 else n0 - 1
+    ip = i + 1 if i < n0 - 1 else 0
+    for j in range(n1):
+        jm = j - 1 if j > 0 else n1 - 1
+        jp = j + 1 if j < n1 - 1 else 0
+        for k in range(n2):
+            km = k - 1 if k > 0 else n2 - 1
+            kp = k + 1 if k < n2 - 1 else 0
+            a = aggregate[i, j, k]
+            if a >= 0:
+                coarse[a] += (
+                    b[i, j, k]
+                    - excess[i, j, k] * x[i, j, k]
+                    - _dsum3(x, c0, c1, c2, i, im, ip, j, jm, jp, k, km, kp)
+                )
+
+
+@njit
+def grid3_smooth_restrict(x, b, inv_diag, excess, c0, c1, c2, sweeps, aggregate, coarse):
+    """3-D :func:`grid2_smooth_restrict`, pipelined over the planes of the first axis."""
+    n0 = x.shape[0]
+    tmp = np.empty_like(x[0, 0])
+    coarse[:] = 0.0
+    stages = 2 * sweeps
+    if _wraps_axis0(c0):
+        grid3_red_black(x, b, inv_diag, c0, c1, c2, False, sweeps)
+        for i in range(n0):
+            _restrict_plane3(x, b, excess, c0, c1, c2, aggregate, coarse, i)
+        return
+    for t in range(n0 + stages):
+        for s in range(stages + 1):
+            i = t - s
+            if i < 0 or i >= n0:
+                continue
+            if s == stages:
+                _restrict_plane3(x, b, excess, c0, c1, c2, aggregate, coarse, i)
+            else:
+                _rb_plane3(x, b, inv_diag, c0, c1, c2, i, s % 2, False, tmp)
+
+
+@njit
+def grid3_prolong_smooth(x, b, inv_diag, c0, c1, c2, sweeps, aggregate, coarse, scale):
+    """3-D :func:`grid2_prolong_smooth`."""
+    n0 = x.shape[0]
+    tmp = np.empty_like(x[0, 0])
+    stages = 2 * sweeps
+    if _wraps_axis0(c0):
+        for i in range(n0):
+            _prolong_row(x, aggregate, coarse, scale, i)
+        grid3_red_black(x, b, inv_diag, c0, c1, c2, True, sweeps)
+        return
+    for t in range(n0 + stages):
+        for s in range(stages + 1):
+            r = t - s
+            if r < 0 or r >= n0:
+                continue
+            i = n0 - 1 - r
+            if s == 0:
+                _prolong_row(x, aggregate, coarse, scale, i)
+            else:
+                _rb_plane3(x, b, inv_diag, c0, c1, c2, i, s % 2, True, tmp)
 
 
 @njit
@@ -496,6 +717,8 @@ class GridLevel:
         self._residual = grid3_residual if three else grid2_residual
         self._restrict = grid3_residual_restrict if three else grid2_residual_restrict
         self._smooth = grid3_red_black if three else grid2_red_black
+        self._smooth_restrict = grid3_smooth_restrict if three else grid2_smooth_restrict
+        self._prolong_smooth = grid3_prolong_smooth if three else grid2_prolong_smooth
 
     def matvec(self, x, out):
         """out = A x; returns x . A x."""
@@ -512,9 +735,39 @@ class GridLevel:
             x.reshape(s), b.reshape(s), self.excess, *self.c, aggregate.reshape(s), coarse
         )
 
-    def smooth(self, x, b, reverse):
+    def smooth(self, x, b, reverse, sweeps=1):
+        """``sweeps`` red-black sweeps in place (one pass through memory, see
+        :func:`grid2_red_black`)."""
         s = self.shape
-        self._smooth(x.reshape(s), b.reshape(s), self.inv_diag, *self.c, reverse)
+        self._smooth(x.reshape(s), b.reshape(s), self.inv_diag, *self.c, reverse, sweeps)
+
+    def smooth_restrict(self, x, b, sweeps, aggregate, coarse):
+        """``sweeps`` forward sweeps, then coarse = P^T (b - A x), in one pass."""
+        s = self.shape
+        self._smooth_restrict(
+            x.reshape(s),
+            b.reshape(s),
+            self.inv_diag,
+            self.excess,
+            *self.c,
+            sweeps,
+            aggregate.reshape(s),
+            coarse,
+        )
+
+    def prolong_smooth(self, x, b, sweeps, aggregate, coarse, scale):
+        """x += scale P coarse, then ``sweeps`` reverse sweeps, in one pass."""
+        s = self.shape
+        self._prolong_smooth(
+            x.reshape(s),
+            b.reshape(s),
+            self.inv_diag,
+            *self.c,
+            sweeps,
+            aggregate.reshape(s),
+            coarse,
+            scale,
+        )
 
     def astype(self, dtype):
         """A copy whose values are stored in ``dtype`` (for the mixed-precision cycle)."""

@@ -11,6 +11,8 @@ from scipy.sparse import csgraph
 __all__ = [
     "stencil_csr",
     "red_black_numpy",
+    "smooth_restrict_numpy",
+    "prolong_smooth_numpy",
     "block_pieces_numpy",
     "galerkin_scipy",
     "gauss_seidel_scipy",
@@ -53,6 +55,34 @@ def red_black_numpy(x, b, inv_diag, conductances, reverse):
             total += cond * np.roll(x, -1, axis=a) + np.roll(cond, 1, axis=a) * np.roll(x, 1, a)
         mask = colour == c
         x[mask] = (total * inv_diag)[mask]
+    return x
+
+
+def _inverse_diagonal(diag):
+    pos = diag > 0
+    return np.where(pos, 1.0 / np.where(pos, diag, 1.0), 0.0)
+
+
+def smooth_restrict_numpy(x, b, diag, conductances, sweeps, aggregate, n_agg):
+    """``sweeps`` red-black sweeps, then ``P^T (b - A x)`` (mirrors ``grid*_smooth_restrict``).
+
+    Returns (smoothed x, restricted residual of shape (n_agg,)).
+    """
+    for _ in range(sweeps):
+        x = red_black_numpy(x, b, _inverse_diagonal(diag), conductances, False)
+    r = b.reshape(-1) - stencil_csr(diag, conductances) @ x.reshape(-1)
+    agg = aggregate.reshape(-1)
+    keep = agg >= 0
+    return x, np.bincount(agg[keep], weights=r[keep], minlength=n_agg)
+
+
+def prolong_smooth_numpy(x, b, diag, conductances, sweeps, aggregate, coarse, scale):
+    """``x + scale P coarse``, then ``sweeps`` reverse red-black sweeps (mirrors
+    ``grid*_prolong_smooth``)."""
+    agg = aggregate.reshape(x.shape)
+    x = x + np.where(agg >= 0, scale * coarse[np.maximum(agg, 0)], 0.0)
+    for _ in range(sweeps):
+        x = red_black_numpy(x, b, _inverse_diagonal(diag), conductances, True)
     return x
 
 

@@ -444,6 +444,31 @@ def test_structured_kernels_match_numpy(shape, periodic, dirichlet):
         ref.canonical_partition(aggregate), ref.canonical_partition(expect)
     )
     assert n_agg == len(set(expect[expect >= 0]))
+    # several sweeps are pipelined over the rows: exactly the sweeps one after another
+    for reverse in (False, True):
+        y = x.copy()
+        level.smooth(y, b, reverse, 3)
+        expect = x.reshape(shape)
+        for _ in range(3):
+            expect = ref.red_black_numpy(expect, b.reshape(shape), level.inv_diag, conds, reverse)
+        np.testing.assert_allclose(y, expect.reshape(-1), atol=1e-12)
+    # fused kernels: sweeps + residual restriction, prolongation + reverse sweeps
+    for sweeps in (1, 2):
+        y = x.copy()
+        coarse = np.empty(n_agg)
+        level.smooth_restrict(y, b, sweeps, aggregate, coarse)
+        expect_x, expect_c = ref.smooth_restrict_numpy(
+            x.reshape(shape), b.reshape(shape), diag, conds, sweeps, aggregate, n_agg
+        )
+        np.testing.assert_allclose(y, expect_x.reshape(-1), atol=1e-12)
+        np.testing.assert_allclose(coarse, expect_c, atol=1e-12)
+        correction = rng.normal(size=n_agg)
+        y = x.copy()
+        level.prolong_smooth(y, b, sweeps, aggregate, correction, 1.9)
+        expect_x = ref.prolong_smooth_numpy(
+            x.reshape(shape), b.reshape(shape), diag, conds, sweeps, aggregate, correction, 1.9
+        )
+        np.testing.assert_allclose(y, expect_x.reshape(-1), atol=1e-12)
     # restriction of the residual and the Galerkin coarse operator
     coarse = np.empty(n_agg)
     level.residual_restrict(x, b, aggregate, coarse)
