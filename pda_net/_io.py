@@ -3,11 +3,13 @@
 The file holds plain arrays only (loaded with ``allow_pickle=False``): a schema version, the
 hyperparameters and the bookkeeping as JSON strings, and the learned arrays of each layer
 under ``geometry.*``, ``lateral.*`` and ``pda.*``. On load every array is checked against
-:data:`_SPEC` - present, the right dtype kind, the right shape (sizes tied together: the
-number of nodes, the dimension, the number of connections ...), finite, indices in range -
-and any failure raises :class:`ModelFileError` naming the array. Files are written to a
-temporary file in the target directory and moved into place with :func:`os.replace`, so an
-interrupted save never leaves a truncated model behind.
+:data:`_SPEC` - present, exactly the dtype written (float64 or int64), the right shape (sizes
+tied together: the number of nodes, the dimension, the number of connections ...), finite,
+indices in range, the lateral adjacency symmetric with equal ages in both directions - and
+any failure raises :class:`ModelFileError` naming the array. Files are written to a
+temporary file in the target directory (created with the permissions of any new file, i.e.
+``0o666`` less the umask) and moved into place with :func:`os.replace`, so an interrupted
+save never leaves a truncated model behind.
 
 A saved network resumes learning exactly where it stopped: the geometry layer's generator is
 seeded by (seed, samples seen), and every other learned quantity is in the file, so
@@ -18,7 +20,7 @@ from __future__ import annotations
 
 import json
 import os
-import tempfile
+import secrets
 import zipfile
 
 import numpy as np
@@ -33,9 +35,12 @@ class ModelFileError(ValueError):
     """A model file that cannot be loaded: unreadable, wrong version, or a bad array."""
 
 
-# name -> (dtype kind, shape). Shape entries are ints or size symbols bound while checking:
-# N nodes, P = N + 1, D state dimension, M control dimension, E directed connections,
-# C adjacency capacity. The "phase" column says when the array must be present.
+# name -> (dtype kind, shape, phase). The kind is "f" (exactly float64) or "i" (exactly
+# int64): save_network writes those dtypes, and anything else in a file was not written by
+# it (a float32 copy of the nodes would otherwise be cast silently). Shape entries are ints
+# or size symbols bound while checking: N nodes, P = N + 1, D state dimension, M control
+# dimension, E directed connections, C adjacency capacity. The phase says when the array
+# must be present.
 _SPEC = {
     "geometry.nodes_": ("f", ("N", "D"), "always"),
     "geometry.win_counts_": ("i", ("N",), "always"),
@@ -63,8 +68,28 @@ _PDA_TRAINED_ATTRS = ("connection_weights_", "bias_weights_", "node_activity_",
                       "velocity_scale_", "n_samples_seen_")
 
 
+_DTYPES = {"f": np.dtype(np.float64), "i": np.dtype(np.int64)}
+
+
 def _json_array(value):
     return np.array(json.dumps(value))
+
+
+def _open_new_file(directory):
+    """Create a fresh temporary ``.npz`` in ``directory``; return (file descriptor, path).
+
+    Unlike :func:`tempfile.mkstemp` (mode 0600), the file is created with mode 0o666, so the
+    kernel applies the umask (and any default ACL of the directory) exactly as it does for a
+    file created with ``open(path, "w")``: the saved model gets the usual permissions.
+    """
+    flags = (os.O_WRONLY | os.O_CREAT | os.O_EXCL | getattr(os, "O_BINARY", 0)
+             | getattr(os, "O_CLOEXEC", 0))
+    while True:
+        tmp = os.path.join(directory, f".tmp-{secrets.token_hex(8)}.npz")
+        try:
+            return os.open(tmp, flags, 0o666), tmp
+        except FileExistsError:  # a name collision (2^-64): draw another name
+            continue
 
 
 def save_network(network, path, *, training=None):
@@ -105,16 +130,19 @@ def save_network(network, path, *, training=None):
         }),
         "training": _json_array(training),
     }
-    for name in _GEOMETRY_ATTRS:
-        arrays[f"geometry.{name}"] = np.asarray(getattr(network.geometry_, name))
-    for name in _LATERAL_ATTRS:
-        arrays[f"lateral.{name}"] = np.asarray(getattr(network.lateral_, name))
+    sources = [(f"geometry.{name}", network.geometry_, name) for name in _GEOMETRY_ATTRS]
+    sources += [(f"lateral.{name}", network.lateral_, name) for name in _LATERAL_ATTRS]
     if pda is not None:
-        for name in _PDA_GEOMETRY_ATTRS + (_PDA_TRAINED_ATTRS if trained else ()):
-            arrays[f"pda.{name}"] = np.asarray(getattr(pda, name))
+        sources += [(f"pda.{name}", pda, name)
+                    for name in _PDA_GEOMETRY_ATTRS + (_PDA_TRAINED_ATTRS if trained else ())]
+    for key, owner, name in sources:
+        # The exact dtypes load_network demands (a no-op here; int32 on other platforms
+        # is widened safely).
+        arrays[key] = np.asarray(getattr(owner, name)).astype(_DTYPES[_SPEC[key][0]],
+                                                              casting="safe", copy=False)
     path = os.fspath(path)
     directory = os.path.dirname(os.path.abspath(path))
-    fd, tmp = tempfile.mkstemp(prefix=".tmp-", suffix=".npz", dir=directory)
+    fd, tmp = _open_new_file(directory)
     try:
         with os.fdopen(fd, "wb") as handle:
             np.savez_compressed(handle, **arrays)
@@ -140,10 +168,13 @@ def _read_json(data, key, path):
         raise ModelFileError(f"{path}: array {key!r} is not valid JSON: {exc}") from exc
 
 
+def _check_dtype(name, arr, kind, path):
+    if arr.dtype != _DTYPES[kind]:
+        raise ModelFileError(f"{path}: array {name!r} must have dtype {_DTYPES[kind]}, "
+                             f"found {arr.dtype}")
+
+
 def _check_array(name, arr, kind, shape, sizes, path):
-    if arr.dtype.kind not in ("f" if kind == "f" else "iu"):
-        raise ModelFileError(f"{path}: array {name!r} must have a "
-                             f"{'float' if kind == 'f' else 'integer'} dtype, got {arr.dtype}")
     if arr.ndim != len(shape):
         raise ModelFileError(f"{path}: array {name!r} must have {len(shape)} dimensions, got "
                              f"shape {arr.shape}")
@@ -163,6 +194,38 @@ def _check_array(name, arr, kind, shape, sizes, path):
 def _check_index(name, arr, low, high, path):
     if arr.size and (arr.min() < low or arr.max() >= high):
         raise ModelFileError(f"{path}: array {name!r} holds indices outside [{low}, {high})")
+
+
+def _check_adjacency(adjacency, ages, path):
+    """The lateral rows must describe an undirected graph: no self-loops, no repeated
+    neighbour in a row, j in row i exactly when i is in row j, with the same non-negative age
+    in both slots. The learning kernel relies on this (it looks up the reverse slot of every
+    connection), and an entry overwritten by -1 would otherwise silently drop a connection.
+    """
+    n = adjacency.shape[0]
+    i, p = np.nonzero(adjacency >= 0)
+    j = adjacency[i, p]
+    if np.any(i == j):
+        raise ModelFileError(f"{path}: array 'lateral.adjacency_' connects node "
+                             f"{int(i[i == j][0])} to itself")
+    forward = i * n + j
+    order = np.argsort(forward, kind="stable")
+    forward, slot_age = forward[order], ages[i, p][order]
+    repeated = np.flatnonzero(np.diff(forward) == 0)
+    if repeated.size:
+        k = forward[repeated[0]]
+        raise ModelFileError(f"{path}: array 'lateral.adjacency_' lists node {int(k % n)} "
+                             f"twice in row {int(k // n)}")
+    backward = j[order] * n + i[order]  # key of the reverse slot of each sorted slot
+    at = np.minimum(np.searchsorted(forward, backward), max(forward.size - 1, 0))
+    missing = np.flatnonzero(forward[at] != backward)
+    if missing.size:
+        k = backward[missing[0]]
+        raise ModelFileError(f"{path}: array 'lateral.adjacency_' is not symmetric: node "
+                             f"{int(k % n)} lists {int(k // n)} but not the reverse")
+    if np.any(slot_age < 0) or np.any(slot_age[at] != slot_age):
+        raise ModelFileError(f"{path}: array 'lateral.adjacency_ages_' must hold the same "
+                             f"non-negative age in both directions of every connection")
 
 
 def load_network(path):
@@ -192,6 +255,11 @@ def load_network(path):
     path = os.fspath(path)
     if not os.path.exists(path):
         raise FileNotFoundError(f"no such model file: {path}")
+    if not zipfile.is_zipfile(path):
+        # Checked first: np.load would try other formats and, with allow_pickle=False,
+        # complain about "pickled data" for any file that is not .npy or .npz.
+        raise ModelFileError(f"{path}: not an .npz archive (the file is not a zip file; "
+                             f"model files are written by pda_net.save_network)")
     try:
         with np.load(path, allow_pickle=False) as npz:
             data = {key: npz[key] for key in npz.files}
@@ -223,16 +291,20 @@ def load_network(path):
     if phase not in ("geometry", "pda"):
         raise ModelFileError(f"{path}: unknown phase {phase!r}")
     sizes["P"] = sizes["N"] + 1
-    for name, (kind, shape, when) in _SPEC.items():
-        needed = (when == "always" or (when == "pda" and phase == "pda")
-                  or (when == "trained" and trained))
-        if not needed:
-            continue
+    needed = {name: (kind, shape) for name, (kind, shape, when) in _SPEC.items()
+              if when == "always" or (when == "pda" and phase == "pda")
+              or (when == "trained" and trained)}
+    # Presence and exact dtype of every array first, so a wrong dtype is reported as such
+    # (not as, e.g., a float32 copy "differing" from the float64 one).
+    for name, (kind, _) in needed.items():
         if name not in data:
             raise ModelFileError(f"{path}: missing array {name!r}")
+        _check_dtype(name, data[name], kind, path)
+    for name, (kind, shape) in needed.items():
         _check_array(name, data[name], kind, shape, sizes, path)
     n = sizes["N"]
     _check_index("lateral.adjacency_", data["lateral.adjacency_"], -1, n, path)
+    _check_adjacency(data["lateral.adjacency_"], data["lateral.adjacency_ages_"], path)
     if phase == "pda":
         for name in ("pda.src_", "pda.dst_"):
             _check_index(name, data[name], 0, n, path)

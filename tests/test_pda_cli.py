@@ -64,9 +64,16 @@ class _Interrupt:
             raise KeyboardInterrupt
 
 
+# Resuming needs only --out: every other setting defaults to the checkpoint's (and repeating
+# them unchanged is accepted).
+RESUME_ONLY = ["train", "--resume", "--no-progress"]
+
+
+@pytest.mark.parametrize("resume_argv", [RESUME_ONLY, TRAIN + ["--resume"]],
+                         ids=["resume-alone", "options-repeated"])
 @pytest.mark.parametrize("at", [2, 5], ids=["during-development", "during-pda-learning"])
 def test_interrupted_and_resumed_training_equals_uninterrupted(uninterrupted, tmp_path,
-                                                               monkeypatch, at):
+                                                               monkeypatch, at, resume_argv):
     out = tmp_path / "model.npz"
     monkeypatch.setattr(train_module, "_train_batch", _Interrupt(at))
     assert main(TRAIN + ["--out", str(out)]) == 130
@@ -75,11 +82,31 @@ def test_interrupted_and_resumed_training_equals_uninterrupted(uninterrupted, tm
     # The interrupted batch is not in the checkpoint: nothing half-learned is saved.
     assert state["samples_done"] == (at - 1) * 500 and not state["complete"]
     monkeypatch.undo()
-    assert main(TRAIN + ["--out", str(out), "--resume"]) == 0
+    assert main(resume_argv + ["--out", str(out)]) == 0
     full, resumed = _arrays(uninterrupted), _arrays(out)
     assert full.keys() == resumed.keys()
     for key in full:
         np.testing.assert_array_equal(resumed[key], full[key], err_msg=key)
+    with np.load(out, allow_pickle=False) as data:
+        state = json.loads(str(data["training"]))
+    assert state["n_samples"] == 4000 and state["complete"]
+
+
+def test_resume_with_more_samples_equals_one_longer_run(uninterrupted, tmp_path):
+    # 4000 samples are 8 whole batches of 500, so 8 + 2 batches are the batches of a single
+    # 5000-sample run: the continued model must be that run's, bit for bit.
+    longer = tmp_path / "longer.npz"
+    argv = [a if a != "4000" else "5000" for a in TRAIN]
+    assert main(argv + ["--out", str(longer)]) == 0
+    continued = tmp_path / "continued.npz"
+    continued.write_bytes(uninterrupted.read_bytes())
+    assert main(RESUME_ONLY + ["--out", str(continued), "--samples", "5000"]) == 0
+    want, got = _arrays(longer), _arrays(continued)
+    assert want.keys() == got.keys()
+    for key in want:
+        np.testing.assert_array_equal(got[key], want[key], err_msg=key)
+    assert not np.array_equal(want["pda.connection_weights_"],
+                              _arrays(uninterrupted)["pda.connection_weights_"])
 
 
 def test_checkpoints_are_written_while_training(tmp_path, monkeypatch):
@@ -106,18 +133,49 @@ def test_train_errors(tmp_path, capsys, argv, fragment):
     assert fragment in capsys.readouterr().err
 
 
-def test_resume_refuses_a_different_seed(uninterrupted, tmp_path, capsys):
+def test_fresh_run_needs_a_plant(tmp_path, capsys):
+    assert main(["train", "--out", str(tmp_path / "m.npz"), "--no-progress"]) == 2
+    assert "--plant is required" in capsys.readouterr().err
+    assert not (tmp_path / "m.npz").exists()
+
+
+@pytest.mark.parametrize(
+    ("argv", "fragment"),
+    [
+        (["--nodes", "50"], "--nodes 50 conflicts"),
+        (["--plant", "arm"], "--plant arm conflicts"),
+        (["--seed", "4"], "--seed 4 conflicts"),
+        (["--batch-size", "250"], "--batch-size 250 conflicts"),
+        # 30 nodes develop on 60 x 30 = 1800 samples; another length contradicts that.
+        (["--geometry-samples", "2000"], "--geometry-samples 2000 conflicts"),
+        (["--samples", "3000"], "more than --samples 3000"),
+    ],
+    ids=["nodes", "plant", "seed", "batch-size", "geometry-samples", "samples-below-done"],
+)
+def test_resume_rejects_settings_that_contradict_the_checkpoint(uninterrupted, tmp_path,
+                                                                capsys, argv, fragment):
     out = tmp_path / "copy.npz"
     out.write_bytes(uninterrupted.read_bytes())
-    argv = [a if a != "3" else "4" for a in TRAIN]
-    assert main(argv + ["--out", str(out), "--resume"]) == 2
-    assert "--seed" in capsys.readouterr().err
+    assert main(RESUME_ONLY + ["--out", str(out)] + argv) == 2
+    assert fragment in capsys.readouterr().err
+    assert out.read_bytes() == uninterrupted.read_bytes()  # the checkpoint is untouched
+
+
+def test_resume_accepts_the_stored_geometry_samples_spelled_out(uninterrupted, tmp_path):
+    # The file stores geometry_samples=None; 1800 is its effective value, so no conflict.
+    out = tmp_path / "copy.npz"
+    out.write_bytes(uninterrupted.read_bytes())
+    assert main(RESUME_ONLY + ["--out", str(out), "--geometry-samples", "1800"]) == 0
+    want, got = _arrays(uninterrupted), _arrays(out)
+    assert want.keys() == got.keys()
+    for key in want:
+        np.testing.assert_array_equal(got[key], want[key], err_msg=key)
 
 
 def test_evaluate_errors(tmp_path, capsys):
     junk = tmp_path / "junk.npz"
     junk.write_bytes(b"nope")
     assert main(["evaluate", str(junk), "--json", str(tmp_path / "e.json")]) == 2
-    assert "not a readable .npz" in capsys.readouterr().err
+    assert f"{junk}: not an .npz archive" in capsys.readouterr().err
     assert main(["evaluate", str(tmp_path / "absent.npz"), "--json", "-"]) == 2
     assert "no such model file" in capsys.readouterr().err

@@ -2,6 +2,7 @@
 
 import json
 import os
+import stat
 import zipfile
 
 import numpy as np
@@ -83,6 +84,22 @@ def test_write_is_atomic_and_leaves_no_temporary_files(trained, tmp_path):
     assert sorted(os.listdir(tmp_path)) == ["m.npz"]
 
 
+@pytest.mark.parametrize("umask", [0o022, 0o002, 0o077], ids=["022", "002", "077"])
+def test_saved_file_has_the_permissions_of_a_normally_created_file(trained, tmp_path, umask):
+    # tempfile.mkstemp would give 0600 whatever the umask; a model file should be as
+    # readable as any other file its user creates (0666 less the umask).
+    old = os.umask(umask)
+    try:
+        reference = tmp_path / "reference.txt"
+        with open(reference, "w"):
+            pass
+        path = save_network(trained[0], tmp_path / "model.npz")
+    finally:
+        os.umask(old)
+    mode = stat.S_IMODE(os.stat(path).st_mode)
+    assert mode == stat.S_IMODE(os.stat(reference).st_mode) == 0o666 & ~umask
+
+
 def test_unfitted_network_is_not_saved(tmp_path):
     with pytest.raises(ValueError, match="not fitted"):
         save_network(PDANetwork(10), tmp_path / "x.npz")
@@ -110,6 +127,38 @@ def _with_nan(name):
     return edit
 
 
+def _first_connection(adjacency):
+    """(row, slot) of the first stored connection, and (row, slot) of a free slot of row."""
+    i, p = np.argwhere(adjacency >= 0)[0]
+    free = np.flatnonzero(adjacency[i] < 0)[0]
+    return i, p, free
+
+
+def _adjacency_edit(change):
+    def edit(arrays):
+        adjacency = arrays["lateral.adjacency_"].copy()
+        ages = arrays["lateral.adjacency_ages_"].copy()
+        change(adjacency, ages, *_first_connection(adjacency))
+        arrays["lateral.adjacency_"], arrays["lateral.adjacency_ages_"] = adjacency, ages
+    return edit
+
+
+def _drop_one_direction(adjacency, ages, i, p, free):
+    adjacency[i, p] = -1  # the empty-slot marker: j no longer in row i, i still in row j
+
+
+def _age_one_direction(adjacency, ages, i, p, free):
+    ages[i, p] += 1
+
+
+def _self_loop(adjacency, ages, i, p, free):
+    adjacency[i, free] = i
+
+
+def _repeat_neighbour(adjacency, ages, i, p, free):
+    adjacency[i, free] = adjacency[i, p]
+
+
 @pytest.mark.parametrize(
     ("edit", "fragment"),
     [
@@ -133,11 +182,21 @@ def _with_nan(name):
          "bad hyperparameters"),
         (_set("state", np.array(json.dumps({"phase": "pda"}))), "bad hyperparameters or state"),
         (_set("pda.velocity_scale_", np.array(-1.0)), "'pda.velocity_scale_' must be > 0"),
+        (_adjacency_edit(_drop_one_direction), "'lateral.adjacency_' is not symmetric"),
+        (_adjacency_edit(_age_one_direction), "'lateral.adjacency_ages_' must hold the same"),
+        (_adjacency_edit(_self_loop), "'lateral.adjacency_' connects node .* to itself"),
+        (_adjacency_edit(_repeat_neighbour), "'lateral.adjacency_' lists node .* twice"),
+        (_set("geometry.nodes_", lambda a: a.astype(np.float32)),
+         "'geometry.nodes_' must have dtype float64, found float32"),
+        (_set("lateral.adjacency_", lambda a: a.astype(np.int32)),
+         "'lateral.adjacency_' must have dtype int64, found int32"),
     ],
     ids=["version", "no-version", "format", "missing-weights", "missing-nodes",
          "dtype", "shape-rows", "shape-dim", "ndim", "nan-weights", "nan-nodes",
          "src-range", "adjacency-range", "indptr", "nodes-mismatch", "bad-json",
-         "unknown-hyperparameter", "state-keys", "velocity-scale"],
+         "unknown-hyperparameter", "state-keys", "velocity-scale", "adjacency-one-way",
+         "adjacency-ages-differ", "adjacency-self-loop", "adjacency-repeated",
+         "float32-nodes", "int32-adjacency"],
 )
 def test_bad_file_table(saved, edit, fragment):
     arrays = _arrays(saved)
@@ -150,8 +209,13 @@ def test_bad_file_table(saved, edit, fragment):
 def test_not_a_model_file(tmp_path):
     junk = tmp_path / "junk.npz"
     junk.write_bytes(b"this is not a zip file")
-    with pytest.raises(ModelFileError, match="not a readable .npz"):
+    with pytest.raises(ModelFileError, match="not an .npz archive") as caught:
         load_network(junk)
+    assert str(junk) in str(caught.value) and "pickle" not in str(caught.value)
+    plain_npy = tmp_path / "array.npy"  # a NumPy file, but not an archive
+    np.save(plain_npy, np.arange(3))
+    with pytest.raises(ModelFileError, match="not an .npz archive"):
+        load_network(plain_npy)
     with pytest.raises(FileNotFoundError, match="no such model file"):
         load_network(tmp_path / "absent.npz")
     pickled = tmp_path / "pickled.npz"

@@ -5,35 +5,86 @@ batch size, samples done, the exploration generator's state). ``--resume`` reads
 continues; an interrupted run (Ctrl-C) first saves the last consistent state (the one before
 the batch it was interrupted in), so resuming loses nothing and gives the same network as an
 uninterrupted run with the same seed.
+
+On ``--resume`` the settings the checkpoint holds (``--plant``, ``--nodes``, ``--seed``,
+``--batch-size``, ``--geometry-samples``, ``--samples``) default to the stored values, so
+``pda-net train --out model.npz --resume`` is enough; a value that contradicts the checkpoint
+is an error naming the option. ``--samples`` may differ: it is the total to train to, so a
+larger value trains a finished model further (the continuation equals a single longer run
+when the samples done so far are a whole number of batches).
 """
 
 from __future__ import annotations
 
 import sys
 
+# Defaults of a fresh run. The parser's defaults are None so that ``run`` can tell an option
+# the user gave from one left out (which, on --resume, means "as in the checkpoint").
+_FRESH_DEFAULTS = {"nodes": 100, "samples": 40000, "seed": 0, "batch_size": 1000,
+                   "geometry_samples": None}
+
 
 def add_arguments(parser):
-    parser.add_argument("--plant", choices=("bioreactor", "arm"), required=True,
-                        help="plant to explore")
-    parser.add_argument("--nodes", type=int, default=100, help="geometry-layer neurons")
-    parser.add_argument("--samples", type=int, default=40000,
-                        help="total exploration samples (development phase included)")
-    parser.add_argument("--seed", type=int, default=0, help="seed of exploration and network")
+    on_resume = "; on --resume: the checkpoint's"
+    parser.add_argument("--plant", choices=("bioreactor", "arm"), default=None,
+                        help="plant to explore (required unless --resume)")
+    parser.add_argument("--nodes", type=int, default=None,
+                        help=f"geometry-layer neurons (default 100{on_resume})")
+    parser.add_argument("--samples", type=int, default=None,
+                        help="total exploration samples, development phase included (default "
+                             f"40000{on_resume}; on --resume a larger value trains further)")
+    parser.add_argument("--seed", type=int, default=None,
+                        help=f"seed of exploration and network (default 0{on_resume})")
     parser.add_argument("--out", required=True, help="model file (.npz); also the checkpoint")
     parser.add_argument("--batch-size", type=int, default=None,
-                        help="samples per batch (default 1000; fixed for a run)")
+                        help=f"samples per batch (default 1000{on_resume}; fixed for a run)")
     parser.add_argument("--checkpoint-every", type=int, default=10000,
                         help="save a checkpoint every this many samples (0: never)")
     parser.add_argument("--geometry-samples", type=int, default=None,
-                        help="length of the development phase (default 60 x nodes)")
+                        help=f"length of the development phase (default 60 x nodes{on_resume})")
     parser.add_argument("--resume", action="store_true",
-                        help="continue the training stored in --out")
+                        help="continue the training stored in --out (other options default "
+                             "to the stored settings)")
     parser.add_argument("--no-progress", action="store_true", help="no progress bar")
 
 
 def _positive(value, name, minimum=1):
     if value is None or value < minimum:
         raise ValueError(f"--{name} must be >= {minimum}, got {value}")
+
+
+def _from_checkpoint(args, network, state):
+    """Fill the options left out with the checkpoint's settings; reject contradicting ones.
+
+    Returns the resolved settings as a new namespace (``args`` is not modified).
+    """
+    import argparse
+
+    stored = {
+        "plant": state["plant"],
+        "nodes": int(network.n_nodes),
+        "seed": int(state["seed"]),
+        "batch_size": int(state["batch_size"]),
+        # The effective length (None in the file means the default 60 x nodes).
+        "geometry_samples": int(network.geometry_samples_),
+    }
+    resolved = argparse.Namespace(**vars(args))
+    for key, value in stored.items():
+        given = getattr(args, key)
+        if given is None:
+            setattr(resolved, key, value)
+        elif given != value:
+            option = "--" + key.replace("_", "-")
+            raise ValueError(f"--resume: {option} {given} conflicts with the checkpoint "
+                             f"{args.out}, which was trained with {option} {value} (leave "
+                             f"{option} out to use the stored value)")
+    if args.samples is None:
+        resolved.samples = int(state["n_samples"])
+    if network.random_state != resolved.seed:
+        raise ValueError(f"--resume: {args.out} holds a network seeded with "
+                         f"{network.random_state}, but its training state says --seed "
+                         f"{resolved.seed}")
+    return resolved
 
 
 def _train_batch(network, exploration, n):
@@ -54,6 +105,7 @@ def _training_state(args, batch_size, done, exploration, complete):
 
 
 def run(args) -> int:
+    import argparse
     import copy
     import os
 
@@ -63,31 +115,23 @@ def run(args) -> int:
     from pda_net._io import load_network, save_network
     from pda_net._network import PDANetwork
 
-    _positive(args.nodes, "nodes", 3)
-    _positive(args.samples, "samples")
+    for key, minimum in (("nodes", 3), ("samples", 1), ("batch_size", 1),
+                         ("geometry_samples", 1)):
+        if getattr(args, key) is not None:
+            _positive(getattr(args, key), key.replace("_", "-"), minimum)
     if args.checkpoint_every < 0:
         raise ValueError(f"--checkpoint-every must be >= 0, got {args.checkpoint_every}")
-    if args.batch_size is not None:
-        _positive(args.batch_size, "batch-size")
 
     if args.resume:
         if not os.path.exists(args.out):
             raise FileNotFoundError(f"--resume: no checkpoint at {args.out}")
         network = load_network(args.out)
         state = network.training_state_
-        if not state:
+        required = ("plant", "seed", "n_samples", "batch_size", "samples_done",
+                    "exploration")
+        if not isinstance(state, dict) or any(key not in state for key in required):
             raise ValueError(f"--resume: {args.out} holds no training state")
-        for key, given in (("plant", args.plant), ("seed", args.seed)):
-            if state[key] != given:
-                raise ValueError(f"--resume: the checkpoint was trained with --{key} "
-                                 f"{state[key]}, not {given}")
-        if network.n_nodes != args.nodes:
-            raise ValueError(f"--resume: the checkpoint has {network.n_nodes} nodes, not "
-                             f"{args.nodes}")
-        batch_size = int(state["batch_size"])
-        if args.batch_size is not None and args.batch_size != batch_size:
-            raise ValueError(f"--resume: the checkpoint uses --batch-size {batch_size}; a "
-                             f"different batch size would change the result")
+        args = _from_checkpoint(args, network, state)
         exploration = Exploration(args.plant, random_state=args.seed)
         exploration.set_state(state["exploration"])
         done = int(state["samples_done"])
@@ -95,11 +139,16 @@ def run(args) -> int:
             raise ValueError(f"--resume: the checkpoint has already seen {done} samples, "
                              f"more than --samples {args.samples}")
     else:
-        batch_size = 1000 if args.batch_size is None else args.batch_size
+        if args.plant is None:
+            raise ValueError("--plant is required (unless --resume continues a checkpoint)")
+        args = argparse.Namespace(**{**vars(args), **{
+            key: value if getattr(args, key) is None else getattr(args, key)
+            for key, value in _FRESH_DEFAULTS.items()}})
         exploration = Exploration(args.plant, random_state=args.seed)
         network = PDANetwork(args.nodes, geometry_samples=args.geometry_samples,
                              random_state=args.seed)
         done = 0
+    batch_size = args.batch_size
     if network.geometry_samples_ >= args.samples:
         raise ValueError(f"--samples {args.samples} leaves nothing for the PDA map after "
                          f"the development phase of {network.geometry_samples_} samples")
