@@ -20,6 +20,7 @@ analytic ones. A test checks that both give the same trajectories to round-off.
 from __future__ import annotations
 
 import math
+import os
 
 import numpy as np
 
@@ -67,6 +68,23 @@ class _Problem:
     __slots__ = ("plant", "controller", "x0", "step", "n_steps", "substeps", "control_period",
                  "integrator", "sensor", "noise", "changes", "stop", "record_every", "bound",
                  "initial_control")
+
+
+def _check_record_memory(n_records, plant, duration, step):
+    """Refuse a run whose recorded trajectory cannot fit in memory (clear error, no crash)."""
+    floats_per_record = 1 + plant.state_dim + 2 * plant.control_dim + plant.phi_state_dim
+    needed = 8 * n_records * floats_per_record
+    try:
+        physical = os.sysconf("SC_PAGE_SIZE") * os.sysconf("SC_PHYS_PAGES")
+    except (ValueError, OSError, AttributeError):  # not a POSIX system: no limit known
+        return
+    # the Python engine keeps lists of arrays, several times the packed size: allow a quarter
+    if needed > physical // 4:
+        raise ValueError(
+            f"duration/step = {duration:g}/{step:g} gives {n_records - 2} recorded steps "
+            f"({needed / 2**30:.3g} GiB), more than this machine can hold: use a larger step, "
+            "a shorter duration or record_every > 1"
+        )
 
 
 def _validate(plant, controller, initial_state, duration, step, control_period, integrator,
@@ -120,6 +138,7 @@ def _validate(plant, controller, initial_state, duration, step, control_period, 
         raise TypeError(f"stop must be callable (t, x) -> bool, got {type(stop).__name__}")
     p.stop = stop
     p.record_every = as_count(record_every, "record_every")
+    _check_record_memory(p.n_steps // p.record_every + 2, p.plant, duration, p.step)
     if divergence_bound == math.inf:  # "never stop on size", only on non-finite states
         p.bound = math.inf
     else:

@@ -38,7 +38,9 @@ def test_plan_maze_demo(tmp_path):
     stdout = _run_demo("plan_maze.py", tmp_path)
     _assert_pictures(tmp_path, ["plan_maze.png", "plan_blocks.png", "plan_boundaries.png",
                                 "plan_speed_profile.png"])
-    assert "reach" in stdout.lower()
+    # the Neumann maps of the maze and of the obstacle field are certified and descended
+    assert stdout.count("certificate: ok (descent reaches the goal") == 2
+    assert stdout.count("descent reached") == 2
 
 
 def test_replanning_animation_demo(tmp_path):

@@ -94,9 +94,12 @@ def test_png_map_without_a_way_across_is_unreachable(tmp_path):
         (["--maze", "2"], "at least 3"),
         (["--maze", "15", "--rtol", "2"], "--rtol"),
         (["--maze", "15", "--json", "no/such/dir/x.json"], "does not exist"),
+        # 10^10 cells: refused at once, before the maze generator would run for minutes
+        (["--maze", "100000"], "more than this machine's memory"),
+        (["--random-blocks", "100000"], "more than this machine's memory"),
     ],
     ids=["start-obstacle", "goal-range", "start-negative", "missing-file", "same-cell",
-         "tiny-maze", "bad-rtol", "bad-json-dir"],
+         "tiny-maze", "bad-rtol", "bad-json-dir", "huge-maze", "huge-blocks"],
 )
 def test_plan_reports_clear_errors(capsys, argv, fragment):
     assert main(["plan", *argv]) == 2

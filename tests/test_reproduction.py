@@ -314,6 +314,16 @@ def test_cli_reproduce_arm_json(tmp_path):
     assert data["protocol"]["horizon"] == ARM_HORIZON
 
 
+def test_cli_reproduce_json_dash_is_standard_output(tmp_path, capsys, monkeypatch):
+    monkeypatch.chdir(tmp_path)
+    assert _main(["reproduce", "arm", "--quick", "--no-figures", "--no-progress",
+                  "--json", "-"]) == 0
+    captured = capsys.readouterr()
+    # stdout is exactly the JSON (the report went to stderr), and no file named "-" appeared
+    assert len(json.loads(captured.out)["runs"]) == 16
+    assert "sds" in captured.err and not (tmp_path / "-").exists()
+
+
 def test_cli_reproduce_lambda_sweep_json(tmp_path):
     path = tmp_path / "sweep.json"
     assert _main(["reproduce", "lambda-sweep", "--quick", "--quiet", "--out",

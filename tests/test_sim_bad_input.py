@@ -36,6 +36,7 @@ SIMULATE_CASES = [
     ("step-zero", _simulate(step=0.0), ValueError, "step"),
     ("step-negative", _simulate(step=-0.01), ValueError, "step"),
     ("step-inf", _simulate(step=np.inf), ValueError, "step"),
+    ("step-too-many-records", _simulate(step=1e-12), ValueError, "more than this machine"),
     ("period-negative", _simulate(control_period=-0.05), ValueError, "control_period"),
     ("period-not-multiple", _simulate(control_period=0.015), ValueError,
      "whole multiple of step"),

@@ -105,6 +105,8 @@ BAD_INPUT = [
     (["--plant", "arm", "--noise-std", "0.1"], "needs --seed"),
     (["--plant", "bioreactor", "--stop-tolerance", "0.1"], "for the arm only"),
     (["--plant", "arm", "--output", "run.csv"], "must end in .npz or .json"),
+    (["--plant", "bioreactor", "--controller", "sds", "--target", "0", "0.5"],
+     "--target [0.0, 0.5] is outside the model's domain"),
 ]
 
 

@@ -44,7 +44,7 @@ def main(argv=None):
     except KeyboardInterrupt:
         print("interrupted", file=sys.stderr)
         return 130
-    except (ValueError, TypeError, FileNotFoundError) as error:
+    except (ValueError, TypeError, FileNotFoundError, MemoryError) as error:
         print(f"pda-net {args.command}: error: {error}", file=sys.stderr)
         return 2
 

@@ -63,6 +63,11 @@ def _build_map(args):
     size = args.maze if args.maze is not None else args.random_blocks
     if size < 3:
         raise ValueError(f"map SIZE must be at least 3, got {size}")
+    # refuse a map the solver could not hold before spending minutes generating it
+    from planners import GridGraph
+    from planners._solve import check_graph
+
+    check_graph(GridGraph((size, size)))
     if args.maze is not None:
         if args.maze_kind == "serpentine":
             return serpentine_maze(size, corridor=args.corridor, wall=args.corridor)

@@ -32,7 +32,8 @@ def add_arguments(parser):
     parser.add_argument("--out", metavar="DIR", default="out",
                         help="directory of the PNG figures (default: out)")
     parser.add_argument("--no-figures", action="store_true", help="do not draw figures")
-    parser.add_argument("--json", metavar="FILE", help="write the numbers as JSON")
+    parser.add_argument("--json", metavar="FILE",
+                        help="write the numbers as JSON ('-': standard output)")
     parser.add_argument("--quick", action="store_true",
                         help="the short version (CI): same code path, shorter runs")
     parser.add_argument("--no-progress", action="store_true", help="no progress bar")
@@ -85,7 +86,8 @@ def run(args) -> int:
         save_figures,
     )
 
-    out = sys.stdout
+    # with --json - the JSON owns standard output; the human-readable report goes to stderr
+    out = sys.stderr if args.json == "-" else sys.stdout
     progress = not args.no_progress and not args.quiet
     targets = ("bioreactor", "arm", "lambda-sweep") if args.target == "all" else (args.target,)
     results = {}
@@ -115,8 +117,12 @@ def run(args) -> int:
         payload = {key: value.to_json() for key, value in results.items()}
         if args.target != "all":
             payload = next(iter(payload.values()))
-        with open(args.json, "w") as handle:
-            json.dump(_finite_or_none(payload), handle, indent=2, allow_nan=False)
-        if not args.quiet:
-            print(f"wrote {args.json}", file=out)
+        text = json.dumps(_finite_or_none(payload), indent=2, allow_nan=False)
+        if args.json == "-":  # as in `pda-net evaluate`: standard output
+            sys.stdout.write(text + "\n")
+        else:
+            with open(args.json, "w") as handle:
+                handle.write(text)
+            if not args.quiet:
+                print(f"wrote {args.json}", file=out)
     return 0

@@ -170,6 +170,14 @@ def build(args):
         if len(initial) == 3:
             initial = initial + [0.0, 0.0, 0.0]
     target = np.array(_vector(args.target, "--target", (n,)) or defaults["target"])
+    if plant_name == "bioreactor" and args.controller != "none":
+        # the set point must lie where the model is invertible (det B = -S c1): the same
+        # domain check as for the initial state
+        try:
+            phi_hat.A_hat(target)
+        except ValueError as exc:
+            raise ValueError(f"--target {target.tolist()} is outside the model's domain: "
+                             f"{exc}") from exc
 
     controller_name = args.controller
     if controller_name != "none" and args.control is not None:
