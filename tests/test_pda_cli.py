@@ -45,6 +45,10 @@ def test_evaluate_writes_the_documented_json(uninterrupted, tmp_path):
     curves = data["learning_curves"]
     assert len(curves["samples"]["n"]) == len(curves["samples"]["median"]) >= 2
     assert all(p.endswith(".png") for p in data["figures"])
+    names = {path.split("/")[-1] for path in data["figures"]}
+    # Â against A, the learned nodes/graph with activity map, speed field and path, curves
+    assert names == {"bioreactor_A_hat.png", "bioreactor_network.png",
+                     "bioreactor_learning_curves.png"}
     for path in data["figures"]:
         assert (figures / path.split("/")[-1]).stat().st_size > 1000
 

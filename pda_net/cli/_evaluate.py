@@ -43,6 +43,38 @@ def _curve_plan(network, quick):
     return sample_counts, node_counts, n_nodes, n_samples
 
 
+def _plot_network(network, plant, folder):
+    """The learned nodes and lateral graph over the plant's space; in 2-D also the activity
+    map, the interneurons' speed field and the followed path between two set points."""
+    import os
+
+    from pda_net._exploration import ARM_START, ARM_TARGET, BIOREACTOR_SET_POINTS
+    from pda_net._plotting_geometry import _pyplot, plot_geometry, plot_planning
+
+    plt = _pyplot()
+    if network.geometry_.nodes_.shape[1] == 2:
+        planner = network.planner()
+        start, goal = (BIOREACTOR_SET_POINTS[0], BIOREACTOR_SET_POINTS[-1]) \
+            if plant == "bioreactor" else (ARM_START[:2], ARM_TARGET[:2])
+        planner.set_plant(start)
+        planner.set_goal(goal)
+        planner.replan()
+        fig = plot_planning(planner, planner.follow())
+    else:
+        fig = plt.figure(figsize=(7, 6))
+        ax = plot_geometry(network.geometry_, network.lateral_,
+                           ax=fig.add_subplot(projection="3d"))
+        ax.set_xlabel("θ1 (rad)")
+        ax.set_ylabel("θ2 (rad)")
+        ax.set_zlabel("θ3 (rad)")
+    fig.suptitle(f"{plant}: the learned geometry layer and its lateral connections")
+    fig.tight_layout(rect=(0, 0, 1, 0.96))
+    path = os.path.join(folder, f"{plant}_network.png")
+    fig.savefig(path, dpi=110)
+    plt.close(fig)
+    return path
+
+
 def run(args) -> int:
     import json
     import os
@@ -78,6 +110,7 @@ def run(args) -> int:
         os.makedirs(args.out, exist_ok=True)
         figures = [plot_A_hat_vs_true(result, os.path.join(args.out, f"{plant}_A_hat.png"),
                                       title=f"{plant}: {result.nodes} nodes")]
+        figures.append(_plot_network(network, plant, args.out))
         if curves is not None:
             figures.append(plot_learning_curves(
                 curves, os.path.join(args.out, f"{plant}_learning_curves.png"),
