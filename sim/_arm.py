@@ -40,6 +40,7 @@ from dataclasses import dataclass
 
 import numpy as np
 
+from sim._checks import as_real_array, as_vector
 from sim._jit import njit
 
 __all__ = [
@@ -130,26 +131,9 @@ def _check_params(params) -> ArmParams:
     return params
 
 
-def _as_real_array(x, name: str) -> np.ndarray:
-    try:
-        arr = np.asarray(x)
-    except Exception as exc:  # ragged lists and the like
-        raise TypeError(f"{name} must be an array of real numbers") from exc
-    if arr.dtype == bool or not (np.issubdtype(arr.dtype, np.integer)
-                                 or np.issubdtype(arr.dtype, np.floating)):
-        raise TypeError(f"{name} must be an array of real numbers, got dtype {arr.dtype}")
-    arr = arr.astype(np.float64)
-    if not np.all(np.isfinite(arr)):
-        raise ValueError(f"{name} must be finite")
-    return arr
-
-
 def _as_joint_vector(x, name: str) -> np.ndarray:
     """``x`` as a finite float64 vector of shape (3,), or a clear error naming ``name``."""
-    arr = _as_real_array(x, name)
-    if arr.shape != (3,):
-        raise ValueError(f"{name} must have shape (3,), got {arr.shape}")
-    return arr
+    return as_vector(x, name, 3)
 
 
 # ---------------------------------------------------------------------------------------
@@ -499,7 +483,7 @@ def arm_forward_kinematics(theta, params: ArmParams = ArmParams()):
         Positions ``(x, y, z)`` in m, the base joint at the origin and z pointing up.
     """
     params = _check_params(params)
-    theta = _as_real_array(theta, "theta")
+    theta = as_real_array(theta, "theta")
     if theta.ndim < 1 or theta.shape[-1] != 3:
         raise ValueError(f"theta must have shape (..., 3), got {theta.shape}")
     return _forward_kinematics(theta, params)

@@ -25,6 +25,7 @@ from dataclasses import dataclass
 import numpy as np
 from scipy.optimize import brentq
 
+from sim._checks import as_vector
 from sim._jit import njit
 
 __all__ = [
@@ -96,25 +97,8 @@ def _check_params(params) -> BioreactorParams:
     return params
 
 
-def _as_vector(x, name: str, size: int) -> np.ndarray:
-    """``x`` as a finite float64 vector of shape (size,), or a clear error naming ``name``."""
-    try:
-        arr = np.asarray(x)
-    except Exception as exc:  # ragged lists and the like
-        raise TypeError(f"{name} must be an array of real numbers") from exc
-    if arr.dtype == bool or not (np.issubdtype(arr.dtype, np.integer)
-                                 or np.issubdtype(arr.dtype, np.floating)):
-        raise TypeError(f"{name} must be an array of real numbers, got dtype {arr.dtype}")
-    if arr.shape != (size,):
-        raise ValueError(f"{name} must have shape ({size},), got {arr.shape}")
-    arr = arr.astype(np.float64)
-    if not np.all(np.isfinite(arr)):
-        raise ValueError(f"{name} must be finite, got {arr}")
-    return arr
-
-
 def _check_state(c, params: BioreactorParams) -> np.ndarray:
-    c = _as_vector(c, "c", 2)
+    c = as_vector(c, "c", 2)
     if abs(1.0 + params.beta - c[1]) < _POLE_MARGIN:
         raise ValueError(
             f"c is on the pole c2 = 1 + beta = {1.0 + params.beta} of Eq. 9, got c = {c}"
@@ -250,7 +234,7 @@ def bioreactor_rhs(c, control, params: BioreactorParams = BioreactorParams()) ->
     """
     params = _check_params(params)
     c = _check_state(c, params)
-    control = _as_vector(control, "control", 2)
+    control = as_vector(control, "control", 2)
     return _rhs(c, control, params)
 
 
@@ -278,7 +262,7 @@ def bioreactor_inverse_dynamics(c, cdot,
     """
     params = _check_params(params)
     c = _check_state(c, params)
-    cdot = _as_vector(cdot, "cdot", 2)
+    cdot = as_vector(cdot, "cdot", 2)
     if abs(c[0]) < _C1_SINGULAR:
         raise ValueError(
             f"c is on the singular line c1 = 0 of B(c) (det B = -S c1), got c = {c}; "
@@ -321,7 +305,7 @@ def bioreactor_equilibrium(control,
         If no such equilibrium exists for this control.
     """
     params = _check_params(params)
-    control = _as_vector(control, "control", 2)
+    control = as_vector(control, "control", 2)
     u, feed = control
     dilution = u + feed
     beta, gamma, S = params.beta, params.gamma, params.S
@@ -352,5 +336,5 @@ def bioreactor_jacobian(c, control,
     """The analytic Jacobian ∂ċ/∂c of Eq. 9 at ``(c, control)``, ndarray of shape (2, 2)."""
     params = _check_params(params)
     c = _check_state(c, params)
-    control = _as_vector(control, "control", 2)
+    control = as_vector(control, "control", 2)
     return _jacobian(c, control, params)

@@ -12,8 +12,8 @@ import numbers
 import numpy as np
 
 
-def as_vector(value, name: str, size: int | None = None) -> np.ndarray:
-    """``value`` as a finite float64 vector (of shape (size,) when given)."""
+def as_real_array(value, name: str) -> np.ndarray:
+    """``value`` as a finite float64 array of any shape."""
     try:
         arr = np.asarray(value)
     except Exception as exc:  # ragged sequences and the like
@@ -22,12 +22,18 @@ def as_vector(value, name: str, size: int | None = None) -> np.ndarray:
         np.issubdtype(arr.dtype, np.integer) or np.issubdtype(arr.dtype, np.floating)
     ):
         raise TypeError(f"{name} must be an array of real numbers, got dtype {arr.dtype}")
-    if arr.ndim != 1 or (size is not None and arr.shape != (size,)):
-        expected = f"({size},)" if size is not None else "(n,)"
-        raise ValueError(f"{name} must have shape {expected}, got {arr.shape}")
     arr = arr.astype(np.float64)
     if not np.all(np.isfinite(arr)):
         raise ValueError(f"{name} must be finite, got {arr}")
+    return arr
+
+
+def as_vector(value, name: str, size: int | None = None) -> np.ndarray:
+    """``value`` as a finite float64 vector (of shape (size,) when given)."""
+    arr = as_real_array(value, name)
+    if arr.ndim != 1 or (size is not None and arr.shape != (size,)):
+        expected = f"({size},)" if size is not None else "(n,)"
+        raise ValueError(f"{name} must have shape {expected}, got {arr.shape}")
     return arr
 
 
