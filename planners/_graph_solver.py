@@ -390,8 +390,11 @@ class CSRLevel:
         for _ in range(sweeps):
             csr_gauss_seidel(self.indptr, self.indices, self.data, self.inv_diag, x, b, reverse)
 
-    def smooth_restrict(self, x, b, sweeps, aggregate, coarse):
-        """``sweeps`` forward sweeps, then coarse = P^T (b - A x)."""
+    def smooth_restrict(self, x, b, sweeps, aggregate, coarse, zero_start=False):
+        """``sweeps`` forward sweeps (from zero with ``zero_start``), then
+        coarse = P^T (b - A x)."""
+        if zero_start:
+            x[:] = 0.0
         self.smooth(x, b, False, sweeps)
         self.residual_restrict(x, b, aggregate, coarse)
 
@@ -649,8 +652,7 @@ class AggregationHierarchy:
     def precondition(self, r, z):
         """z = B r: one cycle from zero (B symmetric positive definite on the range)."""
         if self.dtype == np.float64:
-            z[:] = 0.0
-            self._cycle(0, z, r)
+            self._cycle(0, z, r, zero=True)  # the first sweep starts from zero itself
             return
         x0, b0 = self._top
         b0[:] = r
@@ -673,7 +675,11 @@ class AggregationHierarchy:
             self._top_vectors = (np.zeros(n, self.dtype), np.zeros(n, self.dtype))
         return self._top_vectors
 
-    def _cycle(self, lev, x, b):
+    def _cycle(self, lev, x, b, zero=False):
+        """One cycle on level ``lev`` from ``x`` (from zero, whatever ``x`` holds, if ``zero``)."""
+        if zero and lev >= 1:  # only the finest level's sweep starts from zero by itself
+            x[:] = 0.0
+            zero = False
         if lev >= 1 and self._packed is not None and self.cycle != "K":
             # x, b are this level's work vectors, i.e. views into the packed arrays
             p = self._packed
@@ -695,9 +701,8 @@ class AggregationHierarchy:
         level = levels[lev]
         xc, bc = self.work[lev + 1]
         aggregate = self.aggregates[lev]
-        level.smooth_restrict(
-            x, b, self.fine_smooth if lev == 0 else self.pre_smooth, aggregate, bc
-        )
+        sweeps = self.fine_smooth if lev == 0 else self.pre_smooth
+        level.smooth_restrict(x, b, sweeps, aggregate, bc, zero)
         xc[:] = 0.0
         inner = lev + 1 < len(levels) - 1  # the coarsest solve is exact: once suffices
         if self.cycle == "K" and inner:

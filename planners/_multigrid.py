@@ -238,20 +238,46 @@ def _prolong_row(x, aggregate, coarse, scale, i):
             xi[j] += scale * coarse[a]
 
 
+@njit(inline="always")
+def _red_from_zero_row2(x, b, inv_diag, i):
+    """The first (red) half-sweep of row ``i`` from x = 0: red cells b / d, black cells 0.
+
+    Exactly what :func:`_rb_row2` gives from zero when the cells of one colour are independent
+    (no odd axis with an open seam): their neighbours are all black, i.e. still zero.
+    """
+    n1 = x.shape[1]
+    first = i % 2
+    for j in range(1 - first, n1, 2):
+        x[i, j] = 0.0
+    for j in range(first, n1, 2):
+        x[i, j] = (b[i, j] + 0.0) * inv_diag[i, j]
+
+
 @njit
-def grid2_smooth_restrict(x, b, inv_diag, excess, c0, c1, sweeps, aggregate, coarse):
+def grid2_smooth_restrict(
+    x, b, inv_diag, excess, c0, c1, sweeps, aggregate, coarse, zero_start=False
+):
     """``sweeps`` forward red-black sweeps, then coarse = P^T (b - A x) (2-D), all in one pass
     through memory: the residual of a row is one more stage of the pipeline of
-    :func:`grid2_red_black` (it needs the final values of the row and its two neighbours)."""
+    :func:`grid2_red_black` (it needs the final values of the row and its two neighbours).
+
+    ``zero_start``: start from x = 0 whatever ``x`` holds (the cycle's first visit); the first
+    half-sweep is then the cheap :func:`_red_from_zero_row2`. Only valid when the cells of one
+    colour are independent (``GridLevel.independent_colours``).
+    """
     n0 = x.shape[0]
     tmp = np.empty_like(x[0])
     coarse[:] = 0.0
     stages = 2 * sweeps
     if _wraps_axis0(c0):
+        if zero_start:
+            x[:] = 0.0
         grid2_red_black(x, b, inv_diag, c0, c1, False, sweeps)
         for i in range(n0):
             _restrict_row2(x, b, excess, c0, c1, aggregate, coarse, i)
         return
+    if zero_start:  # row 0 reads the last row through a zero (wrap) conductance: not NaN
+        x[n0 - 1] = 0.0
     for t in range(n0 + stages):
         for s in range(stages + 1):
             i = t - s
@@ -259,6 +285,8 @@ def grid2_smooth_restrict(x, b, inv_diag, excess, c0, c1, sweeps, aggregate, coa
                 continue
             if s == stages:
                 _restrict_row2(x, b, excess, c0, c1, aggregate, coarse, i)
+            elif s == 0 and zero_start:
+                _red_from_zero_row2(x, b, inv_diag, i)
             else:
                 _rb_row2(x, b, inv_diag, c0, c1, i, s % 2, False, tmp)
 
@@ -449,18 +477,36 @@ def _restrict_plane3(x, b, excess, c0, c1, c2, aggregate, coarse, i):
                 )
 
 
+@njit(inline="always")
+def _red_from_zero_plane3(x, b, inv_diag, i):
+    """3-D :func:`_red_from_zero_row2` on plane ``i``."""
+    n1, n2 = x.shape[1], x.shape[2]
+    for j in range(n1):
+        first = (i + j) % 2
+        for k in range(1 - first, n2, 2):
+            x[i, j, k] = 0.0
+        for k in range(first, n2, 2):
+            x[i, j, k] = (b[i, j, k] + 0.0) * inv_diag[i, j, k]
+
+
 @njit
-def grid3_smooth_restrict(x, b, inv_diag, excess, c0, c1, c2, sweeps, aggregate, coarse):
+def grid3_smooth_restrict(
+    x, b, inv_diag, excess, c0, c1, c2, sweeps, aggregate, coarse, zero_start=False
+):
     """3-D :func:`grid2_smooth_restrict`, pipelined over the planes of the first axis."""
     n0 = x.shape[0]
     tmp = np.empty_like(x[0, 0])
     coarse[:] = 0.0
     stages = 2 * sweeps
     if _wraps_axis0(c0):
+        if zero_start:
+            x[:] = 0.0
         grid3_red_black(x, b, inv_diag, c0, c1, c2, False, sweeps)
         for i in range(n0):
             _restrict_plane3(x, b, excess, c0, c1, c2, aggregate, coarse, i)
         return
+    if zero_start:  # see grid2_smooth_restrict
+        x[n0 - 1] = 0.0
     for t in range(n0 + stages):
         for s in range(stages + 1):
             i = t - s
@@ -468,6 +514,8 @@ def grid3_smooth_restrict(x, b, inv_diag, excess, c0, c1, c2, sweeps, aggregate,
                 continue
             if s == stages:
                 _restrict_plane3(x, b, excess, c0, c1, c2, aggregate, coarse, i)
+            elif s == 0 and zero_start:
+                _red_from_zero_plane3(x, b, inv_diag, i)
             else:
                 _rb_plane3(x, b, inv_diag, c0, c1, c2, i, s % 2, False, tmp)
 
@@ -718,6 +766,12 @@ class GridLevel:
         self._restrict = grid3_residual_restrict if three else grid2_residual_restrict
         self._smooth = grid3_red_black if three else grid2_red_black
         self._smooth_restrict = grid3_smooth_restrict if three else grid2_smooth_restrict
+        # cells of one colour never touch (no odd axis whose seam is open): then the first
+        # half-sweep from zero is just b / d on that colour
+        self.independent_colours = all(
+            n % 2 == 0 or not np.any(np.take(c, -1, axis=a))
+            for a, (n, c) in enumerate(zip(self.shape, self.c, strict=True))
+        )
         self._prolong_smooth = grid3_prolong_smooth if three else grid2_prolong_smooth
 
     def matvec(self, x, out):
@@ -741,8 +795,12 @@ class GridLevel:
         s = self.shape
         self._smooth(x.reshape(s), b.reshape(s), self.inv_diag, *self.c, reverse, sweeps)
 
-    def smooth_restrict(self, x, b, sweeps, aggregate, coarse):
-        """``sweeps`` forward sweeps, then coarse = P^T (b - A x), in one pass."""
+    def smooth_restrict(self, x, b, sweeps, aggregate, coarse, zero_start=False):
+        """``sweeps`` forward sweeps (from zero with ``zero_start``), then
+        coarse = P^T (b - A x), in one pass."""
+        if zero_start and not (self.independent_colours and sweeps > 0):
+            x[:] = 0.0
+            zero_start = False
         s = self.shape
         self._smooth_restrict(
             x.reshape(s),
@@ -753,6 +811,7 @@ class GridLevel:
             sweeps,
             aggregate.reshape(s),
             coarse,
+            zero_start,
         )
 
     def prolong_smooth(self, x, b, sweeps, aggregate, coarse, scale):

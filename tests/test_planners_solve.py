@@ -462,6 +462,14 @@ def test_structured_kernels_match_numpy(shape, periodic, dirichlet):
         )
         np.testing.assert_allclose(y, expect_x.reshape(-1), atol=1e-12)
         np.testing.assert_allclose(coarse, expect_c, atol=1e-12)
+        # the cycle's first visit starts from zero whatever the vector holds (even NaN)
+        y = np.full(level.n, np.nan)
+        level.smooth_restrict(y, b, sweeps, aggregate, coarse, zero_start=True)
+        expect_x, expect_c = ref.smooth_restrict_numpy(
+            np.zeros(shape), b.reshape(shape), diag, conds, sweeps, aggregate, n_agg
+        )
+        np.testing.assert_allclose(y, expect_x.reshape(-1), atol=1e-12)
+        np.testing.assert_allclose(coarse, expect_c, atol=1e-12)
         correction = rng.normal(size=n_agg)
         y = x.copy()
         level.prolong_smooth(y, b, sweeps, aggregate, correction, 1.9)
@@ -492,6 +500,29 @@ def test_structured_kernels_match_numpy(shape, periodic, dirichlet):
         ),
         atol=1e-12,
     )
+
+
+@pytest.mark.parametrize(
+    "shape, periodic",
+    [((7, 9), (True, True)), ((6, 9), (False, True)), ((4, 5, 7), (False, True, True))],
+    ids=["2d-odd-periodic", "2d-odd-seam-inner", "3d-odd-periodic"],
+)
+def test_zero_start_on_odd_periodic_grids(shape, periodic):
+    # an odd periodic axis puts two wrap neighbours in one colour: the cheap first half-sweep
+    # from zero is not valid there, and the level must fall back to zeroing x itself
+    rng = np.random.default_rng(23)
+    active, diag, excess, conds = random_level(shape, periodic, rng, False)
+    level = mg.GridLevel(shape, diag, excess, conds)
+    shape3 = (1,) * (3 - len(shape)) + tuple(shape)
+    c3 = [np.zeros(shape3)] * (3 - len(shape)) + [c.reshape(shape3) for c in conds]
+    aggregate, n_agg, _ = mg.grid_block_aggregate(active.reshape(shape3), *c3)
+    b = rng.normal(size=level.n) * active.reshape(-1)
+    y, z = np.full(level.n, np.nan), np.zeros(level.n)
+    cy, cz = np.empty(n_agg), np.empty(n_agg)
+    level.smooth_restrict(y, b, 2, aggregate, cy, zero_start=True)
+    level.smooth_restrict(z, b, 2, aggregate, cz)
+    np.testing.assert_array_equal(y, z)
+    np.testing.assert_array_equal(cy, cz)
 
 
 def random_csr_level(n, rng):
