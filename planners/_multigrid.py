@@ -9,11 +9,35 @@ levels are CSR matrices aggregated the same way on the halved block coordinates 
 :mod:`planners._graph_solver` for the design and why aggregates must be connected). Grids with
 more than three axes start from the CSR level directly.
 
-Measured on the shared 2-core machine (``benchmarks/bench_planners.py``): 10-13 CG iterations
-to rtol 1e-8 at 512^2 and 1024^2 (random blocks, serpentine maze) and 13 at 128^3; one
-iteration costs about 20 sweep-equivalents at 1024^2, two thirds of it on the coarse CSR levels
-of the W-cycle. A single-precision cycle (``cycle_dtype``, off by default) and a colour-ordered
-renumbering of the coarse levels (removed) were tried and measured no faster.
+The fine-level sweep: within one colour every interior cell depends only on the other colour,
+so a row's update is computed for the whole row in one contiguous loop (which LLVM turns into
+SIMD) and stored for that colour by a strided copy; the ``2 * sweeps`` half-sweeps, the
+residual restriction (after the pre-sweeps) and the prolongation (before the post-sweeps) are
+pipelined over the rows (planes in 3-D), so the arrays stream through memory once per
+smoothing step; the cycle's first half-sweep starts from zero by itself (red cells b / d).
+All of this is bit-identical to the plain sweeps one after another (twins in the tests).
+
+Measured on the shared 2-core machine (same session, the commit before these changes against
+them, twice each; min of 5 cold ``solve_activity(..., method="multigrid", rtol=1e-8)``):
+1024^2 random blocks 0.545-0.548 s -> 0.489-0.530 s (9 iterations), serpentine 0.461-0.478 s
+-> 0.433-0.473 s (7), 128^3 1.07-1.23 s -> 1.11-1.14 s (8): a few per cent, of the order of
+the machine's noise. ``benchmarks/bench_planners.py`` (a quieter run): 0.521 s = 857 measured
+sweeps at 1024^2 blocks, 0.450 s = 737 on the serpentine, 1.049 s = 618 at 128^3.
+Where the time goes at 1024^2 (blocks): one preconditioner
+application ~34 ms = ~57 numba 5-point sweeps (0.6 ms each), of which the fine level ~18 ms
+(four red-black sweeps at ~2.7 ms, compute-bound: the stencil has five coefficient arrays),
+the two W visits of the CSR levels ~16 ms (8 ms each: level 1 has 215k nodes, a CSR
+Gauss-Seidel sweep there costs 1.1 ms); CG vectors and A p ~5 ms; set-up ~0.1 s, problem
+assembly ~0.05 s. At 128^3 one application costs ~88 ms, ~72 ms of it on the fine level (the
+2 x 2 x 2 coarsening makes the CSR levels cheap), set-up ~0.16 s.
+
+Tried and dropped (measured): a V-cycle below the first one or two coarse levels (1024^2
+blocks 9 -> 11-16 iterations; serpentine 7 -> 28-141: the maze needs the W-cycle all the way
+down); one fine sweep (9 -> 12 iterations, no faster), three (no fewer iterations), two coarse
+sweeps (no fewer iterations), correction scale 1.8 (one iteration more); a single-precision
+cycle (``cycle_dtype``, off by default: no gain in 2-D, ~20% in 3-D but flexible CG and float32
+coarse levels for a gain within the noise of the 2-D cases) and a colour-ordered renumbering
+of the coarse levels (removed) measured no faster.
 """
 
 import time
