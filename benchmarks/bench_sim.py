@@ -137,7 +137,9 @@ def compiled_rate(duration, sensor):
 def batch_tasks(duration):
     phi = sim.ArmPhiHat(sim.ArmParams.nominal())
     tasks = []
-    for cell in sim.parameter_grid(feedback_gain=[5.0, 10.0, 20.0, 40.0],
+    # Λ = 40 with T = 0.05 diverges at once (ΛT > 1); a batch of one instant and 15 long
+    # runs caps 2 workers at 15/8 = 1.88×, so every task here runs its full duration
+    for cell in sim.parameter_grid(feedback_gain=[5.0, 10.0, 15.0, 20.0],
                                    control_period=[0.01, 0.05], arm=["nominal", "perturbed"]):
         gains = dict(GAINS, feedback_gain=cell["feedback_gain"])
         tasks.append(dict(plant=sim.Arm(getattr(sim.ArmParams, cell["arm"])()),
