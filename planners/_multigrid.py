@@ -145,19 +145,9 @@ def grid2_residual(x, b, excess, c0, c1, out):
 @njit
 def grid2_residual_restrict(x, b, excess, c0, c1, aggregate, coarse):
     """coarse = P^T (b - A x) (2-D), without storing the fine residual."""
-    n0, n1 = x.shape
     coarse[:] = 0.0
-    for i in range(n0):
-        im = i - 1 if i > 0 else n0 - 1
-        ip = i + 1 if i < n0 - 1 else 0
-        for j in range(n1):
-            jm = j - 1 if j > 0 else n1 - 1
-            jp = j + 1 if j < n1 - 1 else 0
-            a = aggregate[i, j]
-            if a >= 0:
-                coarse[a] += (
-                    b[i, j] - excess[i, j] * x[i, j] - _dsum2(x, c0, c1, i, im, ip, j, jm, jp)
-                )
+    for i in range(x.shape[0]):
+        _restrict_row2(x, b, excess, c0, c1, aggregate, coarse, i)
 
 
 @njit(inline="always")
@@ -394,24 +384,9 @@ def grid3_residual(x, b, excess, c0, c1, c2, out):
 @njit
 def grid3_residual_restrict(x, b, excess, c0, c1, c2, aggregate, coarse):
     """coarse = P^T (b - A x) (3-D), without storing the fine residual."""
-    n0, n1, n2 = x.shape
     coarse[:] = 0.0
-    for i in range(n0):
-        im = i - 1 if i > 0 else n0 - 1
-        ip = i + 1 if i < n0 - 1 else 0
-        for j in range(n1):
-            jm = j - 1 if j > 0 else n1 - 1
-            jp = j + 1 if j < n1 - 1 else 0
-            for k in range(n2):
-                km = k - 1 if k > 0 else n2 - 1
-                kp = k + 1 if k < n2 - 1 else 0
-                a = aggregate[i, j, k]
-                if a >= 0:
-                    coarse[a] += (
-                        b[i, j, k]
-                        - excess[i, j, k] * x[i, j, k]
-                        - _dsum3(x, c0, c1, c2, i, im, ip, j, jm, jp, k, km, kp)
-                    )
+    for i in range(x.shape[0]):
+        _restrict_plane3(x, b, excess, c0, c1, c2, aggregate, coarse, i)
 
 
 @njit(inline="always")
