@@ -52,10 +52,6 @@ from ._solver_base import ActivitySolver
 
 __all__ = ["AggregationHierarchy", "AMGSolver", "pcg"]
 
-COARSEST_SIZE = 200
-MIN_COARSENING = 1.3
-
-
 # ---------------------------------------------------------------------------------------
 # CSR kernels. A level stores its operator as A = diag(diagonal) + offdiag, the off-diagonal
 # part in CSR (entries -conductance), plus ``excess`` = row sums of A (zero for a pure Neumann
@@ -523,6 +519,11 @@ class AggregationHierarchy:
     cycle : {"W", "V"}
     """
 
+    #: levels with at most this many nodes are solved directly (dense Cholesky)
+    coarsest_size = 200
+    #: stop coarsening when a level shrinks by less than this factor
+    min_coarsening = 1.3
+
     def __init__(
         self,
         finest,
@@ -551,7 +552,7 @@ class AggregationHierarchy:
             self.aggregates.append(first_aggregate[0])
             level = finest.galerkin(*first_aggregate)
             self.levels.append(level)
-        while level.n > COARSEST_SIZE:
+        while level.n > self.coarsest_size:
             if rule == "blocks":
                 for _ in range(4):  # halve the cells until the level shrinks enough
                     coords = coords // 2
@@ -562,7 +563,7 @@ class AggregationHierarchy:
                     aggregate, n_agg = csr_block_aggregate(
                         level.indptr, level.indices, level.data, key
                     )
-                    if n_agg and level.n / n_agg >= MIN_COARSENING:
+                    if n_agg and level.n / n_agg >= self.min_coarsening:
                         break
                 else:
                     rule = "greedy"  # cells no longer shrink the level: go topological
@@ -572,7 +573,7 @@ class AggregationHierarchy:
                 coords = coords_next
             else:
                 aggregate, n_agg = csr_greedy_aggregate(level.indptr, level.indices, level.data)
-                if n_agg == 0 or level.n / n_agg < MIN_COARSENING:
+                if n_agg == 0 or level.n / n_agg < self.min_coarsening:
                     break
             self.aggregates.append(aggregate)
             level = level.galerkin(aggregate, n_agg)
