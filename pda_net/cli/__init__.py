@@ -28,7 +28,10 @@ def _available():
 
 
 def build_parser():
-    parser = argparse.ArgumentParser(prog="pda-net", description=__doc__.splitlines()[0])
+    parser = argparse.ArgumentParser(
+        prog="pda-net",
+        description="Self-organising path planning and SDS robust control "
+                    "(Szepesvári & Lőrincz): reproduce, simulate, plan, train, evaluate.")
     sub = parser.add_subparsers(dest="command", required=True)
     for name, (module, help_text) in _available().items():
         sub_parser = sub.add_parser(name, help=help_text, description=help_text)
