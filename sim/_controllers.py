@@ -302,23 +302,26 @@ class ArmSDS(AnyOrderSDS):
         Ψ̂0 (e.g. :class:`~sim._analytic.ArmPhiHat`, or a learned PDA map).
     target : array_like of shape (3,)
         θd.
-    position_gain : float
+    position_gain : float, default 2.0
         λp > 0 (the paper: 8).
-    feedforward_gain : float
+    feedforward_gain : float, default 0.5
         λf > 0 (the paper: 0.3).
-    feedback_gain : float
+    feedback_gain : float, default 20.0
         Λ > 0 (the paper: 0.3).
-    velocity_gain : float, default 1.0
+    velocity_gain : float, default 8.0
         kv > 0 of the acceleration field (the paper: 1).
+
+    The defaults are the project gains of :data:`sim.experiments.GAINS`: on the physically
+    consistent arm the paper's gains let the arm fall (see ``pda-net reproduce arm``).
     speed_field : callable θ -> s(θ), optional
         A configuration-space speed field replacing ``λp (θd − θ)`` (e.g. a planner's).
     """
 
     name = "arm_sds"
 
-    def __init__(self, phi_hat, target, position_gain: float = 8.0,
-                 feedforward_gain: float = 0.3, feedback_gain: float = 0.3,
-                 velocity_gain: float = 1.0, speed_field=None, *,
+    def __init__(self, phi_hat, target, position_gain: float = 2.0,
+                 feedforward_gain: float = 0.5, feedback_gain: float = 20.0,
+                 velocity_gain: float = 8.0, speed_field=None, *,
                  control_bounds=None, initial_integrator=None):
         self.target = as_vector(target, "target")
         self.position_gain = as_real(position_gain, "position_gain", positive=True)

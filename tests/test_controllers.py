@@ -219,3 +219,16 @@ def test_tracking_error_shrinks_like_one_over_lambda():
     slope = np.polyfit(np.log(gains), np.log(rms), 1)[0]
     # Slope −1 up to the O(1/Λ²) term and the sampling correction O(ΛT) <= 0.16.
     assert -1.15 < slope < -0.85, (slope, rms)
+
+
+def test_arm_sds_defaults_reach_the_target_nominal_and_perturbed():
+    """The default gains are ones that work on the consistent arm (not the paper's, with
+    which it falls): from the protocol's start both arms reach θd under the paper's stop
+    criterion within the 20 s horizon."""
+    theta_d = np.array([0.1044, 1.1156, 0.6828])
+    x0 = np.array([0.0332, 0.0125, 1.0529, 0.0, 0.0, 0.0])
+    model = sim.ArmPhiHat(sim.ArmParams.nominal())
+    for params in (sim.ArmParams.nominal(), sim.ArmParams.perturbed()):
+        result = sim.simulate(sim.Arm(params), sim.ArmSDS(model, theta_d), x0, 20.0,
+                              sensor="finite_difference", stop=sim.ArmReached(theta_d))
+        assert result.status == "reached"
