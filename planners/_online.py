@@ -16,6 +16,7 @@ from ._graph import check_blocked
 from ._grid import GridGraph
 from ._solve import (
     BOUNDARIES,
+    FreeSpace,
     Problem,
     check_graph,
     resolve_method,
@@ -37,6 +38,8 @@ def warm_start(graph, previous, previous_reached, unknown):
     obstacle cell, a newly connected pocket) start at the conductance-weighted mean of their
     previously solved neighbours (0 if none), not at the fill value they held.
     """
+    if previous_reached is unknown:  # same solved region (the planner shares the array)
+        return np.where(unknown, previous, 0.0)
     known = previous_reached & unknown
     x0 = np.where(known, previous, 0.0)
     new = unknown & ~known
@@ -46,6 +49,15 @@ def warm_start(graph, previous, previous_reached, unknown):
         fill = np.divide(total, weight, out=np.zeros_like(total), where=weight > 0)
         x0 = np.where(new, fill, x0)
     return x0
+
+
+def _support(spec, weights):
+    """Sorted nodes of positive weight, ``np.flatnonzero(weights)``, without the n-long scan
+    when ``spec`` is given as node indices (each named node then has weight 1/k > 0)."""
+    arr = np.asarray(spec)
+    if arr.dtype.kind in "iu":
+        return np.unique(arr.reshape(-1).astype(np.int64))
+    return np.flatnonzero(weights)
 
 
 class OnlinePlanner:
@@ -87,8 +99,16 @@ class OnlinePlanner:
         n = graph.n_nodes
         self._source = None
         self._sink = None
+        self._source_idx = None  # sorted nodes of positive weight
+        self._sink_idx = None
         self._blocked = np.zeros(n, dtype=bool)
-        self._components = None  # (n_comp, labels) for the current obstacles
+        # obstacle-dependent parts of the last update's mask, valid while the mask is that
+        # one. Its version (a counter, bumped per new mask) stands for the mask in the
+        # solver's key, so a plant or goal move never hashes or compares n-long arrays.
+        self._space = None
+        self._space_valid = False
+        self._space_version = 0
+        self._versions = 0
         self._solver = None
         self._solver_key = None
         self.result = None
@@ -98,17 +118,29 @@ class OnlinePlanner:
     def set_source(self, source):
         """Move the plant (same forms as ``solve_activity``'s ``source``)."""
         self._source = node_weights(source, self.graph.n_nodes, "source")
+        self._source_idx = _support(source, self._source)
 
     def set_sink(self, sink):
         """Move the goal."""
         self._sink = node_weights(sink, self.graph.n_nodes, "sink")
+        self._sink_idx = _support(sink, self._sink)
 
     def set_blocked(self, blocked):
-        """Replace the obstacle mask (bool of shape (n_nodes,) or the grid's shape)."""
+        """Replace the obstacle mask (bool of shape (n_nodes,) or the grid's shape).
+
+        The mask is copied: changing the caller's array afterwards changes nothing until it
+        is passed here again.
+        """
         mask = check_blocked(blocked, self.graph.n_nodes, shape=getattr(self.graph, "shape", None))
-        if not np.array_equal(mask, self._blocked):
+        if np.array_equal(mask, self._blocked):
+            return
+        space = self._space
+        if space is not None and np.array_equal(mask, space.blocked):
+            self._blocked = space.blocked  # back to the mask the set-up was made for
+            self._space_valid = True
+        else:
             self._blocked = mask.copy()
-            self._components = None
+            self._space_valid = False
 
     @property
     def activity(self):
@@ -142,30 +174,35 @@ class OnlinePlanner:
         if time_budget is not None and not (np.isfinite(time_budget) and time_budget > 0):
             raise ValueError(f"time_budget must be positive seconds or None, got {time_budget!r}")
         blocked = self._blocked
-        if blocked.all():
-            raise ValueError("blocked: no free nodes (every node is an obstacle)")
-        for name, w in (("source", self._source), ("sink", self._sink)):
-            inside = np.flatnonzero((w > 0) & blocked)
+        if not self._space_valid:
+            if blocked.all():
+                raise ValueError("blocked: no free nodes (every node is an obstacle)")
+        for name, idx in (("source", self._source_idx), ("sink", self._sink_idx)):
+            inside = idx[blocked[idx]]
             if inside.size:
                 raise ValueError(f"{name} node {int(inside[0])} is blocked (inside an obstacle)")
-        if self._components is None:
-            self._components = self.graph.connected_components(blocked)
-        n_comp, labels = self._components
+        if not self._space_valid:
+            self._space = FreeSpace(self.graph, blocked)
+            self._space_valid = True
+            self._versions += 1
+            self._space_version = self._versions
         problem = Problem(
             self.graph,
             self._source,
             self._sink,
             blocked,
             self.boundary,
-            labels=labels,
-            n_comp=n_comp,
+            space=self._space,
+            source_idx=self._source_idx,
+            sink_idx=self._sink_idx,
         )
         if not problem.reachable:
             self.result = unreachable_result(
                 problem, self._solver_cls.name, time.perf_counter() - start
             )
             return self.result
-        key = problem.operator.key()
+        # same mask and same setup_key <=> same operator (see Problem.setup_key)
+        key = (self._space_version, problem.setup_key)
         if self._solver is None or key != self._solver_key:
             self._solver = self._solver_cls(problem.operator)
             self._solver_key = key

@@ -37,7 +37,7 @@ from ._solver_base import ActivitySolver, Operator
 from ._solver_direct import DirectSolver
 from ._sources import node_weights
 
-__all__ = ["solve_activity", "SOLVERS", "register_solver", "Problem"]
+__all__ = ["solve_activity", "SOLVERS", "register_solver", "Problem", "FreeSpace"]
 
 #: name -> solver class. ``method`` also accepts an :class:`ActivitySolver` subclass.
 SOLVERS = {"direct": DirectSolver}
@@ -95,24 +95,81 @@ def check_graph(graph):
     return graph
 
 
+class FreeSpace:
+    """The obstacle-dependent parts of planning problems over one fixed obstacle mask.
+
+    On-line re-planning moves the plant and the goal far more often than the obstacles. The
+    connected components of free space, the reached region of the components that hold both
+    plant and goal, and the :class:`Operator` over it depend on the mask (and on *which*
+    components are live, and with Dirichlet walls on the clamped goal nodes), not on the
+    plant's and goal's weights; a :class:`Problem` built with ``space=`` takes them from here
+    while they stay the same instead of recomputing them. The owner must make a new
+    ``FreeSpace`` whenever the mask changes (this class never looks at the mask again).
+
+    Parameters
+    ----------
+    graph : Graph or GridGraph
+    blocked : ndarray of bool, shape (n_nodes,)
+        The obstacle mask; must not be modified afterwards.
+    components : tuple (n_comp, labels), optional
+        ``graph.connected_components(blocked)`` if already known.
+    """
+
+    def __init__(self, graph, blocked, components=None):
+        self.graph = graph
+        self.blocked = blocked
+        if components is None:
+            components = graph.connected_components(blocked)
+        self.n_comp, self.labels = components
+        # one entry each (the last live set / operator): every entry holds n-long arrays
+        self._reach = None  # (live key, reached, problem labels)
+        self._setup = None  # (setup key, Operator, Dirichlet rhs or None)
+
+
+def _shared(a):
+    """``a`` made read-only: the array is handed to several problems and results."""
+    a.setflags(write=False)
+    return a
+
+
 class Problem:
     """One planning problem: graph, plant/goal weights, obstacles, boundary condition.
 
     Assembles the :class:`Operator` and the right-hand side; turns a solution of the system
     into the normalised map. Front doors validate; this class trusts its input.
+
+    ``space`` (a :class:`FreeSpace` of ``blocked``) lends the obstacle-dependent parts,
+    ``source_idx``/``sink_idx`` (sorted ``flatnonzero`` of the weights) spare the scans of
+    the n-long weight vectors. :attr:`setup_key` is a small hashable that, for one obstacle
+    mask, is equal exactly when the operator is the same (so a solver's set-up can be reused).
     """
 
-    def __init__(self, graph, source_w, sink_w, blocked, boundary, labels=None, n_comp=None):
+    def __init__(
+        self,
+        graph,
+        source_w,
+        sink_w,
+        blocked,
+        boundary,
+        labels=None,
+        n_comp=None,
+        *,
+        space=None,
+        source_idx=None,
+        sink_idx=None,
+    ):
         self.graph = graph
         self.blocked = blocked
         self.boundary = boundary
         n = graph.n_nodes
-        if labels is None:
+        if space is not None:
+            n_comp, labels = space.n_comp, space.labels
+        elif labels is None:
             n_comp, labels = graph.connected_components(blocked)
         self.free_labels = labels
         # plant and goal occupy few nodes: work on their indices, not on n-long masks
-        src_idx = np.flatnonzero(source_w)
-        snk_idx = np.flatnonzero(sink_w)
+        src_idx = np.flatnonzero(source_w) if source_idx is None else source_idx
+        snk_idx = np.flatnonzero(sink_w) if sink_idx is None else sink_idx
         src_lab, snk_lab = labels[src_idx], labels[snk_idx]  # never -1: checked free
         src_mass = np.bincount(src_lab, weights=source_w[src_idx], minlength=n_comp)
         snk_mass = np.bincount(snk_lab, weights=sink_w[snk_idx], minlength=n_comp)
@@ -126,14 +183,21 @@ class Problem:
             messages.append(
                 f"weight {dropped:.3g} of plant/goal lies in components without the other; dropped"
             )
-        if live_ids.size == 1:  # the usual case: one component, no table look-ups
-            reached = labels == live_ids[0]
-            self.labels = np.where(reached, 0, -1)
+        live_key = tuple(live_ids.tolist())
+        if space is not None and space._reach is not None and space._reach[0] == live_key:
+            _, reached, self.labels, self._index = space._reach
         else:
-            new_id = np.full(n_comp + 1, -1, dtype=np.int64)  # index -1 -> trailing -1
-            new_id[live_ids] = np.arange(live_ids.size)
-            self.labels = new_id[labels]
-            reached = self.labels >= 0
+            self._index = {}  # lazily: node indices inside / outside the reached region
+            if live_ids.size == 1:  # the usual case: one component, no table look-ups
+                reached = labels == live_ids[0]
+                self.labels = np.where(reached, 0, -1)
+            else:
+                new_id = np.full(n_comp + 1, -1, dtype=np.int64)  # index -1 -> trailing -1
+                new_id[live_ids] = np.arange(live_ids.size)
+                self.labels = new_id[labels]
+                reached = self.labels >= 0
+            if space is not None:
+                space._reach = (live_key, _shared(reached), _shared(self.labels), self._index)
         self.reached = reached
         new_of = np.full(n_comp, -1, dtype=np.int64)
         new_of[live_ids] = np.arange(live_ids.size)
@@ -150,35 +214,60 @@ class Problem:
             lab_snk = new_of[snk_lab[keep_snk]]
             w_snk = sink_w[snk_idx][keep_snk]
             outflow = np.bincount(lab_snk, weights=w_snk, minlength=live_ids.size)
-            sink[snk_idx[keep_snk]] = w_snk * (inflow / outflow)[lab_snk]
+            w_snk = w_snk * (inflow / outflow)[lab_snk]
+            sink[snk_idx[keep_snk]] = w_snk
         self.source = source
         self.sink = sink
         self.message = "; ".join(messages)
         if not self.reachable:
             self.operator = None
+            self.setup_key = None
             self.rhs = np.zeros(n)
             return
-        if boundary == "neumann":
-            unknown = reached
-            diagonal = graph.degree(~reached)
-            rhs = source - sink
-            singular = True
-            labels_unknown = self.labels
+        clamped = snk_idx[keep_snk]
+        self.setup_key = (live_key, None if boundary == "neumann" else tuple(clamped.tolist()))
+        if space is not None and space._setup is not None and space._setup[0] == self.setup_key:
+            _, operator, fixed_rhs = space._setup
         else:
-            unknown = reached.copy()
-            unknown[snk_idx[keep_snk]] = False
-            diagonal = np.where(unknown, graph.degree(None), 0.0)
-            # clamped obstacle neighbours move to the right-hand side; goal (0) adds nothing
-            to_obstacle = graph.adjacency_matvec(blocked.astype(float))
-            rhs = np.where(unknown, DIRICHLET_HIGH * to_obstacle, 0.0)
-            singular = False
+            operator, fixed_rhs = self._assemble(graph, blocked, boundary, reached, clamped)
+            if space is not None:
+                space._setup = (self.setup_key, operator, fixed_rhs)
+        if boundary == "neumann":
+            # source - sink, written only where either is non-zero (the same numbers)
+            rhs = np.zeros(n)
+            rhs[src_idx[keep_src]] = w_src
+            rhs[clamped] -= w_snk  # clamped: the kept goal nodes, distinct indices
+        else:
+            rhs = fixed_rhs
             if not rhs.any():
                 messages.append("Dirichlet field is flat: no obstacle touches the reached space")
                 self.message = "; ".join(messages)
-            labels_unknown = np.where(unknown, self.labels, -1)
-        # Neumann: degree(~reached) is already 0 outside the reached nodes
-        self.operator = Operator(graph, unknown, diagonal, labels_unknown, singular)
+        self.operator = operator
         self.rhs = rhs
+
+    def _assemble(self, graph, blocked, boundary, reached, clamped):
+        """(Operator, Dirichlet right-hand side or None): the obstacle-dependent parts."""
+        if boundary == "neumann":
+            # degree(~reached) is already 0 outside the reached nodes
+            diagonal = graph.degree(~reached)
+            return Operator(graph, reached, diagonal, self.labels, True), None
+        unknown = reached.copy()
+        unknown[clamped] = False
+        diagonal = np.where(unknown, graph.degree(None), 0.0)
+        # clamped obstacle neighbours move to the right-hand side; goal (0) adds nothing
+        to_obstacle = graph.adjacency_matvec(blocked.astype(float))
+        rhs = np.where(unknown, DIRICHLET_HIGH * to_obstacle, 0.0)
+        labels_unknown = np.where(unknown, self.labels, -1)
+        _shared(unknown)
+        return Operator(graph, unknown, diagonal, labels_unknown, False), _shared(rhs)
+
+    def _nodes(self, which):
+        """Sorted node indices inside or outside the reached region (computed once)."""
+        idx = self._index.get(which)
+        if idx is None:
+            idx = np.flatnonzero(self.reached if which == "inside" else ~self.reached)
+            self._index[which] = _shared(idx)
+        return idx
 
     def activity(self, x):
         """Normalised map from a solution ``x`` over the unknowns (see ActivityResult)."""
@@ -188,9 +277,13 @@ class Problem:
         reached = self.reached
         if self.boundary == "neumann":
             if self.n_components == 1:
-                low = x[reached].min()
-                a = np.where(reached, x - low, 0.0)
-                a[~reached] = a.max()
+                # shift so the minimum is 0; unreached nodes take the maximum. Rounding of
+                # x - low is monotone in x, so max(x - low) == fl(max(x) - low) bit for bit.
+                # Index arrays (kept with the reached region) beat boolean masks 3 to 1.
+                y = x[self._nodes("inside")]
+                low = y.min()
+                a = x - low
+                a[self._nodes("outside")] = y.max() - low
                 return a
             a = np.zeros(n)
             a[reached] = x[reached]

@@ -66,7 +66,12 @@ class Operator:
         return self._csr
 
     def key(self):
-        """Hashable identity: equal keys mean the same operator (hierarchy can be reused)."""
+        """Hashable identity: equal keys mean the same operator (hierarchy can be reused).
+
+        Copies the n-long mask and diagonal (milliseconds on a megapixel grid); an owner of
+        the obstacle mask compares a version counter and :attr:`Problem.setup_key` instead
+        (as :class:`OnlinePlanner` does).
+        """
         return (id(self.graph), self.singular, self.unknown.tobytes(), self.diagonal.tobytes())
 
 

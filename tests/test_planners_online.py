@@ -214,3 +214,80 @@ def test_graph_planner_reuses_setup_and_matches_fresh_solves(method):
         fresh = solve_activity(g, int(big[k]), int(big[0]), method="direct")
         assert np.abs(r.activity - fresh.activity).max() < 1e-6 * np.ptp(fresh.activity)
     assert planner.setups == 1
+
+
+def test_in_place_change_of_the_callers_mask_rebuilds_the_setup():
+    # the planner copies the mask: editing the caller's array in place and passing the same
+    # object again is an obstacle change (new set-up, new map), passing it unchanged is not
+    rng = np.random.default_rng(7)
+    n = 48
+    g = GridGraph((n, n))
+    blocked = corridor_world(n, rng)
+    s, t = g.index((1, 1)), g.index((n - 2, n - 2))
+    planner = OnlinePlanner(g, method="multigrid", rtol=1e-10)
+    planner.set_blocked(blocked)
+    planner.set_source(s)
+    planner.set_sink(t)
+    planner.update()
+    planner.set_blocked(blocked)  # same content: nothing to redo
+    planner.set_source(g.index((2, 1)))
+    planner.update()
+    assert planner.setups == 1
+    other = blocked.copy()
+    other[n // 2, n // 2] = not other[n // 2, n // 2]
+    planner.set_blocked(other)  # changed and changed back before any update: still valid
+    planner.set_blocked(blocked)
+    planner.update()
+    assert planner.setups == 1
+    blocked[n // 2, :] = True  # a wall with one door, written into the caller's array
+    blocked[n // 2, n // 3] = False
+    planner.set_blocked(blocked)
+    r = planner.update()
+    assert planner.setups == 2
+    assert r.blocked[n // 2 * n + n // 2]
+    fresh = solve_activity(g, g.index((2, 1)), t, blocked, method="direct")
+    # both solves reach rtol 1e-10; the maps agree far below the map's range
+    assert np.abs(r.activity - fresh.activity).max() < 1e-6 * np.ptp(fresh.activity)
+    blocked[n // 2, n // 3] = True  # close the door: plant and goal are cut apart
+    planner.set_blocked(blocked)
+    assert planner.update().status == "unreachable"
+
+
+@pytest.mark.parametrize("boundary", ["neumann", "dirichlet"])
+def test_reused_setup_gives_the_same_maps_and_counts_as_fresh_planners(boundary):
+    # re-planning reuses the obstacle-dependent parts; a new planner per step recomputes
+    # them all. Both must produce bit-identical maps and iteration counts, also when the
+    # plant's component changes and when the obstacles move and then move back.
+    rng = np.random.default_rng(8)
+    n = 40
+    g = GridGraph((n, n))
+    blocked = corridor_world(n, rng)
+    blocked[0, :] = blocked[-1, :] = True  # walls for the Dirichlet field
+    blocked[:, n // 2] = True  # two halves ...
+    blocked[n // 3, n // 2] = False  # ... joined by a door
+    free = np.flatnonzero(~blocked.reshape(-1))
+    closed = blocked.copy()
+    closed[n // 3, n // 2] = True
+    steps = [(blocked, free[k], free[-1 - k]) for k in range(3)]
+    steps += [(closed, free[3], free[-4]), (blocked, free[4], free[-5])]
+    steps += [(blocked, free[5], free[6])]  # the goal moves into the plant's half
+    planner = OnlinePlanner(g, method="multigrid", boundary=boundary)
+    previous = None
+    for mask, s, t in steps:
+        planner.set_blocked(mask)
+        planner.set_source(int(s))
+        # a two-node goal where possible (t + 1 exists: the last row is blocked)
+        planner.set_sink([int(t), int(t) + 1] if not mask.reshape(-1)[t + 1] else int(t))
+        r = planner.update(max_cycles=3)
+        ref = OnlinePlanner(g, method="multigrid", boundary=boundary)
+        ref.set_blocked(mask)
+        ref.set_source(int(s))
+        ref.set_sink(planner._sink)
+        if previous is not None:
+            ref.result = previous  # the same warm start
+        expect = ref.update(max_cycles=3)
+        assert r.status == expect.status
+        assert r.iterations == expect.iterations
+        assert np.array_equal(r.activity, expect.activity)
+        assert np.array_equal(r.reached, expect.reached)
+        previous = r
