@@ -156,7 +156,9 @@ def plot_plan(graph, result, *, field=None, paths=(), labels=(), title=None, ax=
     for k, (path, label) in enumerate(zip(paths, labels, strict=True)):
         plot_path(path, ax=ax, color=colors[k % len(colors)], label=label)
     if any(labels):
-        ax.legend(loc="lower right", fontsize=8)
+        # below the map: inside it the legend hides the goal corner
+        ax.legend(loc="upper center", bbox_to_anchor=(0.5, -0.12), ncol=3, fontsize=8,
+                  frameon=False)
     if title:
         ax.set_title(title)
     return ax.figure
