@@ -18,23 +18,10 @@ from __future__ import annotations
 
 import numpy as np
 
+from ._delaunay import _as_edge_set
 from ._geometry import GeometryLayer, _check_points, _check_positive_float, _check_positive_int
 
 __all__ = ["Interneurons", "directed_connections", "sense", "speed_at"]
-
-
-def _canonical_edges(edges, n_nodes):
-    e = np.asarray(edges)
-    if e.size == 0:
-        return np.zeros((0, 2), dtype=np.int64)
-    if e.ndim != 2 or e.shape[1] != 2 or not np.issubdtype(e.dtype, np.integer):
-        raise ValueError(f"edges must be an integer array of shape (m, 2), got "
-                         f"{e.dtype} {e.shape}")
-    if e.min() < 0 or e.max() >= n_nodes:
-        raise ValueError(f"edges must index nodes in [0, {n_nodes})")
-    e = np.sort(e.astype(np.int64), axis=1)
-    e = e[e[:, 0] != e[:, 1]]
-    return np.unique(e, axis=0)
 
 
 def _directed(nodes, edges):
@@ -65,7 +52,7 @@ def directed_connections(nodes, edges):
         Unit vectors from ``nodes[src]`` to ``nodes[dst]``.
     """
     nodes = _check_points(nodes, "nodes")
-    edges = _canonical_edges(edges, nodes.shape[0])
+    edges = _as_edge_set(edges, nodes.shape[0])
     src, dst, directions, _ = _directed(nodes, edges)
     return src, dst, directions
 
@@ -110,7 +97,7 @@ class Interneurons:
 
             self._layer = _FrozenLayer(nodes)
         self.nodes = nodes
-        edges = _canonical_edges(edges, nodes.shape[0])
+        edges = _as_edge_set(edges, nodes.shape[0])
         self.src, self.dst, self.directions, self.lengths = _directed(nodes, edges)
         self.indptr = np.searchsorted(self.src, np.arange(nodes.shape[0] + 1)).astype(np.int64)
 
