@@ -44,8 +44,10 @@ import time
 
 import numpy as np
 
+from . import _grid3_kernels as g3
 from ._graph_solver import AggregationHierarchy, CSRLevel, _sort_row, pcg
 from ._grid import GridGraph
+from ._grid3_kernels import edge_mask
 from ._jit import njit
 from ._solver_base import ActivitySolver
 
@@ -126,28 +128,17 @@ def grid2_matvec(x, excess, c0, c1, out):
 @njit
 def grid2_residual(x, b, excess, c0, c1, out):
     """out = b - A x (2-D)."""
-    n0, n1 = x.shape
-    for i in range(n0):
-        im = i - 1 if i > 0 else n0 - 1
-        ip = i + 1 if i < n0 - 1 else 0
-        out[i, 0] = (
-            b[i, 0] - excess[i, 0] * x[i, 0] - _dsum2(x, c0, c1, i, im, ip, 0, n1 - 1, 1 % n1)
-        )
-        for j in range(1, n1 - 1):
-            out[i, j] = (
-                b[i, j] - excess[i, j] * x[i, j] - _dsum2(x, c0, c1, i, im, ip, j, j - 1, j + 1)
-            )
-        if n1 > 1:
-            j = n1 - 1
-            out[i, j] = b[i, j] - excess[i, j] * x[i, j] - _dsum2(x, c0, c1, i, im, ip, j, j - 1, 0)
+    for i in range(x.shape[0]):
+        _residual_row2(x, b, excess, c0, c1, i, out[i])
 
 
 @njit
 def grid2_residual_restrict(x, b, excess, c0, c1, aggregate, coarse):
     """coarse = P^T (b - A x) (2-D), without storing the fine residual."""
     coarse[:] = 0.0
+    tmp = np.empty_like(x[0])
     for i in range(x.shape[0]):
-        _restrict_row2(x, b, excess, c0, c1, aggregate, coarse, i)
+        _restrict_row2(x, b, excess, c0, c1, aggregate, coarse, i, tmp)
 
 
 @njit(inline="always")
@@ -228,17 +219,50 @@ def grid2_red_black(x, b, inv_diag, c0, c1, reverse, sweeps=1):
 
 
 @njit(inline="always")
-def _restrict_row2(x, b, excess, c0, c1, aggregate, coarse, i):
-    """coarse += P^T (b - A x) over row ``i`` (2-D)."""
+def _scatter_row(values, aggregate, coarse):
+    """coarse[aggregate[j]] += values[j] over one row (cells with aggregate -1 are skipped).
+
+    Cells 2q and 2q+1 share a block and almost always an aggregate: adding them first halves
+    the chain of dependent read-modify-writes on ``coarse``.
+    """
+    n = aggregate.size
+    for q in range(n // 2):
+        j = 2 * q
+        a0 = aggregate[j]
+        a1 = aggregate[j + 1]
+        if a0 == a1:
+            if a0 >= 0:
+                coarse[a0] += values[j] + values[j + 1]
+        else:
+            if a0 >= 0:
+                coarse[a0] += values[j]
+            if a1 >= 0:
+                coarse[a1] += values[j + 1]
+    if n % 2 == 1:
+        a = aggregate[n - 1]
+        if a >= 0:
+            coarse[a] += values[n - 1]
+
+
+@njit(inline="always")
+def _residual_row2(x, b, excess, c0, c1, i, out):
+    """out[:] = (b - A x)[i, :] (2-D), the interior in one branch-free (SIMD) loop."""
     n0, n1 = x.shape
     im = i - 1 if i > 0 else n0 - 1
     ip = i + 1 if i < n0 - 1 else 0
-    for j in range(n1):
-        jm = j - 1 if j > 0 else n1 - 1
-        jp = j + 1 if j < n1 - 1 else 0
-        a = aggregate[i, j]
-        if a >= 0:
-            coarse[a] += b[i, j] - excess[i, j] * x[i, j] - _dsum2(x, c0, c1, i, im, ip, j, jm, jp)
+    out[0] = b[i, 0] - excess[i, 0] * x[i, 0] - _dsum2(x, c0, c1, i, im, ip, 0, n1 - 1, 1 % n1)
+    for j in range(1, n1 - 1):
+        out[j] = b[i, j] - excess[i, j] * x[i, j] - _dsum2(x, c0, c1, i, im, ip, j, j - 1, j + 1)
+    if n1 > 1:
+        j = n1 - 1
+        out[j] = b[i, j] - excess[i, j] * x[i, j] - _dsum2(x, c0, c1, i, im, ip, j, j - 1, 0)
+
+
+@njit(inline="always")
+def _restrict_row2(x, b, excess, c0, c1, aggregate, coarse, i, tmp):
+    """coarse += P^T (b - A x) over row ``i`` (2-D)."""
+    _residual_row2(x, b, excess, c0, c1, i, tmp)
+    _scatter_row(tmp, aggregate[i], coarse)
 
 
 @njit(inline="always")
@@ -288,7 +312,7 @@ def grid2_smooth_restrict(
             x[:] = 0.0
         grid2_red_black(x, b, inv_diag, c0, c1, False, sweeps)
         for i in range(n0):
-            _restrict_row2(x, b, excess, c0, c1, aggregate, coarse, i)
+            _restrict_row2(x, b, excess, c0, c1, aggregate, coarse, i, tmp)
         return
     if zero_start:  # row 0 reads the last row through a zero (wrap) conductance: not NaN
         x[n0 - 1] = 0.0
@@ -298,7 +322,7 @@ def grid2_smooth_restrict(
             if i < 0 or i >= n0:
                 continue
             if s == stages:
-                _restrict_row2(x, b, excess, c0, c1, aggregate, coarse, i)
+                _restrict_row2(x, b, excess, c0, c1, aggregate, coarse, i, tmp)
             elif s == 0 and zero_start:
                 _red_from_zero_row2(x, b, inv_diag, i)
             else:
@@ -354,39 +378,18 @@ def grid3_matvec(x, excess, c0, c1, c2, out):
 @njit
 def grid3_residual(x, b, excess, c0, c1, c2, out):
     """out = b - A x (3-D)."""
-    n0, n1, n2 = x.shape
-    for i in range(n0):
-        im = i - 1 if i > 0 else n0 - 1
-        ip = i + 1 if i < n0 - 1 else 0
-        for j in range(n1):
-            jm = j - 1 if j > 0 else n1 - 1
-            jp = j + 1 if j < n1 - 1 else 0
-            out[i, j, 0] = (
-                b[i, j, 0]
-                - excess[i, j, 0] * x[i, j, 0]
-                - _dsum3(x, c0, c1, c2, i, im, ip, j, jm, jp, 0, n2 - 1, 1 % n2)
-            )
-            for k in range(1, n2 - 1):
-                out[i, j, k] = (
-                    b[i, j, k]
-                    - excess[i, j, k] * x[i, j, k]
-                    - _dsum3(x, c0, c1, c2, i, im, ip, j, jm, jp, k, k - 1, k + 1)
-                )
-            if n2 > 1:
-                k = n2 - 1
-                out[i, j, k] = (
-                    b[i, j, k]
-                    - excess[i, j, k] * x[i, j, k]
-                    - _dsum3(x, c0, c1, c2, i, im, ip, j, jm, jp, k, k - 1, 0)
-                )
+    for i in range(x.shape[0]):
+        for j in range(x.shape[1]):
+            _residual_line3(x, b, excess, c0, c1, c2, i, j, out[i, j])
 
 
 @njit
 def grid3_residual_restrict(x, b, excess, c0, c1, c2, aggregate, coarse):
     """coarse = P^T (b - A x) (3-D), without storing the fine residual."""
     coarse[:] = 0.0
+    tmp = np.empty_like(x[0, 0])
     for i in range(x.shape[0]):
-        _restrict_plane3(x, b, excess, c0, c1, c2, aggregate, coarse, i)
+        _restrict_plane3(x, b, excess, c0, c1, c2, aggregate, coarse, i, tmp)
 
 
 @njit(inline="always")
@@ -456,24 +459,39 @@ def grid3_red_black(x, b, inv_diag, c0, c1, c2, reverse, sweeps=1):
 
 
 @njit(inline="always")
-def _restrict_plane3(x, b, excess, c0, c1, c2, aggregate, coarse, i):
-    """coarse += P^T (b - A x) over plane ``i`` (3-D)."""
+def _residual_line3(x, b, excess, c0, c1, c2, i, j, out):
+    """out[:] = (b - A x)[i, j, :] (3-D), the interior in one branch-free (SIMD) loop."""
     n0, n1, n2 = x.shape
     im = i - 1 if i > 0 else n0 - 1
     ip = i + 1 if i < n0 - 1 else 0
-    for j in range(n1):
-        jm = j - 1 if j > 0 else n1 - 1
-        jp = j + 1 if j < n1 - 1 else 0
-        for k in range(n2):
-            km = k - 1 if k > 0 else n2 - 1
-            kp = k + 1 if k < n2 - 1 else 0
-            a = aggregate[i, j, k]
-            if a >= 0:
-                coarse[a] += (
-                    b[i, j, k]
-                    - excess[i, j, k] * x[i, j, k]
-                    - _dsum3(x, c0, c1, c2, i, im, ip, j, jm, jp, k, km, kp)
-                )
+    jm = j - 1 if j > 0 else n1 - 1
+    jp = j + 1 if j < n1 - 1 else 0
+    out[0] = (
+        b[i, j, 0]
+        - excess[i, j, 0] * x[i, j, 0]
+        - _dsum3(x, c0, c1, c2, i, im, ip, j, jm, jp, 0, n2 - 1, 1 % n2)
+    )
+    for k in range(1, n2 - 1):
+        out[k] = (
+            b[i, j, k]
+            - excess[i, j, k] * x[i, j, k]
+            - _dsum3(x, c0, c1, c2, i, im, ip, j, jm, jp, k, k - 1, k + 1)
+        )
+    if n2 > 1:
+        k = n2 - 1
+        out[k] = (
+            b[i, j, k]
+            - excess[i, j, k] * x[i, j, k]
+            - _dsum3(x, c0, c1, c2, i, im, ip, j, jm, jp, k, k - 1, 0)
+        )
+
+
+@njit(inline="always")
+def _restrict_plane3(x, b, excess, c0, c1, c2, aggregate, coarse, i, tmp):
+    """coarse += P^T (b - A x) over plane ``i`` (3-D)."""
+    for j in range(x.shape[1]):
+        _residual_line3(x, b, excess, c0, c1, c2, i, j, tmp)
+        _scatter_row(tmp, aggregate[i, j], coarse)
 
 
 @njit(inline="always")
@@ -502,7 +520,7 @@ def grid3_smooth_restrict(
             x[:] = 0.0
         grid3_red_black(x, b, inv_diag, c0, c1, c2, False, sweeps)
         for i in range(n0):
-            _restrict_plane3(x, b, excess, c0, c1, c2, aggregate, coarse, i)
+            _restrict_plane3(x, b, excess, c0, c1, c2, aggregate, coarse, i, tmp)
         return
     if zero_start:  # see grid2_smooth_restrict
         x[n0 - 1] = 0.0
@@ -512,7 +530,7 @@ def grid3_smooth_restrict(
             if i < 0 or i >= n0:
                 continue
             if s == stages:
-                _restrict_plane3(x, b, excess, c0, c1, c2, aggregate, coarse, i)
+                _restrict_plane3(x, b, excess, c0, c1, c2, aggregate, coarse, i, tmp)
             elif s == 0 and zero_start:
                 _red_from_zero_plane3(x, b, inv_diag, i)
             else:
@@ -752,7 +770,9 @@ class GridLevel:
     """The structured finest level of a 2-D or 3-D grid (1-D grids run as (1, n)).
 
     ``diag``, ``excess`` (row sums: conductance to clamped nodes, zero for Neumann) and one
-    conductance array per axis, all of the grid's shape.
+    conductance array per axis, all of the grid's shape. In 3-D each axis must have one
+    conductance (a grid's ``axis_conductance``) on the edges that exist: the kernels of
+    :mod:`planners._grid3_kernels` store the edges as one byte per cell.
     """
 
     def __init__(self, shape, diag, excess, conductances):
@@ -762,43 +782,65 @@ class GridLevel:
         self.excess = np.ascontiguousarray(excess.reshape(self.shape), dtype=float)
         pos = self.diag > 0
         self.inv_diag = np.where(pos, 1.0 / np.where(pos, self.diag, 1.0), 0.0)
-        self.c = tuple(
-            np.ascontiguousarray(c.reshape(self.shape), dtype=float) for c in conductances
-        )
-        three = len(self.shape) == 3
-        self._matvec = grid3_matvec if three else grid2_matvec
-        self._residual = grid3_residual if three else grid2_residual
-        self._restrict = grid3_residual_restrict if three else grid2_residual_restrict
-        self._smooth = grid3_red_black if three else grid2_red_black
-        self._smooth_restrict = grid3_smooth_restrict if three else grid2_smooth_restrict
+        cond = tuple(np.ascontiguousarray(c.reshape(self.shape), dtype=float) for c in conductances)
         # cells of one colour never touch (no odd axis whose seam is open): then the first
         # half-sweep from zero is just b / d on that colour
-        self.independent_colours = all(
-            n % 2 == 0 or not np.any(np.take(c, -1, axis=a))
-            for a, (n, c) in enumerate(zip(self.shape, self.c, strict=True))
+        self.independent_colours = bool(
+            all(
+                n % 2 == 0 or not np.any(np.take(c, -1, axis=a))
+                for a, (n, c) in enumerate(zip(self.shape, cond, strict=True))
+            )
         )
-        self._prolong_smooth = grid3_prolong_smooth if three else grid2_prolong_smooth
+        self.three = len(self.shape) == 3
+        self._c = cond  # in 3-D only until the set-up is done (release_setup_arrays)
+        if self.three:
+            self.mask, self.g = edge_mask(cond)
+            self._coef = (self.mask, *self.g)  # what the kernels take for the stencil
+            self._flags = (self.independent_colours,)
+            kernels = (g3.grid3_matvec, g3.grid3_residual, g3.grid3_residual_restrict,
+                       g3.grid3_red_black, g3.grid3_smooth_restrict, g3.grid3_prolong_smooth)
+        else:
+            self._coef = cond
+            self._flags = ()
+            kernels = (grid2_matvec, grid2_residual, grid2_residual_restrict, grid2_red_black,
+                       grid2_smooth_restrict, grid2_prolong_smooth)
+        (self._matvec, self._residual, self._restrict, self._smooth, self._smooth_restrict,
+         self._prolong_smooth) = kernels
+
+    @property
+    def c(self):
+        """The per-axis conductance arrays (built from the edge mask in 3-D)."""
+        if self._c is not None:
+            return self._c
+        return tuple(g * ((self.mask >> a) & 1) for a, g in enumerate(self.g))
+
+    def release_setup_arrays(self):
+        """Drop the float conductance arrays that only the set-up needs (3-D)."""
+        if self.three:
+            self._c = None
 
     def matvec(self, x, out):
         """out = A x; returns x . A x."""
         s = self.shape
-        return self._matvec(x.reshape(s), self.excess, *self.c, out.reshape(s))
+        return self._matvec(x.reshape(s), self.excess, *self._coef, out.reshape(s))
 
     def residual(self, x, b, out):
         s = self.shape
-        self._residual(x.reshape(s), b.reshape(s), self.excess, *self.c, out.reshape(s))
+        self._residual(x.reshape(s), b.reshape(s), self.excess, *self._coef, out.reshape(s))
 
     def residual_restrict(self, x, b, aggregate, coarse):
         s = self.shape
         self._restrict(
-            x.reshape(s), b.reshape(s), self.excess, *self.c, aggregate.reshape(s), coarse
+            x.reshape(s), b.reshape(s), self.excess, *self._coef, aggregate.reshape(s), coarse
         )
 
     def smooth(self, x, b, reverse, sweeps=1):
         """``sweeps`` red-black sweeps in place (one pass through memory, see
         :func:`grid2_red_black`)."""
         s = self.shape
-        self._smooth(x.reshape(s), b.reshape(s), self.inv_diag, *self.c, reverse, sweeps)
+        self._smooth(
+            x.reshape(s), b.reshape(s), self.inv_diag, *self._coef, reverse, sweeps, *self._flags
+        )
 
     def smooth_restrict(self, x, b, sweeps, aggregate, coarse, zero_start=False):
         """``sweeps`` forward sweeps (from zero with ``zero_start``), then
@@ -812,11 +854,12 @@ class GridLevel:
             b.reshape(s),
             self.inv_diag,
             self.excess,
-            *self.c,
+            *self._coef,
             sweeps,
             aggregate.reshape(s),
             coarse,
             zero_start,
+            *self._flags,
         )
 
     def prolong_smooth(self, x, b, sweeps, aggregate, coarse, scale):
@@ -826,11 +869,12 @@ class GridLevel:
             x.reshape(s),
             b.reshape(s),
             self.inv_diag,
-            *self.c,
+            *self._coef,
             sweeps,
             aggregate.reshape(s),
             coarse,
             scale,
+            *self._flags,
         )
 
     def astype(self, dtype):
@@ -840,7 +884,11 @@ class GridLevel:
         out.diag = self.diag.astype(dtype)
         out.excess = self.excess.astype(dtype)
         out.inv_diag = self.inv_diag.astype(dtype)
-        out.c = tuple(c.astype(dtype) for c in self.c)
+        if not self.three:
+            out._c = tuple(c.astype(dtype) for c in self._c)
+            out._coef = out._c
+        else:
+            out._c = None
         return out
 
     def galerkin(self, aggregate, n_aggregates):
@@ -914,6 +962,7 @@ class GridMultigridSolver(ActivitySolver):
                 rule="blocks",
                 **opts,
             )
+            self._finest.release_setup_arrays()
             self._nodes = None
         else:
             nodes = op.nodes

@@ -387,11 +387,16 @@ def test_direct_solver_on_one_node_component_with_plant_and_goal():
 # kernels vs their NumPy twins
 # ---------------------------------------------------------------------------------------
 def random_level(shape, periodic, rng, dirichlet=False):
-    """A structured level: random conductances, some edges cut, consistent diagonal."""
+    """A structured level: random conductances, some edges cut, consistent diagonal.
+
+    2-D kernels take any conductance per edge; 3-D ones one per axis (a grid's
+    ``axis_conductance``), so there the random value is drawn once per axis.
+    """
     active = rng.random(shape) > 0.2
     conds = []
     for a in range(len(shape)):
-        c = rng.uniform(0.5, 2.0, shape) * (active & np.roll(active, -1, axis=a))
+        size = shape if len(shape) == 2 else None
+        c = rng.uniform(0.5, 2.0, size) * (active & np.roll(active, -1, axis=a))
         c = c * (rng.random(shape) > 0.1)
         if not periodic[a]:
             idx = [slice(None)] * len(shape)
@@ -502,6 +507,14 @@ def test_structured_kernels_match_numpy(shape, periodic, dirichlet):
     )
 
 
+def test_3d_level_needs_one_conductance_per_axis():
+    rng = np.random.default_rng(22)
+    active, diag, excess, conds = random_level((4, 5, 6), (False,) * 3, rng)
+    conds[1] = conds[1] * np.where(rng.random(conds[1].shape) < 0.5, 1.0, 2.0)
+    with pytest.raises(ValueError, match=r"conductances\[1\] must take one non-zero value"):
+        mg.GridLevel((4, 5, 6), diag, excess, conds)
+
+
 @pytest.mark.parametrize(
     "shape, periodic",
     [((7, 9), (True, True)), ((6, 9), (False, True)), ((4, 5, 7), (False, True, True))],
@@ -608,6 +621,39 @@ def test_preconditioner_is_symmetric_positive(method):
     mask = problem.operator.unknown if method == "multigrid" else np.ones(n, dtype=bool)
     if method == "amg":
         mask = np.ones(n, dtype=bool)
+    u, v = rng.normal(size=n) * mask, rng.normal(size=n) * mask
+    bu, bv = np.empty(n), np.empty(n)
+    h.precondition(u, bu)
+    h.precondition(v, bv)
+    assert u @ bv == pytest.approx(v @ bu, rel=1e-10)
+    assert v @ bv > 0 and u @ bu > 0
+
+
+GRID_PRECONDITIONER_CASES = {
+    "2d-odd-periodic": ((15, 17), (True, True)),
+    "3d": ((9, 10, 12), (False, False, False)),
+    "3d-odd-periodic": ((8, 7, 11), (False, True, True)),  # the sweeps' backward order
+    "3d-seam-axis0": ((8, 6, 10), (True, False, False)),  # the unpipelined path
+    "3d-odd-seam-axis0": ((9, 6, 10), (True, False, False)),  # unpipelined and backward
+}
+
+
+@pytest.mark.parametrize(
+    "shape, periodic", GRID_PRECONDITIONER_CASES.values(), ids=GRID_PRECONDITIONER_CASES.keys()
+)
+def test_grid_preconditioner_is_symmetric_positive(shape, periodic):
+    # CG needs B symmetric: the post-sweeps must be the exact adjoint of the pre-sweeps on
+    # every path of the structured kernels (rounding only: rel 1e-10)
+    rng = np.random.default_rng(52)
+    g = GridGraph(shape, periodic=periodic)
+    blocked = rng.random(g.n_nodes) < 0.15
+    blocked[[0, 1]] = False
+    graph, src, snk, blocked = check_inputs(g, 0, 1, blocked, "neumann")
+    problem = Problem(graph, src, snk, blocked, "neumann")
+    h = mg.GridMultigridSolver(problem.operator).hierarchy
+    h.scale = mg.GridMultigridSolver.correction_scale
+    n = h.levels[0].n
+    mask = problem.operator.unknown
     u, v = rng.normal(size=n) * mask, rng.normal(size=n) * mask
     bu, bv = np.empty(n), np.empty(n)
     h.precondition(u, bu)

@@ -1,0 +1,360 @@
+"""Kernels of the structured finest level in 3-D, on a one-byte edge mask.
+
+A 3-D grid's operator is fixed by which edges exist and one conductance per axis: bit ``a``
+of ``mask[i, j, k]`` says that the cell is joined to its +1 neighbour along axis ``a``
+(wrapped at the end of a periodic axis) with conductance ``g_a``; the -1 neighbour's edge is
+that neighbour's bit. One byte per cell instead of three float64 conductance arrays: the
+red-black sweep streams ``x``, ``b``, ``1/d`` and the mask, 25 instead of 48 bytes per cell,
+and the pipelined sweeps (see below) keep their planes in the L2 cache. Measured at 128^3
+(random blocks, min of 10): two pipelined sweeps 29.9 ms with the float arrays, 12.2 ms on the
+mask.
+
+Pipelining: within one colour every cell depends only on the other colour, so half-sweep
+``s`` can run on plane ``r - s`` as soon as half-sweep ``s - 1`` has finished planes
+``r - s - 1 .. r - s + 1``; the ``2 * sweeps`` half-sweeps (and the residual restriction
+after them, or the prolongation before them) then stream through memory once. The result is
+exactly that of the half-sweeps one after another. When the two colours are independent (no
+odd periodic axis with an open seam) the adjoint sweep (black, then red) visits the planes in
+the same forward order, which the hardware prefetches best; otherwise it reverses every
+loop, which the exact adjoint then needs. A seam open across axis 0 couples the last plane to
+the first: there the half-sweeps run one after another.
+
+Every kernel has a NumPy twin in :mod:`planners._solver_reference` (via the float
+conductance arrays ``g_a * bit_a``), compared in the tests.
+"""
+
+import numpy as np
+
+from ._jit import njit
+
+__all__ = [
+    "edge_mask",
+    "grid3_matvec",
+    "grid3_residual",
+    "grid3_residual_restrict",
+    "grid3_red_black",
+    "grid3_smooth_restrict",
+    "grid3_prolong_smooth",
+]
+
+
+def edge_mask(conductances):
+    """(mask uint8, per-axis conductance tuple) from per-axis conductance arrays of the form
+    ``g_a * edge``; raises ValueError if an axis has two different non-zero conductances."""
+    mask = np.zeros(conductances[0].shape, dtype=np.uint8)
+    g = []
+    for a, c in enumerate(conductances):
+        on = c != 0
+        values = c[on]
+        value = float(values[0]) if values.size else 0.0
+        if values.size and not np.all(values == value):
+            raise ValueError(
+                f"conductances[{a}] must take one non-zero value per axis (a grid's axis "
+                f"conductance), got values from {values.min():g} to {values.max():g}"
+            )
+        mask |= on.astype(np.uint8) << a
+        g.append(value)
+    return mask, tuple(g)
+
+
+# The conductance of an edge: g if its bit is set. A select (compare, blend) vectorises; a
+# multiplication by the extracted bit measured slower.
+@njit(inline="always")
+def _nsum(x, m, g0, g1, g2, i, im, ip, j, jm, jp, k, km, kp):
+    """sum over neighbours of conductance * x[neighbour]."""
+    return (
+        (g0 if m[i, j, k] & 1 else 0.0) * x[ip, j, k]
+        + (g0 if m[im, j, k] & 1 else 0.0) * x[im, j, k]
+        + (g1 if m[i, j, k] & 2 else 0.0) * x[i, jp, k]
+        + (g1 if m[i, jm, k] & 2 else 0.0) * x[i, jm, k]
+        + (g2 if m[i, j, k] & 4 else 0.0) * x[i, j, kp]
+        + (g2 if m[i, j, km] & 4 else 0.0) * x[i, j, km]
+    )
+
+
+@njit(inline="always")
+def _dsum(x, m, g0, g1, g2, i, im, ip, j, jm, jp, k, km, kp):
+    """sum over neighbours of conductance * (x[cell] - x[neighbour])."""
+    xi = x[i, j, k]
+    return (
+        (g0 if m[i, j, k] & 1 else 0.0) * (xi - x[ip, j, k])
+        + (g0 if m[im, j, k] & 1 else 0.0) * (xi - x[im, j, k])
+        + (g1 if m[i, j, k] & 2 else 0.0) * (xi - x[i, jp, k])
+        + (g1 if m[i, jm, k] & 2 else 0.0) * (xi - x[i, jm, k])
+        + (g2 if m[i, j, k] & 4 else 0.0) * (xi - x[i, j, kp])
+        + (g2 if m[i, j, km] & 4 else 0.0) * (xi - x[i, j, km])
+    )
+
+
+@njit(inline="always")
+def _wrap(i, n):
+    """(i - 1, i + 1) wrapped on an axis of n cells."""
+    return (i - 1 if i > 0 else n - 1), (i + 1 if i < n - 1 else 0)
+
+
+@njit(inline="always")
+def _ax(x, excess, m, g0, g1, g2, i, im, ip, j, jm, jp, k, km, kp):
+    return excess[i, j, k] * x[i, j, k] + _dsum(x, m, g0, g1, g2, i, im, ip, j, jm, jp, k, km, kp)
+
+
+@njit(inline="always")
+def _apply_line(x, b, excess, m, g0, g1, g2, i, j, residual, out):
+    """out[:] = (A x)[i, j, :], or (``residual``) (b - A x)[i, j, :]: the interior in one
+    branch-free (SIMD) loop, the two border cells (wrap neighbours) apart."""
+    n0, n1, n2 = x.shape
+    im, ip = _wrap(i, n0)
+    jm, jp = _wrap(j, n1)
+    ax = _ax(x, excess, m, g0, g1, g2, i, im, ip, j, jm, jp, 0, n2 - 1, 1 % n2)
+    out[0] = b[i, j, 0] - ax if residual else ax
+    if residual:
+        for k in range(1, n2 - 1):
+            out[k] = b[i, j, k] - _ax(
+                x, excess, m, g0, g1, g2, i, im, ip, j, jm, jp, k, k - 1, k + 1
+            )
+    else:
+        for k in range(1, n2 - 1):
+            out[k] = _ax(x, excess, m, g0, g1, g2, i, im, ip, j, jm, jp, k, k - 1, k + 1)
+    if n2 > 1:
+        k = n2 - 1
+        ax = _ax(x, excess, m, g0, g1, g2, i, im, ip, j, jm, jp, k, k - 1, 0)
+        out[k] = b[i, j, k] - ax if residual else ax
+
+
+@njit(inline="always")
+def _line_dot(u, v):
+    """u . v with four independent partial sums (a chain of dependent adds is 4x slower)."""
+    n = u.size
+    s0 = s1 = s2 = s3 = 0.0
+    q = n - n % 4
+    for k in range(0, q, 4):
+        s0 += u[k] * v[k]
+        s1 += u[k + 1] * v[k + 1]
+        s2 += u[k + 2] * v[k + 2]
+        s3 += u[k + 3] * v[k + 3]
+    for k in range(q, n):
+        s0 += u[k] * v[k]
+    return (s0 + s1) + (s2 + s3)
+
+
+@njit
+def grid3_matvec(x, excess, m, g0, g1, g2, out):
+    """out = A x; returns x . out (the CG curvature p.Ap for free)."""
+    acc = 0.0
+    for i in range(x.shape[0]):
+        for j in range(x.shape[1]):
+            _apply_line(x, x, excess, m, g0, g1, g2, i, j, False, out[i, j])
+            acc += _line_dot(out[i, j], x[i, j])
+    return acc
+
+
+@njit
+def grid3_residual(x, b, excess, m, g0, g1, g2, out):
+    """out = b - A x."""
+    for i in range(x.shape[0]):
+        for j in range(x.shape[1]):
+            _apply_line(x, b, excess, m, g0, g1, g2, i, j, True, out[i, j])
+
+
+@njit(inline="always")
+def _scatter(values, aggregate, coarse):
+    """coarse[aggregate[k]] += values[k] over one line (aggregate -1: skipped). Cells 2q and
+    2q + 1 share a block and almost always an aggregate: adding them first halves the chain
+    of dependent read-modify-writes on ``coarse``."""
+    n = aggregate.size
+    for q in range(n // 2):
+        k = 2 * q
+        a0 = aggregate[k]
+        a1 = aggregate[k + 1]
+        if a0 == a1:
+            if a0 >= 0:
+                coarse[a0] += values[k] + values[k + 1]
+        else:
+            if a0 >= 0:
+                coarse[a0] += values[k]
+            if a1 >= 0:
+                coarse[a1] += values[k + 1]
+    if n % 2 == 1:
+        a = aggregate[n - 1]
+        if a >= 0:
+            coarse[a] += values[n - 1]
+
+
+@njit(inline="always")
+def _restrict_plane(x, b, excess, m, g0, g1, g2, aggregate, coarse, i, tmp):
+    """coarse += P^T (b - A x) over plane ``i``."""
+    for j in range(x.shape[1]):
+        _apply_line(x, b, excess, m, g0, g1, g2, i, j, True, tmp)
+        _scatter(tmp, aggregate[i, j], coarse)
+
+
+@njit
+def grid3_residual_restrict(x, b, excess, m, g0, g1, g2, aggregate, coarse):
+    """coarse = P^T (b - A x), without storing the fine residual."""
+    coarse[:] = 0.0
+    tmp = np.empty_like(x[0, 0])
+    for i in range(x.shape[0]):
+        _restrict_plane(x, b, excess, m, g0, g1, g2, aggregate, coarse, i, tmp)
+
+
+@njit(inline="always")
+def _gs_cell(x, b, inv_diag, m, g0, g1, g2, i, im, ip, j, jm, jp, k, km, kp):
+    return (b[i, j, k] + _nsum(x, m, g0, g1, g2, i, im, ip, j, jm, jp, k, km, kp)) * inv_diag[
+        i, j, k
+    ]
+
+
+@njit(inline="always")
+def _rb_plane(x, b, inv_diag, m, g0, g1, g2, i, colour, backward, tmp):
+    """One colour of plane ``i`` of a red-black sweep (``backward``: every loop reversed)."""
+    n0, n1, n2 = x.shape
+    im, ip = _wrap(i, n0)
+    for jj in range(n1):
+        j = n1 - 1 - jj if backward else jj
+        jm, jp = _wrap(j, n1)
+        first = (colour + i + j) % 2
+        last = n2 - 1 if (n2 - 1 - first) % 2 == 0 else n2 - 2
+        lo = first if first > 0 else 2  # interior cells of this colour: skip k = 0 ...
+        hi = last if last < n2 - 1 else last - 2  # ... and k = n2 - 1
+        do_first = first == 0
+        do_last = last == n2 - 1 and n2 > 1
+        k = n2 - 1
+        if backward and do_last:
+            x[i, j, k] = _gs_cell(x, b, inv_diag, m, g0, g1, g2, i, im, ip, j, jm, jp, k, k - 1, 0)
+        if not backward and do_first:
+            x[i, j, 0] = _gs_cell(
+                x, b, inv_diag, m, g0, g1, g2, i, im, ip, j, jm, jp, 0, n2 - 1, 1 % n2
+            )
+        # The interior cells of one colour depend only on the other colour: the update is
+        # computed for the whole interior in one contiguous (SIMD) loop and stored for this
+        # colour by a strided copy (a stride-2 loop does not vectorise); bit-identical.
+        for kk in range(1, n2 - 1):
+            tmp[kk] = _gs_cell(
+                x, b, inv_diag, m, g0, g1, g2, i, im, ip, j, jm, jp, kk, kk - 1, kk + 1
+            )
+        for kk in range(lo, hi + 1, 2):
+            x[i, j, kk] = tmp[kk]
+        if backward and do_first:
+            x[i, j, 0] = _gs_cell(
+                x, b, inv_diag, m, g0, g1, g2, i, im, ip, j, jm, jp, 0, n2 - 1, 1 % n2
+            )
+        if not backward and do_last:
+            x[i, j, k] = _gs_cell(x, b, inv_diag, m, g0, g1, g2, i, im, ip, j, jm, jp, k, k - 1, 0)
+
+
+@njit
+def _wraps_axis0(m):
+    """Whether any edge wraps around axis 0 (a periodic first axis with an open seam)."""
+    for v in m[m.shape[0] - 1].ravel():
+        if v & 1:
+            return True
+    return False
+
+
+@njit
+def grid3_red_black(x, b, inv_diag, m, g0, g1, g2, reverse, sweeps, independent):
+    """``sweeps`` red-black Gauss-Seidel sweeps in place: red then black, or (``reverse``)
+    the exact adjoint, black then red. ``independent``: no two cells of one colour touch
+    (then the adjoint keeps the forward plane order). Pipelined over the planes."""
+    n0 = x.shape[0]
+    tmp = np.empty_like(x[0, 0])
+    stages = 2 * sweeps
+    backward = reverse and not independent
+    if _wraps_axis0(m):
+        for s in range(stages):
+            colour = 1 - s % 2 if reverse else s % 2
+            for ii in range(n0):
+                i = n0 - 1 - ii if backward else ii
+                _rb_plane(x, b, inv_diag, m, g0, g1, g2, i, colour, backward, tmp)
+        return
+    for t in range(n0 + stages - 1):
+        for s in range(stages):
+            r = t - s
+            if r < 0 or r >= n0:
+                continue
+            colour = 1 - s % 2 if reverse else s % 2
+            i = n0 - 1 - r if backward else r
+            _rb_plane(x, b, inv_diag, m, g0, g1, g2, i, colour, backward, tmp)
+
+
+@njit(inline="always")
+def _red_from_zero_plane(x, b, inv_diag, i):
+    """The first (red) half-sweep of plane ``i`` from x = 0: red cells b / d, black 0 (valid
+    when the colours are independent: a red cell's neighbours are all black, still zero)."""
+    n1, n2 = x.shape[1], x.shape[2]
+    for j in range(n1):
+        first = (i + j) % 2
+        for k in range(1 - first, n2, 2):
+            x[i, j, k] = 0.0
+        for k in range(first, n2, 2):
+            x[i, j, k] = (b[i, j, k] + 0.0) * inv_diag[i, j, k]
+
+
+@njit
+def grid3_smooth_restrict(
+    x, b, inv_diag, excess, m, g0, g1, g2, sweeps, aggregate, coarse, zero_start, independent
+):
+    """``sweeps`` forward sweeps, then coarse = P^T (b - A x), in one pass through memory (the
+    residual of a plane is one more stage of the pipeline). ``zero_start``: from x = 0
+    whatever ``x`` holds (the cycle's first visit; needs ``independent``)."""
+    n0 = x.shape[0]
+    tmp = np.empty_like(x[0, 0])
+    coarse[:] = 0.0
+    stages = 2 * sweeps
+    if _wraps_axis0(m):
+        if zero_start:
+            x[:] = 0.0
+        grid3_red_black(x, b, inv_diag, m, g0, g1, g2, False, sweeps, independent)
+        for i in range(n0):
+            _restrict_plane(x, b, excess, m, g0, g1, g2, aggregate, coarse, i, tmp)
+        return
+    if zero_start:  # plane 0 reads the last plane through a zero (wrap) conductance: not NaN
+        x[n0 - 1] = 0.0
+    for t in range(n0 + stages):
+        for s in range(stages + 1):
+            i = t - s
+            if i < 0 or i >= n0:
+                continue
+            if s == stages:
+                _restrict_plane(x, b, excess, m, g0, g1, g2, aggregate, coarse, i, tmp)
+            elif s == 0 and zero_start:
+                _red_from_zero_plane(x, b, inv_diag, i)
+            else:
+                _rb_plane(x, b, inv_diag, m, g0, g1, g2, i, s % 2, False, tmp)
+
+
+@njit(inline="always")
+def _prolong_plane(x, aggregate, coarse, scale, i):
+    """x += scale P coarse over plane ``i``."""
+    xi = x[i].ravel()
+    ai = aggregate[i].ravel()
+    for k in range(xi.size):
+        a = ai[k]
+        if a >= 0:
+            xi[k] += scale * coarse[a]
+
+
+@njit
+def grid3_prolong_smooth(
+    x, b, inv_diag, m, g0, g1, g2, sweeps, aggregate, coarse, scale, independent
+):
+    """x += scale P coarse, then ``sweeps`` reverse (adjoint) sweeps, in one pass (the
+    correction of a plane is the first stage of the pipeline)."""
+    n0 = x.shape[0]
+    tmp = np.empty_like(x[0, 0])
+    stages = 2 * sweeps
+    backward = not independent
+    if _wraps_axis0(m):
+        for i in range(n0):
+            _prolong_plane(x, aggregate, coarse, scale, i)
+        grid3_red_black(x, b, inv_diag, m, g0, g1, g2, True, sweeps, independent)
+        return
+    for t in range(n0 + stages):
+        for s in range(stages + 1):
+            r = t - s
+            if r < 0 or r >= n0:
+                continue
+            i = n0 - 1 - r if backward else r
+            if s == 0:
+                _prolong_plane(x, aggregate, coarse, scale, i)
+            else:
+                _rb_plane(x, b, inv_diag, m, g0, g1, g2, i, s % 2, backward, tmp)  # black first
