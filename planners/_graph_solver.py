@@ -309,29 +309,114 @@ def csr_greedy_aggregate(indptr, indices, data):
 
 # ---------------------------------------------------------------------------------------
 # vector kernels of conjugate gradients
+#
+# Their reductions use LANES independent partial sums: lane k adds the terms i = k (mod LANES)
+# in increasing i, and the lanes are then added pairwise in a fixed order (lane_total). Without
+# fastmath (kept off: results must not depend on the compiler's whim) LLVM keeps the order of
+# a floating-point sum, so a single running sum is a chain of dependent adds that cannot use
+# SIMD; independent lanes make the inner loop element-wise, which the loop vectoriser turns
+# into SIMD code. Numba leaves LLVM's SLP vectoriser off, and a loop of 8 or 16 lanes is fully
+# unrolled into scalar code first: only from 64 lanes on did the kernels vectorise (measured,
+# numba 0.68: dot of 20k cached doubles 11.4 -> 3.9 us; on vectors that live in memory the
+# kernels are bandwidth-bound and gain less). The result is a function of the input alone
+# (no threads, no timing); its rounding error is at most ~(n / LANES + log2 LANES) eps
+# sum |x_i y_i|, below the n eps sum |x_i y_i| of one running sum.
 # ---------------------------------------------------------------------------------------
+LANES = 64
+
+
+@njit
+def lane_total(acc):
+    """Sum of the LANES partial sums, pairwise in a fixed order (``acc`` is overwritten)."""
+    w = acc.size
+    while w > 1:
+        w //= 2
+        for k in range(w):
+            acc[k] += acc[k + w]
+    return acc[0]
+
+
 @njit
 def dot(x, y):
-    s = 0.0
-    for i in range(x.size):
-        s += x[i] * y[i]
-    return s
+    """x . y in LANES partial sums (see the notes above)."""
+    n = x.size
+    acc = np.zeros(LANES)
+    m = n - n % LANES
+    for start in range(0, m, LANES):
+        for k in range(LANES):
+            acc[k] += x[start + k] * y[start + k]
+    for i in range(m, n):
+        acc[i - m] += x[i] * y[i]
+    return lane_total(acc)
+
+
+@njit
+def dot2(z, r, s):
+    """(z . r, z . s) in one pass over ``z``; each equal bit for bit to :func:`dot`."""
+    n = z.size
+    acc_r = np.zeros(LANES)
+    acc_s = np.zeros(LANES)
+    m = n - n % LANES
+    for start in range(0, m, LANES):
+        for k in range(LANES):
+            zi = z[start + k]
+            acc_r[k] += zi * r[start + k]
+            acc_s[k] += zi * s[start + k]
+    for i in range(m, n):
+        acc_r[i - m] += z[i] * r[i]
+        acc_s[i - m] += z[i] * s[i]
+    return lane_total(acc_r), lane_total(acc_s)
 
 
 @njit
 def cg_step(x, r, p, q, alpha):
-    """x += alpha p; r -= alpha q; returns r.r"""
-    s = 0.0
-    for i in range(x.size):
+    """x += alpha p; r -= alpha q; returns r.r (in LANES partial sums, as :func:`dot`)."""
+    n = x.size
+    acc = np.zeros(LANES)
+    m = n - n % LANES
+    for start in range(0, m, LANES):
+        for k in range(LANES):
+            i = start + k
+            x[i] += alpha * p[i]
+            ri = r[i] - alpha * q[i]
+            r[i] = ri
+            acc[k] += ri * ri
+    for i in range(m, n):
         x[i] += alpha * p[i]
-        r[i] -= alpha * q[i]
-        s += r[i] * r[i]
-    return s
+        ri = r[i] - alpha * q[i]
+        r[i] = ri
+        acc[i - m] += ri * ri
+    return lane_total(acc)
+
+
+@njit
+def cg_step_keep(x, r, p, q, alpha, r_old):
+    """:func:`cg_step` that first copies ``r`` into ``r_old`` (flexible CG), in one pass."""
+    n = x.size
+    acc = np.zeros(LANES)
+    m = n - n % LANES
+    for start in range(0, m, LANES):
+        for k in range(LANES):
+            i = start + k
+            x[i] += alpha * p[i]
+            ri = r[i]
+            r_old[i] = ri
+            ri = ri - alpha * q[i]
+            r[i] = ri
+            acc[k] += ri * ri
+    for i in range(m, n):
+        x[i] += alpha * p[i]
+        ri = r[i]
+        r_old[i] = ri
+        ri = ri - alpha * q[i]
+        r[i] = ri
+        acc[i - m] += ri * ri
+    return lane_total(acc)
 
 
 @njit
 def cg_direction(p, z, beta):
-    """p = z + beta p"""
+    """p = z + beta p (element-wise: vectorised as it stands)"""
     for i in range(p.size):
         p[i] = z[i] + beta * p[i]
 
@@ -859,16 +944,17 @@ def pcg(level, hierarchy, b, x, rtol, max_iter, deadline, restarts=3):
     iterations = 0
     flexible = hierarchy.flexible  # nonlinear/rounded preconditioner: flexible CG
     previous = np.inf
+    true_rr = None  # ||b - A x||^2 while r holds the true residual of the current x
     for _ in range(restarts + 1):
         status = "converged"
         level.residual(x, b, r)
-        rr = dot(r, r)
+        rr = true_rr = dot(r, r)
         if rr <= target or rr > 0.25 * previous:
             break  # done, or the last restart did not halve the true residual
+        true_rr = None  # x and r are about to change
         previous = rr
-        hierarchy.precondition(r, z)
-        p[:] = z
-        rz = dot(r, z)
+        hierarchy.precondition(r, p)  # the first direction is z = B r itself: no copy
+        rz = dot(r, p)
         while True:
             if max_iter is not None and iterations >= max_iter:
                 status = "max_iter"
@@ -881,20 +967,28 @@ def pcg(level, hierarchy, b, x, rtol, max_iter, deadline, restarts=3):
                 break
             alpha = rz / pq
             if flexible:
-                r_old[:] = r
-            rr = cg_step(x, r, p, q, alpha)
+                rr = cg_step_keep(x, r, p, q, alpha, r_old)
+            else:
+                rr = cg_step(x, r, p, q, alpha)
             iterations += 1
             if rr <= target:
                 break
             hierarchy.precondition(r, z)
-            rz_new = dot(r, z)
-            beta = (rz_new - dot(z, r_old)) / rz if flexible else rz_new / rz
+            if flexible:
+                rz_new, z_r_old = dot2(z, r, r_old)
+                beta = (rz_new - z_r_old) / rz
+            else:
+                rz_new = dot(r, z)
+                beta = rz_new / rz
             cg_direction(p, z, beta)
             rz = rz_new
         if status != "converged":
             break
-    level.residual(x, b, r)
-    residual = float(np.sqrt(dot(r, r)) / bnorm)
+    if true_rr is None:  # the loop ended on the recurrence (max_iter, budget, last restart)
+        level.residual(x, b, r)
+        true_rr = dot(r, r)
+    # else the restart check just computed b - A x for this very x: no second residual
+    residual = float(np.sqrt(true_rr) / bnorm)
     if status == "converged" and residual > rtol:
         status = "stagnated"
     return iterations, status, residual
