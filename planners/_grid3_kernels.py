@@ -25,6 +25,7 @@ conductance arrays ``g_a * bit_a``), compared in the tests.
 
 import numpy as np
 
+from ._grid2_kernels import line_dot, scatter_line
 from ._jit import njit
 
 __all__ = [
@@ -120,22 +121,6 @@ def _apply_line(x, b, excess, m, g0, g1, g2, i, j, residual, out):
         out[k] = b[i, j, k] - ax if residual else ax
 
 
-@njit(inline="always")
-def _line_dot(u, v):
-    """u . v with four independent partial sums (a chain of dependent adds is 4x slower)."""
-    n = u.size
-    s0 = s1 = s2 = s3 = 0.0
-    q = n - n % 4
-    for k in range(0, q, 4):
-        s0 += u[k] * v[k]
-        s1 += u[k + 1] * v[k + 1]
-        s2 += u[k + 2] * v[k + 2]
-        s3 += u[k + 3] * v[k + 3]
-    for k in range(q, n):
-        s0 += u[k] * v[k]
-    return (s0 + s1) + (s2 + s3)
-
-
 @njit
 def grid3_matvec(x, excess, m, g0, g1, g2, out):
     """out = A x; returns x . out (the CG curvature p.Ap for free)."""
@@ -143,7 +128,7 @@ def grid3_matvec(x, excess, m, g0, g1, g2, out):
     for i in range(x.shape[0]):
         for j in range(x.shape[1]):
             _apply_line(x, x, excess, m, g0, g1, g2, i, j, False, out[i, j])
-            acc += _line_dot(out[i, j], x[i, j])
+            acc += line_dot(out[i, j], x[i, j])
     return acc
 
 
@@ -156,35 +141,11 @@ def grid3_residual(x, b, excess, m, g0, g1, g2, out):
 
 
 @njit(inline="always")
-def _scatter(values, aggregate, coarse):
-    """coarse[aggregate[k]] += values[k] over one line (aggregate -1: skipped). Cells 2q and
-    2q + 1 share a block and almost always an aggregate: adding them first halves the chain
-    of dependent read-modify-writes on ``coarse``."""
-    n = aggregate.size
-    for q in range(n // 2):
-        k = 2 * q
-        a0 = aggregate[k]
-        a1 = aggregate[k + 1]
-        if a0 == a1:
-            if a0 >= 0:
-                coarse[a0] += values[k] + values[k + 1]
-        else:
-            if a0 >= 0:
-                coarse[a0] += values[k]
-            if a1 >= 0:
-                coarse[a1] += values[k + 1]
-    if n % 2 == 1:
-        a = aggregate[n - 1]
-        if a >= 0:
-            coarse[a] += values[n - 1]
-
-
-@njit(inline="always")
 def _restrict_plane(x, b, excess, m, g0, g1, g2, aggregate, coarse, i, tmp):
     """coarse += P^T (b - A x) over plane ``i``."""
     for j in range(x.shape[1]):
         _apply_line(x, b, excess, m, g0, g1, g2, i, j, True, tmp)
-        _scatter(tmp, aggregate[i, j], coarse)
+        scatter_line(tmp, aggregate[i, j], coarse)
 
 
 @njit

@@ -44,6 +44,7 @@ import time
 
 import numpy as np
 
+from . import _grid2_kernels as g2
 from . import _grid3_kernels as g3
 from ._graph_solver import AggregationHierarchy, CSRLevel, _sort_row, pcg
 from ._grid import GridGraph
@@ -52,512 +53,6 @@ from ._jit import njit
 from ._solver_base import ActivitySolver
 
 __all__ = ["GridMultigridSolver", "grid_conductances"]
-
-
-# ---------------------------------------------------------------------------------------
-# structured kernels. Per-axis conductance c_a[cell] couples the cell with its +1 neighbour
-# along axis a, wrapped at the end; it is zero where there is no such edge (obstacle, border
-# of a non-periodic axis, outside the solved region), so one code path serves all cases and
-# the wrap indices below are harmless on non-periodic axes. The innermost axis has its two
-# border cells peeled off so that the interior loop is branch-free (and vectorises).
-# ---------------------------------------------------------------------------------------
-@njit(inline="always")
-def _nsum2(x, c0, c1, i, im, ip, j, jm, jp):
-    return c0[i, j] * x[ip, j] + c0[im, j] * x[im, j] + c1[i, j] * x[i, jp] + c1[i, jm] * x[i, jm]
-
-
-@njit(inline="always")
-def _dsum2(x, c0, c1, i, im, ip, j, jm, jp):
-    xi = x[i, j]
-    return (
-        c0[i, j] * (xi - x[ip, j])
-        + c0[im, j] * (xi - x[im, j])
-        + c1[i, j] * (xi - x[i, jp])
-        + c1[i, jm] * (xi - x[i, jm])
-    )
-
-
-@njit(inline="always")
-def _dsum3(x, c0, c1, c2, i, im, ip, j, jm, jp, k, km, kp):
-    xi = x[i, j, k]
-    return (
-        c0[i, j, k] * (xi - x[ip, j, k])
-        + c0[im, j, k] * (xi - x[im, j, k])
-        + c1[i, j, k] * (xi - x[i, jp, k])
-        + c1[i, jm, k] * (xi - x[i, jm, k])
-        + c2[i, j, k] * (xi - x[i, j, kp])
-        + c2[i, j, km] * (xi - x[i, j, km])
-    )
-
-
-@njit(inline="always")
-def _nsum3(x, c0, c1, c2, i, im, ip, j, jm, jp, k, km, kp):
-    return (
-        c0[i, j, k] * x[ip, j, k]
-        + c0[im, j, k] * x[im, j, k]
-        + c1[i, j, k] * x[i, jp, k]
-        + c1[i, jm, k] * x[i, jm, k]
-        + c2[i, j, k] * x[i, j, kp]
-        + c2[i, j, km] * x[i, j, km]
-    )
-
-
-@njit
-def grid2_matvec(x, excess, c0, c1, out):
-    """out = A x (2-D); returns x . out (the CG curvature p.Ap for free)."""
-    n0, n1 = x.shape
-    acc = 0.0
-    for i in range(n0):
-        im = i - 1 if i > 0 else n0 - 1
-        ip = i + 1 if i < n0 - 1 else 0
-        v = excess[i, 0] * x[i, 0] + _dsum2(x, c0, c1, i, im, ip, 0, n1 - 1, 1 % n1)
-        out[i, 0] = v
-        acc += v * x[i, 0]
-        for j in range(1, n1 - 1):
-            v = excess[i, j] * x[i, j] + _dsum2(x, c0, c1, i, im, ip, j, j - 1, j + 1)
-            out[i, j] = v
-            acc += v * x[i, j]
-        if n1 > 1:
-            j = n1 - 1
-            v = excess[i, j] * x[i, j] + _dsum2(x, c0, c1, i, im, ip, j, j - 1, 0)
-            out[i, j] = v
-            acc += v * x[i, j]
-    return acc
-
-
-@njit
-def grid2_residual(x, b, excess, c0, c1, out):
-    """out = b - A x (2-D)."""
-    for i in range(x.shape[0]):
-        _residual_row2(x, b, excess, c0, c1, i, out[i])
-
-
-@njit
-def grid2_residual_restrict(x, b, excess, c0, c1, aggregate, coarse):
-    """coarse = P^T (b - A x) (2-D), without storing the fine residual."""
-    coarse[:] = 0.0
-    tmp = np.empty_like(x[0])
-    for i in range(x.shape[0]):
-        _restrict_row2(x, b, excess, c0, c1, aggregate, coarse, i, tmp)
-
-
-@njit(inline="always")
-def _rb_row2(x, b, inv_diag, c0, c1, i, colour, reverse, tmp):
-    """One colour of one row of a 2-D red-black sweep (see :func:`grid2_red_black`)."""
-    n0, n1 = x.shape
-    im = i - 1 if i > 0 else n0 - 1
-    ip = i + 1 if i < n0 - 1 else 0
-    first = (colour + i) % 2
-    last = n1 - 1 if (n1 - 1 - first) % 2 == 0 else n1 - 2
-    lo = first if first > 0 else 2  # interior cells: skip the border j = 0 ...
-    hi = last if last < n1 - 1 else last - 2  # ... and j = n1 - 1
-    do_first = first == 0
-    do_last = last == n1 - 1 and n1 > 1
-    if reverse and do_last:
-        j = n1 - 1
-        x[i, j] = (b[i, j] + _nsum2(x, c0, c1, i, im, ip, j, j - 1, 0)) * inv_diag[i, j]
-    if not reverse and do_first:
-        x[i, 0] = (b[i, 0] + _nsum2(x, c0, c1, i, im, ip, 0, n1 - 1, 1 % n1)) * inv_diag[i, 0]
-    # The interior cells of one colour depend only on the other colour, so the update is
-    # computed for the whole interior in one contiguous (SIMD) loop and stored for this colour
-    # by a strided copy; the same expression per cell, so the result is bit-identical to the
-    # cell-by-cell loop, and faster than a stride-2 loop, which does not vectorise.
-    for j in range(1, n1 - 1):
-        tmp[j] = (b[i, j] + _nsum2(x, c0, c1, i, im, ip, j, j - 1, j + 1)) * inv_diag[i, j]
-    for j in range(lo, hi + 1, 2):
-        x[i, j] = tmp[j]
-    if reverse and do_first:
-        x[i, 0] = (b[i, 0] + _nsum2(x, c0, c1, i, im, ip, 0, n1 - 1, 1 % n1)) * inv_diag[i, 0]
-    if not reverse and do_last:
-        j = n1 - 1
-        x[i, j] = (b[i, j] + _nsum2(x, c0, c1, i, im, ip, j, j - 1, 0)) * inv_diag[i, j]
-
-
-@njit
-def _wraps_axis0(c0):
-    """Whether any edge wraps around axis 0 (a periodic first axis with an open seam)."""
-    last = c0[c0.shape[0] - 1]
-    for v in last.ravel():
-        if v != 0.0:
-            return True
-    return False
-
-
-@njit
-def grid2_red_black(x, b, inv_diag, c0, c1, reverse, sweeps=1):
-    """``sweeps`` red-black Gauss-Seidel sweeps in place (2-D): red then black, or (reverse)
-    the exact adjoint, black then red with the rows and border cells in reverse order.
-
-    On an odd periodic axis two wrap neighbours share a colour; the reverse sweep also reverses
-    the order of rows and of the two border cells, so the pair of sweeps stays symmetric.
-
-    The ``2 * sweeps`` half-sweeps are pipelined over the rows: half-sweep ``s`` runs on row
-    ``r - s`` right after half-sweep ``s - 1`` has finished rows ``r - s - 1 .. r - s + 1``,
-    which is all a row depends on, so the result is exactly that of the half-sweeps one after
-    another, but the arrays stream through memory once instead of ``2 * sweeps`` times (the
-    sweep is memory-bound). A seam open across axis 0 couples the last row to the first, so
-    there the half-sweeps run one after another.
-    """
-    n0 = x.shape[0]
-    tmp = np.empty_like(x[0])
-    stages = 2 * sweeps
-    if _wraps_axis0(c0):
-        for s in range(stages):
-            colour = 1 - s % 2 if reverse else s % 2
-            for ii in range(n0):
-                i = n0 - 1 - ii if reverse else ii
-                _rb_row2(x, b, inv_diag, c0, c1, i, colour, reverse, tmp)
-        return
-    for t in range(n0 + stages - 1):
-        for s in range(stages):
-            r = t - s
-            if r < 0 or r >= n0:
-                continue
-            colour = 1 - s % 2 if reverse else s % 2
-            i = n0 - 1 - r if reverse else r
-            _rb_row2(x, b, inv_diag, c0, c1, i, colour, reverse, tmp)
-
-
-@njit(inline="always")
-def _scatter_row(values, aggregate, coarse):
-    """coarse[aggregate[j]] += values[j] over one row (cells with aggregate -1 are skipped).
-
-    Cells 2q and 2q+1 share a block and almost always an aggregate: adding them first halves
-    the chain of dependent read-modify-writes on ``coarse``.
-    """
-    n = aggregate.size
-    for q in range(n // 2):
-        j = 2 * q
-        a0 = aggregate[j]
-        a1 = aggregate[j + 1]
-        if a0 == a1:
-            if a0 >= 0:
-                coarse[a0] += values[j] + values[j + 1]
-        else:
-            if a0 >= 0:
-                coarse[a0] += values[j]
-            if a1 >= 0:
-                coarse[a1] += values[j + 1]
-    if n % 2 == 1:
-        a = aggregate[n - 1]
-        if a >= 0:
-            coarse[a] += values[n - 1]
-
-
-@njit(inline="always")
-def _residual_row2(x, b, excess, c0, c1, i, out):
-    """out[:] = (b - A x)[i, :] (2-D), the interior in one branch-free (SIMD) loop."""
-    n0, n1 = x.shape
-    im = i - 1 if i > 0 else n0 - 1
-    ip = i + 1 if i < n0 - 1 else 0
-    out[0] = b[i, 0] - excess[i, 0] * x[i, 0] - _dsum2(x, c0, c1, i, im, ip, 0, n1 - 1, 1 % n1)
-    for j in range(1, n1 - 1):
-        out[j] = b[i, j] - excess[i, j] * x[i, j] - _dsum2(x, c0, c1, i, im, ip, j, j - 1, j + 1)
-    if n1 > 1:
-        j = n1 - 1
-        out[j] = b[i, j] - excess[i, j] * x[i, j] - _dsum2(x, c0, c1, i, im, ip, j, j - 1, 0)
-
-
-@njit(inline="always")
-def _restrict_row2(x, b, excess, c0, c1, aggregate, coarse, i, tmp):
-    """coarse += P^T (b - A x) over row ``i`` (2-D)."""
-    _residual_row2(x, b, excess, c0, c1, i, tmp)
-    _scatter_row(tmp, aggregate[i], coarse)
-
-
-@njit(inline="always")
-def _prolong_row(x, aggregate, coarse, scale, i):
-    """x += scale P coarse over row ``i`` (2-D; in 3-D a plane, flattened)."""
-    xi = x[i].ravel()
-    ai = aggregate[i].ravel()
-    for j in range(xi.size):
-        a = ai[j]
-        if a >= 0:
-            xi[j] += scale * coarse[a]
-
-
-@njit(inline="always")
-def _red_from_zero_row2(x, b, inv_diag, i):
-    """The first (red) half-sweep of row ``i`` from x = 0: red cells b / d, black cells 0.
-
-    Exactly what :func:`_rb_row2` gives from zero when the cells of one colour are independent
-    (no odd axis with an open seam): their neighbours are all black, i.e. still zero.
-    """
-    n1 = x.shape[1]
-    first = i % 2
-    for j in range(1 - first, n1, 2):
-        x[i, j] = 0.0
-    for j in range(first, n1, 2):
-        x[i, j] = (b[i, j] + 0.0) * inv_diag[i, j]
-
-
-@njit
-def grid2_smooth_restrict(
-    x, b, inv_diag, excess, c0, c1, sweeps, aggregate, coarse, zero_start=False
-):
-    """``sweeps`` forward red-black sweeps, then coarse = P^T (b - A x) (2-D), all in one pass
-    through memory: the residual of a row is one more stage of the pipeline of
-    :func:`grid2_red_black` (it needs the final values of the row and its two neighbours).
-
-    ``zero_start``: start from x = 0 whatever ``x`` holds (the cycle's first visit); the first
-    half-sweep is then the cheap :func:`_red_from_zero_row2`. Only valid when the cells of one
-    colour are independent (``GridLevel.independent_colours``).
-    """
-    n0 = x.shape[0]
-    tmp = np.empty_like(x[0])
-    coarse[:] = 0.0
-    stages = 2 * sweeps
-    if _wraps_axis0(c0):
-        if zero_start:
-            x[:] = 0.0
-        grid2_red_black(x, b, inv_diag, c0, c1, False, sweeps)
-        for i in range(n0):
-            _restrict_row2(x, b, excess, c0, c1, aggregate, coarse, i, tmp)
-        return
-    if zero_start:  # row 0 reads the last row through a zero (wrap) conductance: not NaN
-        x[n0 - 1] = 0.0
-    for t in range(n0 + stages):
-        for s in range(stages + 1):
-            i = t - s
-            if i < 0 or i >= n0:
-                continue
-            if s == stages:
-                _restrict_row2(x, b, excess, c0, c1, aggregate, coarse, i, tmp)
-            elif s == 0 and zero_start:
-                _red_from_zero_row2(x, b, inv_diag, i)
-            else:
-                _rb_row2(x, b, inv_diag, c0, c1, i, s % 2, False, tmp)
-
-
-@njit
-def grid2_prolong_smooth(x, b, inv_diag, c0, c1, sweeps, aggregate, coarse, scale):
-    """x += scale P coarse, then ``sweeps`` reverse red-black sweeps (2-D), in one pass (the
-    correction of a row is the first stage of the pipeline of :func:`grid2_red_black`)."""
-    n0 = x.shape[0]
-    tmp = np.empty_like(x[0])
-    stages = 2 * sweeps
-    if _wraps_axis0(c0):
-        for i in range(n0):
-            _prolong_row(x, aggregate, coarse, scale, i)
-        grid2_red_black(x, b, inv_diag, c0, c1, True, sweeps)
-        return
-    for t in range(n0 + stages):
-        for s in range(stages + 1):
-            r = t - s
-            if r < 0 or r >= n0:
-                continue
-            i = n0 - 1 - r
-            if s == 0:
-                _prolong_row(x, aggregate, coarse, scale, i)
-            else:
-                _rb_row2(x, b, inv_diag, c0, c1, i, s % 2, True, tmp)
-
-
-@njit
-def grid3_matvec(x, excess, c0, c1, c2, out):
-    """out = A x (3-D); returns x . out."""
-    n0, n1, n2 = x.shape
-    acc = 0.0
-    for i in range(n0):
-        im = i - 1 if i > 0 else n0 - 1
-        ip = i + 1 if i < n0 - 1 else 0
-        for j in range(n1):
-            jm = j - 1 if j > 0 else n1 - 1
-            jp = j + 1 if j < n1 - 1 else 0
-            for k in range(n2):
-                km = k - 1 if k > 0 else n2 - 1
-                kp = k + 1 if k < n2 - 1 else 0
-                v = excess[i, j, k] * x[i, j, k] + _dsum3(
-                    x, c0, c1, c2, i, im, ip, j, jm, jp, k, km, kp
-                )
-                out[i, j, k] = v
-                acc += v * x[i, j, k]
-    return acc
-
-
-@njit
-def grid3_residual(x, b, excess, c0, c1, c2, out):
-    """out = b - A x (3-D)."""
-    for i in range(x.shape[0]):
-        for j in range(x.shape[1]):
-            _residual_line3(x, b, excess, c0, c1, c2, i, j, out[i, j])
-
-
-@njit
-def grid3_residual_restrict(x, b, excess, c0, c1, c2, aggregate, coarse):
-    """coarse = P^T (b - A x) (3-D), without storing the fine residual."""
-    coarse[:] = 0.0
-    tmp = np.empty_like(x[0, 0])
-    for i in range(x.shape[0]):
-        _restrict_plane3(x, b, excess, c0, c1, c2, aggregate, coarse, i, tmp)
-
-
-@njit(inline="always")
-def _rb_plane3(x, b, inv_diag, c0, c1, c2, i, colour, reverse, tmp):
-    """One colour of one plane (fixed first index) of a 3-D red-black sweep."""
-    n0, n1, n2 = x.shape
-    im = i - 1 if i > 0 else n0 - 1
-    ip = i + 1 if i < n0 - 1 else 0
-    for jj in range(n1):
-        j = n1 - 1 - jj if reverse else jj
-        jm = j - 1 if j > 0 else n1 - 1
-        jp = j + 1 if j < n1 - 1 else 0
-        first = (colour + i + j) % 2
-        last = n2 - 1 if (n2 - 1 - first) % 2 == 0 else n2 - 2
-        lo = first if first > 0 else 2  # interior cells, as in _rb_row2
-        hi = last if last < n2 - 1 else last - 2
-        do_first = first == 0
-        do_last = last == n2 - 1 and n2 > 1
-        if reverse and do_last:
-            k = n2 - 1
-            x[i, j, k] = (
-                b[i, j, k] + _nsum3(x, c0, c1, c2, i, im, ip, j, jm, jp, k, k - 1, 0)
-            ) * inv_diag[i, j, k]
-        if not reverse and do_first:
-            x[i, j, 0] = (
-                b[i, j, 0] + _nsum3(x, c0, c1, c2, i, im, ip, j, jm, jp, 0, n2 - 1, 1 % n2)
-            ) * inv_diag[i, j, 0]
-        for k in range(1, n2 - 1):  # contiguous (SIMD), stored by colour: see _rb_row2
-            tmp[k] = (
-                b[i, j, k] + _nsum3(x, c0, c1, c2, i, im, ip, j, jm, jp, k, k - 1, k + 1)
-            ) * inv_diag[i, j, k]
-        for k in range(lo, hi + 1, 2):
-            x[i, j, k] = tmp[k]
-        if reverse and do_first:
-            x[i, j, 0] = (
-                b[i, j, 0] + _nsum3(x, c0, c1, c2, i, im, ip, j, jm, jp, 0, n2 - 1, 1 % n2)
-            ) * inv_diag[i, j, 0]
-        if not reverse and do_last:
-            k = n2 - 1
-            x[i, j, k] = (
-                b[i, j, k] + _nsum3(x, c0, c1, c2, i, im, ip, j, jm, jp, k, k - 1, 0)
-            ) * inv_diag[i, j, k]
-
-
-@njit
-def grid3_red_black(x, b, inv_diag, c0, c1, c2, reverse, sweeps=1):
-    """``sweeps`` red-black Gauss-Seidel sweeps in place (3-D), pipelined over the planes of
-    the first axis; see :func:`grid2_red_black`."""
-    n0 = x.shape[0]
-    tmp = np.empty_like(x[0, 0])
-    stages = 2 * sweeps
-    if _wraps_axis0(c0):
-        for s in range(stages):
-            colour = 1 - s % 2 if reverse else s % 2
-            for ii in range(n0):
-                i = n0 - 1 - ii if reverse else ii
-                _rb_plane3(x, b, inv_diag, c0, c1, c2, i, colour, reverse, tmp)
-        return
-    for t in range(n0 + stages - 1):
-        for s in range(stages):
-            r = t - s
-            if r < 0 or r >= n0:
-                continue
-            colour = 1 - s % 2 if reverse else s % 2
-            i = n0 - 1 - r if reverse else r
-            _rb_plane3(x, b, inv_diag, c0, c1, c2, i, colour, reverse, tmp)
-
-
-@njit(inline="always")
-def _residual_line3(x, b, excess, c0, c1, c2, i, j, out):
-    """out[:] = (b - A x)[i, j, :] (3-D), the interior in one branch-free (SIMD) loop."""
-    n0, n1, n2 = x.shape
-    im = i - 1 if i > 0 else n0 - 1
-    ip = i + 1 if i < n0 - 1 else 0
-    jm = j - 1 if j > 0 else n1 - 1
-    jp = j + 1 if j < n1 - 1 else 0
-    out[0] = (
-        b[i, j, 0]
-        - excess[i, j, 0] * x[i, j, 0]
-        - _dsum3(x, c0, c1, c2, i, im, ip, j, jm, jp, 0, n2 - 1, 1 % n2)
-    )
-    for k in range(1, n2 - 1):
-        out[k] = (
-            b[i, j, k]
-            - excess[i, j, k] * x[i, j, k]
-            - _dsum3(x, c0, c1, c2, i, im, ip, j, jm, jp, k, k - 1, k + 1)
-        )
-    if n2 > 1:
-        k = n2 - 1
-        out[k] = (
-            b[i, j, k]
-            - excess[i, j, k] * x[i, j, k]
-            - _dsum3(x, c0, c1, c2, i, im, ip, j, jm, jp, k, k - 1, 0)
-        )
-
-
-@njit(inline="always")
-def _restrict_plane3(x, b, excess, c0, c1, c2, aggregate, coarse, i, tmp):
-    """coarse += P^T (b - A x) over plane ``i`` (3-D)."""
-    for j in range(x.shape[1]):
-        _residual_line3(x, b, excess, c0, c1, c2, i, j, tmp)
-        _scatter_row(tmp, aggregate[i, j], coarse)
-
-
-@njit(inline="always")
-def _red_from_zero_plane3(x, b, inv_diag, i):
-    """3-D :func:`_red_from_zero_row2` on plane ``i``."""
-    n1, n2 = x.shape[1], x.shape[2]
-    for j in range(n1):
-        first = (i + j) % 2
-        for k in range(1 - first, n2, 2):
-            x[i, j, k] = 0.0
-        for k in range(first, n2, 2):
-            x[i, j, k] = (b[i, j, k] + 0.0) * inv_diag[i, j, k]
-
-
-@njit
-def grid3_smooth_restrict(
-    x, b, inv_diag, excess, c0, c1, c2, sweeps, aggregate, coarse, zero_start=False
-):
-    """3-D :func:`grid2_smooth_restrict`, pipelined over the planes of the first axis."""
-    n0 = x.shape[0]
-    tmp = np.empty_like(x[0, 0])
-    coarse[:] = 0.0
-    stages = 2 * sweeps
-    if _wraps_axis0(c0):
-        if zero_start:
-            x[:] = 0.0
-        grid3_red_black(x, b, inv_diag, c0, c1, c2, False, sweeps)
-        for i in range(n0):
-            _restrict_plane3(x, b, excess, c0, c1, c2, aggregate, coarse, i, tmp)
-        return
-    if zero_start:  # see grid2_smooth_restrict
-        x[n0 - 1] = 0.0
-    for t in range(n0 + stages):
-        for s in range(stages + 1):
-            i = t - s
-            if i < 0 or i >= n0:
-                continue
-            if s == stages:
-                _restrict_plane3(x, b, excess, c0, c1, c2, aggregate, coarse, i, tmp)
-            elif s == 0 and zero_start:
-                _red_from_zero_plane3(x, b, inv_diag, i)
-            else:
-                _rb_plane3(x, b, inv_diag, c0, c1, c2, i, s % 2, False, tmp)
-
-
-@njit
-def grid3_prolong_smooth(x, b, inv_diag, c0, c1, c2, sweeps, aggregate, coarse, scale):
-    """3-D :func:`grid2_prolong_smooth`."""
-    n0 = x.shape[0]
-    tmp = np.empty_like(x[0, 0])
-    stages = 2 * sweeps
-    if _wraps_axis0(c0):
-        for i in range(n0):
-            _prolong_row(x, aggregate, coarse, scale, i)
-        grid3_red_black(x, b, inv_diag, c0, c1, c2, True, sweeps)
-        return
-    for t in range(n0 + stages):
-        for s in range(stages + 1):
-            r = t - s
-            if r < 0 or r >= n0:
-                continue
-            i = n0 - 1 - r
-            if s == 0:
-                _prolong_row(x, aggregate, coarse, scale, i)
-            else:
-                _rb_plane3(x, b, inv_diag, c0, c1, c2, i, s % 2, True, tmp)
 
 
 @njit
@@ -796,14 +291,12 @@ class GridLevel:
         if self.three:
             self.mask, self.g = edge_mask(cond)
             self._coef = (self.mask, *self.g)  # what the kernels take for the stencil
-            self._flags = (self.independent_colours,)
             kernels = (g3.grid3_matvec, g3.grid3_residual, g3.grid3_residual_restrict,
                        g3.grid3_red_black, g3.grid3_smooth_restrict, g3.grid3_prolong_smooth)
         else:
             self._coef = cond
-            self._flags = ()
-            kernels = (grid2_matvec, grid2_residual, grid2_residual_restrict, grid2_red_black,
-                       grid2_smooth_restrict, grid2_prolong_smooth)
+            kernels = (g2.grid2_matvec, g2.grid2_residual, g2.grid2_residual_restrict,
+                       g2.grid2_red_black, g2.grid2_smooth_restrict, g2.grid2_prolong_smooth)
         (self._matvec, self._residual, self._restrict, self._smooth, self._smooth_restrict,
          self._prolong_smooth) = kernels
 
@@ -839,7 +332,13 @@ class GridLevel:
         :func:`grid2_red_black`)."""
         s = self.shape
         self._smooth(
-            x.reshape(s), b.reshape(s), self.inv_diag, *self._coef, reverse, sweeps, *self._flags
+            x.reshape(s),
+            b.reshape(s),
+            self.inv_diag,
+            *self._coef,
+            reverse,
+            sweeps,
+            self.independent_colours,
         )
 
     def smooth_restrict(self, x, b, sweeps, aggregate, coarse, zero_start=False):
@@ -859,7 +358,7 @@ class GridLevel:
             aggregate.reshape(s),
             coarse,
             zero_start,
-            *self._flags,
+            self.independent_colours,
         )
 
     def prolong_smooth(self, x, b, sweeps, aggregate, coarse, scale):
@@ -874,7 +373,7 @@ class GridLevel:
             aggregate.reshape(s),
             coarse,
             scale,
-            *self._flags,
+            self.independent_colours,
         )
 
     def astype(self, dtype):

@@ -1,0 +1,306 @@
+"""Kernels of the structured finest level in 2-D (1-D grids run as (1, n)).
+
+One conductance array per axis: ``c_a[i, j]`` couples the cell with its +1 neighbour along
+axis ``a`` (wrapped at the end of a periodic axis), zero where there is no edge. Unlike 3-D
+(:mod:`planners._grid3_kernels`), where streaming memory is what costs and a one-byte edge
+mask pays, the 2-D sweep is bound by arithmetic and loads (a row of every array stays in
+cache), so the float arrays stay and the work per cell is what is cut:
+
+* a half-sweep computes the update of a whole row in one contiguous loop, which LLVM
+  vectorises, and stores it for its colour by a strided copy; a loop over the colour's cells
+  only (``j = lo + 2 q``) vectorised with gathers in a stand-alone kernel (two sweeps at
+  1024^2: 4.4 instead of 5.3 ms) but not once inlined into the pipeline (7.3 ms);
+* the ``2 * sweeps`` half-sweeps (and the residual restriction after them, or the
+  prolongation before them) are pipelined over the rows, so the arrays stream through memory
+  once; exactly the result of the half-sweeps one after another;
+* the adjoint sweep (black, then red) keeps the forward row order when the two colours are
+  independent (no odd periodic axis with an open seam); otherwise every loop is reversed,
+  which the exact adjoint then needs. A seam open across axis 0 couples the last row to the
+  first: there the half-sweeps run one after another.
+
+Every kernel has a NumPy twin in :mod:`planners._solver_reference`, compared in the tests.
+"""
+
+import numpy as np
+
+from ._jit import njit
+
+__all__ = [
+    "grid2_matvec",
+    "grid2_residual",
+    "grid2_residual_restrict",
+    "grid2_red_black",
+    "grid2_smooth_restrict",
+    "grid2_prolong_smooth",
+    "line_dot",
+    "scatter_line",
+]
+
+
+@njit(inline="always")
+def _wrap(i, n):
+    """(i - 1, i + 1) wrapped on an axis of n cells."""
+    return (i - 1 if i > 0 else n - 1), (i + 1 if i < n - 1 else 0)
+
+
+@njit(inline="always")
+def _nsum(x, c0, c1, i, im, ip, j, jm, jp):
+    """sum over neighbours of conductance * x[neighbour]."""
+    return c0[i, j] * x[ip, j] + c0[im, j] * x[im, j] + c1[i, j] * x[i, jp] + c1[i, jm] * x[i, jm]
+
+
+@njit(inline="always")
+def _ax(x, excess, c0, c1, i, im, ip, j, jm, jp):
+    """(A x) at cell (i, j): excess x + sum of conductance * (x[cell] - x[neighbour])."""
+    xi = x[i, j]
+    return excess[i, j] * xi + (
+        c0[i, j] * (xi - x[ip, j])
+        + c0[im, j] * (xi - x[im, j])
+        + c1[i, j] * (xi - x[i, jp])
+        + c1[i, jm] * (xi - x[i, jm])
+    )
+
+
+@njit(inline="always")
+def _apply_row(x, b, excess, c0, c1, i, residual, out):
+    """out[:] = (A x)[i, :], or (``residual``) (b - A x)[i, :]: the interior in one
+    branch-free (SIMD) loop, the two border cells (wrap neighbours) apart."""
+    n0, n1 = x.shape
+    im, ip = _wrap(i, n0)
+    ax = _ax(x, excess, c0, c1, i, im, ip, 0, n1 - 1, 1 % n1)
+    out[0] = b[i, 0] - ax if residual else ax
+    if residual:
+        for j in range(1, n1 - 1):
+            out[j] = b[i, j] - _ax(x, excess, c0, c1, i, im, ip, j, j - 1, j + 1)
+    else:
+        for j in range(1, n1 - 1):
+            out[j] = _ax(x, excess, c0, c1, i, im, ip, j, j - 1, j + 1)
+    if n1 > 1:
+        j = n1 - 1
+        ax = _ax(x, excess, c0, c1, i, im, ip, j, j - 1, 0)
+        out[j] = b[i, j] - ax if residual else ax
+
+
+@njit(inline="always")
+def line_dot(u, v):
+    """u . v with four independent partial sums (one chain of dependent adds is the
+    bottleneck of a plain loop); deterministic: the same order every time."""
+    n = u.size
+    s0 = s1 = s2 = s3 = 0.0
+    q = n - n % 4
+    for k in range(0, q, 4):
+        s0 += u[k] * v[k]
+        s1 += u[k + 1] * v[k + 1]
+        s2 += u[k + 2] * v[k + 2]
+        s3 += u[k + 3] * v[k + 3]
+    for k in range(q, n):
+        s0 += u[k] * v[k]
+    return (s0 + s1) + (s2 + s3)
+
+
+@njit(inline="always")
+def scatter_line(values, aggregate, coarse):
+    """coarse[aggregate[k]] += values[k] over one line (aggregate -1: skipped). Cells 2q and
+    2q + 1 share a block and almost always an aggregate: adding them first halves the chain
+    of dependent read-modify-writes on ``coarse``."""
+    n = aggregate.size
+    for q in range(n // 2):
+        k = 2 * q
+        a0 = aggregate[k]
+        a1 = aggregate[k + 1]
+        if a0 == a1:
+            if a0 >= 0:
+                coarse[a0] += values[k] + values[k + 1]
+        else:
+            if a0 >= 0:
+                coarse[a0] += values[k]
+            if a1 >= 0:
+                coarse[a1] += values[k + 1]
+    if n % 2 == 1:
+        a = aggregate[n - 1]
+        if a >= 0:
+            coarse[a] += values[n - 1]
+
+
+@njit
+def grid2_matvec(x, excess, c0, c1, out):
+    """out = A x; returns x . out (the CG curvature p.Ap for free)."""
+    acc = 0.0
+    for i in range(x.shape[0]):
+        _apply_row(x, x, excess, c0, c1, i, False, out[i])
+        acc += line_dot(out[i], x[i])
+    return acc
+
+
+@njit
+def grid2_residual(x, b, excess, c0, c1, out):
+    """out = b - A x."""
+    for i in range(x.shape[0]):
+        _apply_row(x, b, excess, c0, c1, i, True, out[i])
+
+
+@njit(inline="always")
+def _restrict_row(x, b, excess, c0, c1, aggregate, coarse, i, tmp):
+    """coarse += P^T (b - A x) over row ``i``."""
+    _apply_row(x, b, excess, c0, c1, i, True, tmp)
+    scatter_line(tmp, aggregate[i], coarse)
+
+
+@njit
+def grid2_residual_restrict(x, b, excess, c0, c1, aggregate, coarse):
+    """coarse = P^T (b - A x), without storing the fine residual."""
+    coarse[:] = 0.0
+    tmp = np.empty_like(x[0])
+    for i in range(x.shape[0]):
+        _restrict_row(x, b, excess, c0, c1, aggregate, coarse, i, tmp)
+
+
+@njit(inline="always")
+def _gs_cell(x, b, inv_diag, c0, c1, i, im, ip, j, jm, jp):
+    return (b[i, j] + _nsum(x, c0, c1, i, im, ip, j, jm, jp)) * inv_diag[i, j]
+
+
+@njit(inline="always")
+def _rb_row(x, b, inv_diag, c0, c1, i, colour, backward, tmp):
+    """One colour of row ``i`` of a red-black sweep (``backward``: border cells in reverse
+    order, which only the exact adjoint on an odd periodic axis needs)."""
+    n0, n1 = x.shape
+    im, ip = _wrap(i, n0)
+    first = (colour + i) % 2
+    last = n1 - 1 if (n1 - 1 - first) % 2 == 0 else n1 - 2
+    lo = first if first > 0 else 2  # interior cells of this colour: skip j = 0 ...
+    hi = last if last < n1 - 1 else last - 2  # ... and j = n1 - 1
+    do_first = first == 0
+    do_last = last == n1 - 1 and n1 > 1
+    j = n1 - 1
+    if backward and do_last:
+        x[i, j] = _gs_cell(x, b, inv_diag, c0, c1, i, im, ip, j, j - 1, 0)
+    if not backward and do_first:
+        x[i, 0] = _gs_cell(x, b, inv_diag, c0, c1, i, im, ip, 0, n1 - 1, 1 % n1)
+    # The interior cells of one colour depend only on the other colour: the update is
+    # computed for the whole interior in one contiguous (SIMD) loop and stored for this
+    # colour by a strided copy; bit-identical to the cell-by-cell loop (see the docstring).
+    for jj in range(1, n1 - 1):
+        tmp[jj] = _gs_cell(x, b, inv_diag, c0, c1, i, im, ip, jj, jj - 1, jj + 1)
+    for jj in range(lo, hi + 1, 2):
+        x[i, jj] = tmp[jj]
+    if backward and do_first:
+        x[i, 0] = _gs_cell(x, b, inv_diag, c0, c1, i, im, ip, 0, n1 - 1, 1 % n1)
+    if not backward and do_last:
+        x[i, j] = _gs_cell(x, b, inv_diag, c0, c1, i, im, ip, j, j - 1, 0)
+
+
+@njit
+def _wraps_axis0(c0):
+    """Whether any edge wraps around axis 0 (a periodic first axis with an open seam)."""
+    for v in c0[c0.shape[0] - 1]:
+        if v != 0.0:
+            return True
+    return False
+
+
+@njit
+def grid2_red_black(x, b, inv_diag, c0, c1, reverse, sweeps, independent):
+    """``sweeps`` red-black Gauss-Seidel sweeps in place: red then black, or (``reverse``)
+    the exact adjoint, black then red. ``independent``: no two cells of one colour touch
+    (then the adjoint keeps the forward row order). Pipelined over the rows."""
+    n0 = x.shape[0]
+    tmp = np.empty_like(x[0])
+    stages = 2 * sweeps
+    backward = reverse and not independent
+    if _wraps_axis0(c0):
+        for s in range(stages):
+            colour = 1 - s % 2 if reverse else s % 2
+            for ii in range(n0):
+                i = n0 - 1 - ii if backward else ii
+                _rb_row(x, b, inv_diag, c0, c1, i, colour, backward, tmp)
+        return
+    for t in range(n0 + stages - 1):
+        for s in range(stages):
+            r = t - s
+            if r < 0 or r >= n0:
+                continue
+            colour = 1 - s % 2 if reverse else s % 2
+            i = n0 - 1 - r if backward else r
+            _rb_row(x, b, inv_diag, c0, c1, i, colour, backward, tmp)
+
+
+@njit(inline="always")
+def _red_from_zero_row(x, b, inv_diag, i):
+    """The first (red) half-sweep of row ``i`` from x = 0: red cells b / d, black 0 (valid
+    when the colours are independent: a red cell's neighbours are all black, still zero)."""
+    n1 = x.shape[1]
+    first = i % 2
+    for j in range(1 - first, n1, 2):
+        x[i, j] = 0.0
+    for j in range(first, n1, 2):
+        x[i, j] = (b[i, j] + 0.0) * inv_diag[i, j]
+
+
+@njit
+def grid2_smooth_restrict(
+    x, b, inv_diag, excess, c0, c1, sweeps, aggregate, coarse, zero_start, independent
+):
+    """``sweeps`` forward sweeps, then coarse = P^T (b - A x), in one pass through memory (the
+    residual of a row is one more stage of the pipeline). ``zero_start``: from x = 0
+    whatever ``x`` holds (the cycle's first visit; needs ``independent``)."""
+    n0 = x.shape[0]
+    tmp = np.empty_like(x[0])
+    coarse[:] = 0.0
+    stages = 2 * sweeps
+    if _wraps_axis0(c0):
+        if zero_start:
+            x[:] = 0.0
+        grid2_red_black(x, b, inv_diag, c0, c1, False, sweeps, independent)
+        for i in range(n0):
+            _restrict_row(x, b, excess, c0, c1, aggregate, coarse, i, tmp)
+        return
+    if zero_start:  # row 0 reads the last row through a zero (wrap) conductance: not NaN
+        x[n0 - 1] = 0.0
+    for t in range(n0 + stages):
+        for s in range(stages + 1):
+            i = t - s
+            if i < 0 or i >= n0:
+                continue
+            if s == stages:
+                _restrict_row(x, b, excess, c0, c1, aggregate, coarse, i, tmp)
+            elif s == 0 and zero_start:
+                _red_from_zero_row(x, b, inv_diag, i)
+            else:
+                _rb_row(x, b, inv_diag, c0, c1, i, s % 2, False, tmp)
+
+
+@njit(inline="always")
+def _prolong_row(x, aggregate, coarse, scale, i):
+    """x += scale P coarse over row ``i``."""
+    xi = x[i]
+    ai = aggregate[i]
+    for j in range(xi.size):
+        a = ai[j]
+        if a >= 0:
+            xi[j] += scale * coarse[a]
+
+
+@njit
+def grid2_prolong_smooth(x, b, inv_diag, c0, c1, sweeps, aggregate, coarse, scale, independent):
+    """x += scale P coarse, then ``sweeps`` reverse (adjoint) sweeps, in one pass (the
+    correction of a row is the first stage of the pipeline)."""
+    n0 = x.shape[0]
+    tmp = np.empty_like(x[0])
+    stages = 2 * sweeps
+    backward = not independent
+    if _wraps_axis0(c0):
+        for i in range(n0):
+            _prolong_row(x, aggregate, coarse, scale, i)
+        grid2_red_black(x, b, inv_diag, c0, c1, True, sweeps, independent)
+        return
+    for t in range(n0 + stages):
+        for s in range(stages + 1):
+            r = t - s
+            if r < 0 or r >= n0:
+                continue
+            i = n0 - 1 - r if backward else r
+            if s == 0:
+                _prolong_row(x, aggregate, coarse, scale, i)
+            else:
+                _rb_row(x, b, inv_diag, c0, c1, i, s % 2, backward, tmp)  # black first
