@@ -288,6 +288,7 @@ class GridLevel:
         )
         self.three = len(self.shape) == 3
         self._c = cond  # in 3-D only until the set-up is done (release_setup_arrays)
+        self._agg_source = self._agg_kernel = None
         if self.three:
             self.mask, self.g = edge_mask(cond)
             self._coef = (self.mask, *self.g)  # what the kernels take for the stencil
@@ -312,6 +313,14 @@ class GridLevel:
         if self.three:
             self._c = None
 
+    def _aggregate(self, aggregate):
+        """``aggregate`` as int32 of the grid's shape (what the kernels stream; converted once
+        per aggregate array, which the hierarchy passes again and again)."""
+        if aggregate is not self._agg_source:
+            self._agg_source = aggregate
+            self._agg_kernel = np.ascontiguousarray(aggregate, dtype=np.int32).reshape(self.shape)
+        return self._agg_kernel
+
     def matvec(self, x, out):
         """out = A x; returns x . A x."""
         s = self.shape
@@ -324,7 +333,7 @@ class GridLevel:
     def residual_restrict(self, x, b, aggregate, coarse):
         s = self.shape
         self._restrict(
-            x.reshape(s), b.reshape(s), self.excess, *self._coef, aggregate.reshape(s), coarse
+            x.reshape(s), b.reshape(s), self.excess, *self._coef, self._aggregate(aggregate), coarse
         )
 
     def smooth(self, x, b, reverse, sweeps=1):
@@ -355,7 +364,7 @@ class GridLevel:
             self.excess,
             *self._coef,
             sweeps,
-            aggregate.reshape(s),
+            self._aggregate(aggregate),
             coarse,
             zero_start,
             self.independent_colours,
@@ -370,7 +379,7 @@ class GridLevel:
             self.inv_diag,
             *self._coef,
             sweeps,
-            aggregate.reshape(s),
+            self._aggregate(aggregate),
             coarse,
             scale,
             self.independent_colours,
@@ -383,6 +392,7 @@ class GridLevel:
         out.diag = self.diag.astype(dtype)
         out.excess = self.excess.astype(dtype)
         out.inv_diag = self.inv_diag.astype(dtype)
+        out._agg_source = out._agg_kernel = None
         if not self.three:
             out._c = tuple(c.astype(dtype) for c in self._c)
             out._coef = out._c
