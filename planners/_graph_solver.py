@@ -369,20 +369,19 @@ def dot2(z, r, s):
 
 
 @njit
-def cg_step(x, r, p, q, alpha):
-    """x += alpha p; r -= alpha q; returns r.r (in LANES partial sums, as :func:`dot`)."""
-    n = x.size
+def residual_step(r, q, alpha):
+    """r -= alpha q; returns r.r (in LANES partial sums, as :func:`dot`).
+
+    The matching ``x += alpha p`` waits for :func:`cg_update`, which reads ``p`` anyway."""
+    n = r.size
     acc = np.zeros(LANES)
     m = n - n % LANES
     for start in range(0, m, LANES):
         for k in range(LANES):
-            i = start + k
-            x[i] += alpha * p[i]
-            ri = r[i] - alpha * q[i]
-            r[i] = ri
+            ri = r[start + k] - alpha * q[start + k]
+            r[start + k] = ri
             acc[k] += ri * ri
     for i in range(m, n):
-        x[i] += alpha * p[i]
         ri = r[i] - alpha * q[i]
         r[i] = ri
         acc[i - m] += ri * ri
@@ -390,22 +389,19 @@ def cg_step(x, r, p, q, alpha):
 
 
 @njit
-def cg_step_keep(x, r, p, q, alpha, r_old):
-    """:func:`cg_step` that first copies ``r`` into ``r_old`` (flexible CG), in one pass."""
-    n = x.size
+def residual_step_keep(r, q, alpha, r_old):
+    """:func:`residual_step` that first copies ``r`` into ``r_old`` (flexible CG), one pass."""
+    n = r.size
     acc = np.zeros(LANES)
     m = n - n % LANES
     for start in range(0, m, LANES):
         for k in range(LANES):
-            i = start + k
-            x[i] += alpha * p[i]
-            ri = r[i]
-            r_old[i] = ri
-            ri = ri - alpha * q[i]
-            r[i] = ri
+            ri = r[start + k]
+            r_old[start + k] = ri
+            ri = ri - alpha * q[start + k]
+            r[start + k] = ri
             acc[k] += ri * ri
     for i in range(m, n):
-        x[i] += alpha * p[i]
         ri = r[i]
         r_old[i] = ri
         ri = ri - alpha * q[i]
@@ -415,10 +411,19 @@ def cg_step_keep(x, r, p, q, alpha, r_old):
 
 
 @njit
-def cg_direction(p, z, beta):
-    """p = z + beta p (element-wise: vectorised as it stands)"""
+def cg_update(x, p, z, alpha, beta):
+    """x += alpha p; then p = z + beta p (one pass over ``p`` for both)"""
     for i in range(p.size):
-        p[i] = z[i] + beta * p[i]
+        pi = p[i]
+        x[i] += alpha * pi
+        p[i] = z[i] + beta * pi
+
+
+@njit
+def axpy(x, p, alpha):
+    """x += alpha p"""
+    for i in range(x.size):
+        x[i] += alpha * p[i]
 
 
 # ---------------------------------------------------------------------------------------
@@ -966,12 +971,15 @@ def pcg(level, hierarchy, b, x, rtol, max_iter, deadline, restarts=3):
             if pq <= 0.0:  # breakdown: p in the null space (only by round-off)
                 break
             alpha = rz / pq
+            # r -= alpha q now, x += alpha p together with the next direction (same numbers,
+            # one pass over p fewer): x is only read again after the loop
             if flexible:
-                rr = cg_step_keep(x, r, p, q, alpha, r_old)
+                rr = residual_step_keep(r, q, alpha, r_old)
             else:
-                rr = cg_step(x, r, p, q, alpha)
+                rr = residual_step(r, q, alpha)
             iterations += 1
             if rr <= target:
+                axpy(x, p, alpha)
                 break
             hierarchy.precondition(r, z)
             if flexible:
@@ -980,7 +988,7 @@ def pcg(level, hierarchy, b, x, rtol, max_iter, deadline, restarts=3):
             else:
                 rz_new = dot(r, z)
                 beta = rz_new / rz
-            cg_direction(p, z, beta)
+            cg_update(x, p, z, alpha, beta)
             rz = rz_new
         if status != "converged":
             break

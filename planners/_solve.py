@@ -32,6 +32,7 @@ import numpy as np
 
 from ._graph import Graph, check_blocked
 from ._grid import GridGraph, available_memory_bytes
+from ._jit import njit
 from ._result import ActivityResult
 from ._solver_base import ActivitySolver, Operator
 from ._solver_direct import DirectSolver
@@ -122,7 +123,7 @@ class FreeSpace:
             components = graph.connected_components(blocked)
         self.n_comp, self.labels = components
         # one entry each (the last live set / operator): every entry holds n-long arrays
-        self._reach = None  # (live key, reached, problem labels)
+        self._reach = None  # (live key, reached, _ProblemLabels)
         self._setup = None  # (setup key, Operator, Dirichlet rhs or None)
 
 
@@ -130,6 +131,78 @@ def _shared(a):
     """``a`` made read-only: the array is handed to several problems and results."""
     a.setflags(write=False)
     return a
+
+
+class _ProblemLabels:
+    """The component labels of a problem (live components renumbered ``0..k-1``, ``-1``
+    elsewhere), as a callable that builds the n-long array on first use.
+
+    With one live component (the usual case) they are the reached mask in other clothes, and
+    only some solvers (direct: one grounded node per component) and the several-component
+    normalisation ever read them: the multigrid solve never pays for the int64 array.
+    """
+
+    def __init__(self, reached, labels=None, shared=False):
+        self.reached = reached
+        self._array = labels
+        self._shared = shared
+
+    def __call__(self):
+        if self._array is None:
+            labels = np.where(self.reached, 0, -1)
+            self._array = _shared(labels) if self._shared else labels
+        return self._array
+
+
+#: independent running minima/maxima of :func:`shift_single_component`: element-wise
+#: selects, which LLVM vectorises (one running minimum is a chain it may not reorder)
+LANES = 64
+
+
+@njit
+def shift_single_component(x, reached, out):
+    """The one-component Neumann map: ``out = x - min(x[reached])`` on the reached nodes and
+    ``max(x[reached]) - min(x[reached])`` elsewhere, in two passes without n-long temporaries.
+
+    NumPy twin: ``y = x[reached]; np.where(reached, x - y.min(), y.max() - y.min())``, bit for
+    bit (minimum and maximum are exact in any order, up to which zero wins when both +0 and -0
+    are present; a NaN among ``x[reached]`` makes every entry NaN, as there). Rounding of
+    ``x - low`` is monotone in ``x``, so ``max(x - low) == fl(max(x) - low)``: the fill value
+    is the largest reached activity exactly.
+    """
+    n = x.size
+    lows = np.full(LANES, np.inf)
+    highs = np.full(LANES, -np.inf)
+    nans = np.zeros(LANES, dtype=np.bool_)
+    m = n - n % LANES
+    for start in range(0, m, LANES):
+        for k in range(LANES):  # branch-free: the mask would defeat branch prediction
+            v = x[start + k]
+            r = reached[start + k]
+            lo = v if r else np.inf
+            hi = v if r else -np.inf
+            lows[k] = lo if lo < lows[k] else lows[k]
+            highs[k] = hi if hi > highs[k] else highs[k]
+            nans[k] |= r & (v != v)
+    low = np.inf
+    high = -np.inf
+    nan = False
+    for i in range(m, n):
+        if reached[i]:
+            v = x[i]
+            low = v if v < low else low
+            high = v if v > high else high
+            nan |= v != v
+    for k in range(LANES):
+        low = lows[k] if lows[k] < low else low
+        high = highs[k] if highs[k] > high else high
+        nan |= nans[k]
+    if nan:
+        low = np.nan
+        high = np.nan
+    top = high - low
+    for i in range(n):
+        out[i] = x[i] - low if reached[i] else top
 
 
 class Problem:
@@ -185,19 +258,22 @@ class Problem:
             )
         live_key = tuple(live_ids.tolist())
         if space is not None and space._reach is not None and space._reach[0] == live_key:
-            _, reached, self.labels, self._index = space._reach
+            _, reached, self._labels = space._reach
         else:
-            self._index = {}  # lazily: node indices inside / outside the reached region
+            shared = space is not None
             if live_ids.size == 1:  # the usual case: one component, no table look-ups
                 reached = labels == live_ids[0]
-                self.labels = np.where(reached, 0, -1)
+                self._labels = _ProblemLabels(reached, shared=shared)  # built if ever needed
             else:
                 new_id = np.full(n_comp + 1, -1, dtype=np.int64)  # index -1 -> trailing -1
                 new_id[live_ids] = np.arange(live_ids.size)
-                self.labels = new_id[labels]
-                reached = self.labels >= 0
-            if space is not None:
-                space._reach = (live_key, _shared(reached), _shared(self.labels), self._index)
+                problem_labels = new_id[labels]
+                reached = problem_labels >= 0
+                if shared:
+                    _shared(problem_labels)
+                self._labels = _ProblemLabels(reached, problem_labels, shared)
+            if shared:
+                space._reach = (live_key, _shared(reached), self._labels)
         self.reached = reached
         new_of = np.full(n_comp, -1, dtype=np.int64)
         new_of[live_ids] = np.arange(live_ids.size)
@@ -245,12 +321,19 @@ class Problem:
         self.operator = operator
         self.rhs = rhs
 
+    @property
+    def labels(self):
+        """Component label of each node over the reached region (``0..k-1``; ``-1`` outside),
+        ndarray of int64 (n_nodes,), built on first use."""
+        return self._labels()
+
     def _assemble(self, graph, blocked, boundary, reached, clamped):
         """(Operator, Dirichlet right-hand side or None): the obstacle-dependent parts."""
         if boundary == "neumann":
             # degree(~reached) is already 0 outside the reached nodes
             diagonal = graph.degree(~reached)
-            return Operator(graph, reached, diagonal, self.labels, True), None
+            operator = Operator(graph, reached, diagonal, self._labels, True, self.n_components)
+            return operator, None
         unknown = reached.copy()
         unknown[clamped] = False
         diagonal = np.where(unknown, graph.degree(None), 0.0)
@@ -261,14 +344,6 @@ class Problem:
         _shared(unknown)
         return Operator(graph, unknown, diagonal, labels_unknown, False), _shared(rhs)
 
-    def _nodes(self, which):
-        """Sorted node indices inside or outside the reached region (computed once)."""
-        idx = self._index.get(which)
-        if idx is None:
-            idx = np.flatnonzero(self.reached if which == "inside" else ~self.reached)
-            self._index[which] = _shared(idx)
-        return idx
-
     def activity(self, x):
         """Normalised map from a solution ``x`` over the unknowns (see ActivityResult)."""
         n = self.graph.n_nodes
@@ -277,13 +352,10 @@ class Problem:
         reached = self.reached
         if self.boundary == "neumann":
             if self.n_components == 1:
-                # shift so the minimum is 0; unreached nodes take the maximum. Rounding of
-                # x - low is monotone in x, so max(x - low) == fl(max(x) - low) bit for bit.
-                # Index arrays (kept with the reached region) beat boolean masks 3 to 1.
-                y = x[self._nodes("inside")]
-                low = y.min()
-                a = x - low
-                a[self._nodes("outside")] = y.max() - low
+                # shift so the minimum is 0; unreached nodes take the maximum (one kernel:
+                # no index arrays, no gathered copy of x)
+                a = np.empty(n)
+                shift_single_component(x, reached, a)
                 return a
             a = np.zeros(n)
             a[reached] = x[reached]
@@ -299,8 +371,19 @@ class Problem:
         return a
 
 
-def check_inputs(graph, source, sink, blocked, boundary):
-    """Validate the arguments shared by the front doors; returns clean arrays."""
+def support(spec, weights):
+    """Sorted nodes of positive weight, ``np.flatnonzero(weights)`` for ``weights =
+    node_weights(spec, ...)``, without the n-long scan when ``spec`` names node indices
+    (each named node then has weight 1/k > 0)."""
+    arr = np.asarray(spec)
+    if arr.dtype.kind in "iu":
+        return np.unique(arr.reshape(-1).astype(np.int64))
+    return np.flatnonzero(weights)
+
+
+def check_inputs_support(graph, source, sink, blocked, boundary):
+    """:func:`check_inputs` that also returns the supports of the plant and goal weights
+    (sorted node indices, for ``Problem(source_idx=, sink_idx=)``)."""
     graph = check_graph(graph)
     n = graph.n_nodes
     blocked = check_blocked(blocked, n, shape=getattr(graph, "shape", None))
@@ -310,11 +393,18 @@ def check_inputs(graph, source, sink, blocked, boundary):
     sink_w = node_weights(sink, n, "sink")
     if blocked.all():
         raise ValueError("blocked: no free nodes (every node is an obstacle)")
-    for name, w in (("source", source_w), ("sink", sink_w)):
-        inside = np.flatnonzero((w > 0) & blocked)
+    source_idx = support(source, source_w)
+    sink_idx = support(sink, sink_w)
+    for name, idx in (("source", source_idx), ("sink", sink_idx)):
+        inside = idx[blocked[idx]]  # sorted: the first blocked node, as a mask scan finds it
         if inside.size:
             raise ValueError(f"{name} node {int(inside[0])} is blocked (inside an obstacle)")
-    return graph, source_w, sink_w, blocked
+    return graph, source_w, sink_w, blocked, source_idx, sink_idx
+
+
+def check_inputs(graph, source, sink, blocked, boundary):
+    """Validate the arguments shared by the front doors; returns clean arrays."""
+    return check_inputs_support(graph, source, sink, blocked, boundary)[:4]
 
 
 def _check_options(rtol, max_iter, time_budget, initial, n):
@@ -434,10 +524,14 @@ def solve_activity(
         A grid too large for this machine's memory.
     """
     start = time.perf_counter()
-    graph, source_w, sink_w, blocked = check_inputs(graph, source, sink, blocked, boundary)
+    graph, source_w, sink_w, blocked, source_idx, sink_idx = check_inputs_support(
+        graph, source, sink, blocked, boundary
+    )
     initial = _check_options(rtol, max_iter, time_budget, initial, graph.n_nodes)
     cls = resolve_method(method, graph)
-    problem = Problem(graph, source_w, sink_w, blocked, boundary)
+    problem = Problem(
+        graph, source_w, sink_w, blocked, boundary, source_idx=source_idx, sink_idx=sink_idx
+    )
     if not problem.reachable:
         return unreachable_result(problem, cls.name, time.perf_counter() - start)
     solver = cls(problem.operator)

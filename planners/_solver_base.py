@@ -26,22 +26,35 @@ class Operator:
         Nodes solved for. Edges with an endpoint outside are dropped from ``W``.
     diagonal : ndarray of shape (n_nodes,)
         ``D``; zero outside ``unknown``.
-    labels : ndarray of int64, shape (n_nodes,)
-        Component label of each unknown (``-1`` elsewhere).
+    labels : ndarray of int64, shape (n_nodes,), or a callable returning it
+        Component label of each unknown (``-1`` elsewhere). A callable is called once, on
+        first use of :attr:`labels` (only some solvers need the n-long array).
     singular : bool
         Pure Neumann: ``A`` has the constants of each component as null space and the right
         hand side sums to zero on each component.
+    n_components : int, optional
+        ``labels.max() + 1`` (components with unknowns), if the caller knows it.
     """
 
-    def __init__(self, graph, unknown, diagonal, labels, singular):
+    def __init__(self, graph, unknown, diagonal, labels, singular, n_components=None):
         self.graph = graph
         self.unknown = unknown
         self.diagonal = diagonal
-        self.labels = labels
+        self._labels = labels
         self.singular = singular
-        self.n_components = int(labels.max()) + 1 if labels.size and labels.max() >= 0 else 0
+        if n_components is None:
+            labels = self.labels
+            n_components = int(labels.max()) + 1 if labels.size and labels.max() >= 0 else 0
+        self.n_components = n_components
         self._csr = None
         self._nodes = None
+
+    @property
+    def labels(self):
+        """Component label of each unknown, ndarray of int64 (n_nodes,), ``-1`` elsewhere."""
+        if callable(self._labels):
+            self._labels = self._labels()
+        return self._labels
 
     @property
     def nodes(self):

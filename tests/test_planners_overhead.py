@@ -6,9 +6,16 @@ import math
 import numpy as np
 import pytest
 
-from planners import GridGraph, random_blocks
+from planners import GridGraph, OnlinePlanner, random_blocks, solve_activity
 from planners import _graph_solver as gs
-from planners._solve import Problem, check_inputs
+from planners._solve import (
+    SOLVERS,
+    Problem,
+    check_inputs,
+    check_inputs_support,
+    run_solver,
+    shift_single_component,
+)
 
 EPS = np.finfo(float).eps
 SIZES = [0, 1, 5, 63, 64, 65, 130, 1000, 4099]
@@ -78,37 +85,178 @@ def test_dot2_equals_two_dots_bit_for_bit(n):
     assert gs.dot2(z, r, s) == (gs.dot(r, z), gs.dot(z, s))
 
 
-@pytest.mark.parametrize("keep", [False, True], ids=["cg_step", "cg_step_keep"])
+@pytest.mark.parametrize("keep", [False, True], ids=["residual_step", "residual_step_keep"])
 @pytest.mark.parametrize("n", SIZES, ids=lambda n: f"n={n}")
-def test_cg_step_matches_numpy(n, keep):
+def test_residual_step_matches_numpy(n, keep):
     rng = np.random.default_rng(200 + n)
-    x, r, p, q = vectors(n, 4, rng)
+    r, q = vectors(n, 2, rng)
     alpha = 0.37
-    x_new = x + alpha * p  # element-wise: the kernel must give these exact numbers
-    r_new = r - alpha * q
-    x_k, r_k, r_old = x.copy(), r.copy(), np.full(n, np.nan)
+    r_new = r - alpha * q  # element-wise: the kernel must give these exact numbers
+    r_k, r_old = r.copy(), np.full(n, np.nan)
     if keep:
-        rr = gs.cg_step_keep(x_k, r_k, p, q, alpha, r_old)
+        rr = gs.residual_step_keep(r_k, q, alpha, r_old)
         np.testing.assert_array_equal(r_old, r)
     else:
-        rr = gs.cg_step(x_k, r_k, p, q, alpha)
-    np.testing.assert_array_equal(x_k, x_new)
+        rr = gs.residual_step(r_k, q, alpha)
     np.testing.assert_array_equal(r_k, r_new)
     terms = r_new * r_new
     assert abs(rr - math.fsum(terms)) <= rounding_bound(terms)
     assert rr == gs.dot(r_new, r_new)  # the same lanes as every other reduction
 
 
-def test_cg_direction_matches_numpy():
+def test_cg_update_and_axpy_match_numpy():
     rng = np.random.default_rng(3)
-    p, z = vectors(1001, 2, rng)
-    expected = z + 0.8 * p
-    gs.cg_direction(p, z, 0.8)
-    np.testing.assert_array_equal(p, expected)
+    x, p, z = vectors(1001, 3, rng)
+    x_new, p_new = x + 0.4 * p, z + 0.8 * p
+    gs.cg_update(x, p, z, 0.4, 0.8)
+    np.testing.assert_array_equal(x, x_new)
+    np.testing.assert_array_equal(p, p_new)
+    gs.axpy(x, p, -1.5)
+    np.testing.assert_array_equal(x, x_new + -1.5 * p_new)
 
 
 # ---------------------------------------------------------------------------------------
-# pcg reports the true residual of the x it returns
+# problem assembly and normalisation
+# ---------------------------------------------------------------------------------------
+def shift_twin(x, reached):
+    y = x[reached]
+    return np.where(reached, x - y.min(), y.max() - y.min())
+
+
+@pytest.mark.parametrize("n", [2, 63, 64, 65, 1000, 4099], ids=lambda n: f"n={n}")
+@pytest.mark.parametrize("density", [1.0, 0.5, 0.02], ids=lambda d: f"reached={d}")
+def test_single_component_shift_matches_numpy_bit_for_bit(n, density):
+    rng = np.random.default_rng(n)
+    x = rng.standard_normal(n) * 1e3
+    reached = rng.random(n) < density
+    reached[[0, n - 1]] = True  # plant and goal are always reached
+    out = np.empty(n)
+    shift_single_component(x, reached, out)
+    np.testing.assert_array_equal(out, shift_twin(x, reached))
+    assert out[reached].min() == 0.0 and np.all(out[~reached] == out[reached].max())
+
+
+@pytest.mark.parametrize(
+    "special, where",
+    [(np.nan, "reached"), (np.nan, "unreached"), (np.inf, "reached"), (-np.inf, "reached")],
+    ids=["nan", "nan-outside", "inf", "-inf"],
+)
+def test_single_component_shift_treats_non_finite_values_as_numpy(special, where):
+    n = 300
+    x = np.linspace(-1.0, 2.0, n)
+    reached = np.ones(n, dtype=bool)
+    reached[100:120] = False
+    x[110 if where == "unreached" else 200] = special
+    out = np.empty(n)
+    with np.errstate(invalid="ignore"):
+        shift_single_component(x, reached, out)
+        expected = shift_twin(x, reached)
+    np.testing.assert_array_equal(out, expected)  # NaNs in the same places
+
+
+def supports_cases(n):
+    weights = np.zeros(n)
+    weights[[3, 17]] = [0.25, 2.0]
+    mask = np.zeros(n, dtype=bool)
+    mask[[5, 6, 40]] = True
+    return {
+        "int": (7, np.array([7])),
+        "list-with-repeats": ([9, 2, 9, 30], np.array([2, 9, 30])),
+        "mask": (mask, np.array([5, 6, 40])),
+        "weights": (weights, np.array([3, 17])),
+    }
+
+
+@pytest.mark.parametrize("form", list(supports_cases(64)), ids=str)
+def test_supports_are_the_nonzero_weights(form):
+    g = GridGraph((8, 8))
+    spec, expected = supports_cases(g.n_nodes)[form]
+    _, src, snk, _, src_idx, snk_idx = check_inputs_support(g, spec, spec, None, "neumann")
+    np.testing.assert_array_equal(src_idx, expected)
+    np.testing.assert_array_equal(src_idx, np.flatnonzero(src))
+    np.testing.assert_array_equal(snk_idx, np.flatnonzero(snk))
+
+
+def problems():
+    """(graph, source, sink, blocked, boundary): one and several live components, cut-off
+    weight, graded weights, Dirichlet walls."""
+    g = GridGraph((12, 10))
+    walls = np.zeros((12, 10), dtype=bool)
+    walls[:, 5] = True  # two halves
+    rng = np.random.default_rng(5)
+    graded = np.zeros(120)
+    graded[[g.index((1, 1)), g.index((2, 1)), g.index((1, 7))]] = [1.0, 2.0, 3.0]
+    blocks = rng.random((12, 10)) < 0.2
+    blocks[0, 0] = blocks[11, 9] = False
+    return {
+        "one-component": (g, 0, 119, blocks, "neumann"),
+        "two-components": (g, [0, 9], [110, 119], walls, "neumann"),
+        "cut-off-weight": (g, graded, g.index((10, 1)), walls, "neumann"),
+        "dirichlet": (g, 0, 119, blocks, "dirichlet"),
+    }
+
+
+@pytest.mark.parametrize("name", list(problems()), ids=str)
+def test_lazy_labels_equal_the_eager_construction(name):
+    graph, source, sink, blocked, boundary = problems()[name]
+    g, src, snk, b = check_inputs(graph, source, sink, blocked, boundary)
+    problem = Problem(g, src, snk, b, boundary)
+    n_comp, free_labels = g.connected_components(b)
+    live = np.unique(free_labels[np.flatnonzero(problem.source)])
+    expected = np.full(g.n_nodes, -1)
+    for new, old in enumerate(live):
+        expected[free_labels == old] = new
+    np.testing.assert_array_equal(problem.labels, expected)
+    op = problem.operator
+    unknown_labels = np.where(op.unknown, expected, -1)
+    np.testing.assert_array_equal(op.labels, unknown_labels)
+    assert op.n_components == unknown_labels.max() + 1 == problem.n_components
+
+
+@pytest.mark.parametrize("method", ["multigrid", "amg", "direct"])
+@pytest.mark.parametrize("name", list(problems()), ids=str)
+def test_front_door_equals_the_general_problem_path(name, method):
+    # solve_activity hands Problem the supports it found while validating; the general path
+    # (Problem scanning the weight vectors itself) must give the very same result
+    graph, source, sink, blocked, boundary = problems()[name]
+    fast = solve_activity(graph, source, sink, blocked, boundary=boundary, method=method)
+    g, src, snk, b = check_inputs(graph, source, sink, blocked, boundary)
+    problem = Problem(g, src, snk, b, boundary)
+    solver = SOLVERS[method](problem.operator)
+    slow = run_solver(solver, problem, None, 1e-8, None, None, 0.0)
+    for field in ("activity", "reached", "source", "sink"):
+        np.testing.assert_array_equal(getattr(fast, field), getattr(slow, field), err_msg=field)
+    for field in ("status", "message", "residual", "iterations"):
+        assert getattr(fast, field) == getattr(slow, field), field
+
+
+def test_results_own_their_arrays_across_solves():
+    # solver work vectors are reused between solves; a result must not share memory with
+    # them or with the next result, and must not change when the next solve runs
+    n = 48
+    g = GridGraph((n, n))
+    blocked = random_blocks(n, 0.2, block_size=(2, 6), seed=2, keep_free=[(0, 0), (n - 1, n - 1)])
+    first = solve_activity(g, 0, g.n_nodes - 1, blocked)
+    kept = first.activity.copy()
+    second = solve_activity(g, 1, g.n_nodes - 2, blocked)
+    np.testing.assert_array_equal(first.activity, kept)
+    assert not np.array_equal(first.activity, second.activity)
+    planner = OnlinePlanner(g)
+    planner.set_blocked(blocked)
+    planner.set_source(0)
+    planner.set_sink(g.n_nodes - 1)
+    a = planner.update()
+    kept_a = a.activity.copy()
+    planner.set_source(1)
+    b = planner.update()
+    np.testing.assert_array_equal(a.activity, kept_a)
+    for one, other in ((first, second), (a, b), (first, a)):
+        for field in ("activity", "source", "sink"):
+            assert not np.shares_memory(getattr(one, field), getattr(other, field)), field
+
+
+# ---------------------------------------------------------------------------------------
+# pcg against a textbook twin
 # ---------------------------------------------------------------------------------------
 def small_system(cycle):
     """(finest level, hierarchy, b) of a 40 x 40 grid with obstacles, CSR levels."""
@@ -123,19 +271,72 @@ def small_system(cycle):
     return level, hierarchy, np.ascontiguousarray(problem.rhs[nodes])
 
 
+def pcg_twin(level, hierarchy, b, x, rtol, max_iter, restarts=3):
+    """Textbook (flexible) PCG with true-residual restarts, in NumPy, in place on ``x``.
+
+    It uses the kernels' own ``dot`` (the twin checks the algorithm and the order of the
+    updates, not the sums, which the tests above check) and writes the updates the obvious
+    way, so pcg's deferred ``x += alpha p`` and fused passes must give the same bits.
+    """
+    dot = gs.dot
+    r, q, z = (np.empty_like(b) for _ in range(3))
+    bnorm = np.sqrt(dot(b, b))
+    target = (rtol * bnorm) ** 2
+    iterations, previous, status = 0, np.inf, "converged"
+    for _ in range(restarts + 1):
+        status = "converged"
+        level.residual(x, b, r)
+        rr = dot(r, r)
+        if rr <= target or rr > 0.25 * previous:
+            break
+        previous = rr
+        hierarchy.precondition(r, z)
+        p = z.copy()
+        rz = dot(r, z)
+        while True:
+            if max_iter is not None and iterations >= max_iter:
+                status = "max_iter"
+                break
+            pq = level.matvec(p, q)
+            if pq <= 0.0:
+                break
+            alpha = rz / pq
+            r_old = r.copy()
+            x += alpha * p
+            r -= alpha * q
+            rr = dot(r, r)
+            iterations += 1
+            if rr <= target:
+                break
+            hierarchy.precondition(r, z)
+            rz_new = dot(r, z)
+            beta = (rz_new - dot(z, r_old)) / rz if hierarchy.flexible else rz_new / rz
+            p = z + beta * p
+            rz = rz_new
+        if status != "converged":
+            break
+    level.residual(x, b, r)
+    residual = float(np.sqrt(dot(r, r)) / bnorm)
+    if status == "converged" and residual > rtol:
+        status = "stagnated"
+    return iterations, status, residual
+
+
 @pytest.mark.parametrize(
     "cycle, max_iter, status",
     [("W", None, "converged"), ("W", 2, "max_iter"), ("K", None, "converged")],
     ids=["cg-converged", "cg-max-iter", "flexible-converged"],
 )
-def test_pcg_residual_is_the_true_residual_of_the_returned_x(cycle, max_iter, status):
+def test_pcg_equals_its_textbook_twin_and_reports_the_true_residual(cycle, max_iter, status):
     level, hierarchy, b = small_system(cycle)
     assert hierarchy.flexible == (cycle == "K")
     x = np.zeros(b.size)
-    iterations, got, residual = gs.pcg(level, hierarchy, b, x, 1e-10, max_iter, None)
-    assert got == status and iterations >= 1
+    got = gs.pcg(level, hierarchy, b, x, 1e-10, max_iter, None)
+    x_twin = np.zeros(b.size)
+    expected = pcg_twin(level, hierarchy, b, x_twin, 1e-10, max_iter)
+    assert got == expected and got[1] == status and got[0] >= 1
+    np.testing.assert_array_equal(x, x_twin)
+    # the reported residual belongs to the x handed back (pcg reuses its last check)
     r = np.empty_like(b)
-    level.residual(x, b, r)  # recomputed from scratch for the x handed back
-    assert residual == np.sqrt(gs.dot(r, r)) / np.sqrt(gs.dot(b, b))
-    if status == "converged":
-        assert residual <= 1e-10
+    level.residual(x, b, r)
+    assert got[2] == np.sqrt(gs.dot(r, r)) / np.sqrt(gs.dot(b, b))
