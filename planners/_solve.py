@@ -213,8 +213,12 @@ class Problem:
 
     ``space`` (a :class:`FreeSpace` of ``blocked``) lends the obstacle-dependent parts,
     ``source_idx``/``sink_idx`` (sorted ``flatnonzero`` of the weights) spare the scans of
-    the n-long weight vectors. :attr:`setup_key` is a small hashable that, for one obstacle
-    mask, is equal exactly when the operator is the same (so a solver's set-up can be reused).
+    the n-long weight vectors. ``own_weights`` says that ``source_w`` and ``sink_w`` were
+    made for this problem alone from node indices or masks (exactly +0.0 off their support):
+    where they already hold the weights used, they become :attr:`source` and :attr:`sink`
+    instead of zero-filled copies. :attr:`setup_key` is a small hashable that, for one
+    obstacle mask, is equal exactly when the operator is the same (so a solver's set-up can
+    be reused).
     """
 
     def __init__(
@@ -230,6 +234,7 @@ class Problem:
         space=None,
         source_idx=None,
         sink_idx=None,
+        own_weights=False,
     ):
         self.graph = graph
         self.blocked = blocked
@@ -279,19 +284,30 @@ class Problem:
         new_of[live_ids] = np.arange(live_ids.size)
         keep_src = live[src_lab]
         keep_snk = live[snk_lab]
-        source = np.zeros(n)
-        sink = np.zeros(n)
         if self.reachable:
             w_src = source_w[src_idx][keep_src]
-            w_src = w_src / w_src.sum()
-            source[src_idx[keep_src]] = w_src
+            total = w_src.sum()
+            w_src = w_src / total
+            if own_weights and total == 1.0 and keep_src.all():
+                source = source_w  # already exactly w_src on its support, +0.0 elsewhere
+            else:
+                source = np.zeros(n)
+                source[src_idx[keep_src]] = w_src
             # per live component the outflow must balance its inflow (solvability)
             inflow = np.bincount(new_of[src_lab[keep_src]], weights=w_src, minlength=live_ids.size)
             lab_snk = new_of[snk_lab[keep_snk]]
             w_snk = sink_w[snk_idx][keep_snk]
             outflow = np.bincount(lab_snk, weights=w_snk, minlength=live_ids.size)
-            w_snk = w_snk * (inflow / outflow)[lab_snk]
-            sink[snk_idx[keep_snk]] = w_snk
+            factor = (inflow / outflow)[lab_snk]
+            w_snk = w_snk * factor
+            if own_weights and keep_snk.all() and np.all(factor == 1.0):
+                sink = sink_w
+            else:
+                sink = np.zeros(n)
+                sink[snk_idx[keep_snk]] = w_snk
+        else:
+            source = np.zeros(n)
+            sink = np.zeros(n)
         self.source = source
         self.sink = sink
         self.message = "; ".join(messages)
@@ -344,8 +360,13 @@ class Problem:
         _shared(unknown)
         return Operator(graph, unknown, diagonal, labels_unknown, False), _shared(rhs)
 
-    def activity(self, x):
-        """Normalised map from a solution ``x`` over the unknowns (see ActivityResult)."""
+    def activity(self, x, overwrite=False):
+        """Normalised map from a solution ``x`` over the unknowns (see ActivityResult).
+
+        ``overwrite``: ``x`` (float64, shape (n_nodes,)) belongs to the caller and may
+        become the map itself, sparing a fresh n-long array (whose page faults cost as much
+        as the normalisation).
+        """
         n = self.graph.n_nodes
         if not self.reachable:
             return np.zeros(n)
@@ -354,7 +375,14 @@ class Problem:
             if self.n_components == 1:
                 # shift so the minimum is 0; unreached nodes take the maximum (one kernel:
                 # no index arrays, no gathered copy of x)
-                a = np.empty(n)
+                in_place = (
+                    overwrite
+                    and x.dtype == np.float64
+                    and x.shape == (n,)
+                    and x.flags.c_contiguous
+                    and x.flags.writeable
+                )
+                a = x if in_place else np.empty(n)
                 shift_single_component(x, reached, a)
                 return a
             a = np.zeros(n)
@@ -453,7 +481,7 @@ def run_solver(solver, problem, initial, rtol, max_iter, time_budget, start):
     x, iterations, status, residual, info = solver.solve(problem.rhs, x0, rtol, max_iter, deadline)
     seconds = time.perf_counter() - start
     return ActivityResult(
-        activity=problem.activity(x),
+        activity=problem.activity(x, overwrite=True),  # a solver hands its x over (see solve)
         reached=problem.reached,
         reachable=True,
         status=status,
@@ -529,8 +557,18 @@ def solve_activity(
     )
     initial = _check_options(rtol, max_iter, time_budget, initial, graph.n_nodes)
     cls = resolve_method(method, graph)
+    # weights made here from indices or masks (not a caller's float vector, which may hold
+    # -0.0) belong to this problem alone and can become the result's source and sink
+    own = all(np.asarray(w).dtype.kind in "biu" for w in (source, sink))
     problem = Problem(
-        graph, source_w, sink_w, blocked, boundary, source_idx=source_idx, sink_idx=sink_idx
+        graph,
+        source_w,
+        sink_w,
+        blocked,
+        boundary,
+        source_idx=source_idx,
+        sink_idx=sink_idx,
+        own_weights=own,
     )
     if not problem.reachable:
         return unreachable_result(problem, cls.name, time.perf_counter() - start)

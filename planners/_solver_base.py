@@ -94,7 +94,9 @@ class ActivitySolver:
     Subclasses set :attr:`name` and implement ``_setup_impl`` and ``_solve_impl``; this class
     owns timing and the bookkeeping. ``_solve_impl(rhs, x0, rtol, max_iter, deadline)`` gets
     full-length vectors (zeros outside the unknowns) and returns
-    ``(x, iterations, status, residual, info)``.
+    ``(x, iterations, status, residual, info)``. The returned ``x`` is handed over: the
+    solver keeps no reference to it (nor to ``x0``), so the caller may overwrite it (the
+    activity map is normalised in place; keep work vectors for the next solve elsewhere).
     """
 
     name = "base"

@@ -186,12 +186,20 @@ def problems():
     rng = np.random.default_rng(5)
     graded = np.zeros(120)
     graded[[g.index((1, 1)), g.index((2, 1)), g.index((1, 7))]] = [1.0, 2.0, 3.0]
+    graded[g.index((3, 3))] = -0.0  # a caller's zero may be negative: not the result's
+    single = np.zeros(120)
+    single[0], single[5] = 2.0, -0.0
+    mask = np.zeros(120, dtype=bool)
+    mask[[g.index((0, 0)), g.index((0, 1))]] = True
     blocks = rng.random((12, 10)) < 0.2
     blocks[0, 0] = blocks[11, 9] = False
     return {
         "one-component": (g, 0, 119, blocks, "neumann"),
         "two-components": (g, [0, 9], [110, 119], walls, "neumann"),
         "cut-off-weight": (g, graded, g.index((10, 1)), walls, "neumann"),
+        "mask-and-float": (g, mask, graded[::-1].copy(), None, "neumann"),
+        "three-goals": (g, 0, [100, 110, 119], blocks, "neumann"),
+        "float-with-negative-zero": (g, single, 119, blocks, "neumann"),
         "dirichlet": (g, 0, 119, blocks, "dirichlet"),
     }
 
@@ -225,9 +233,25 @@ def test_front_door_equals_the_general_problem_path(name, method):
     solver = SOLVERS[method](problem.operator)
     slow = run_solver(solver, problem, None, 1e-8, None, None, 0.0)
     for field in ("activity", "reached", "source", "sink"):
-        np.testing.assert_array_equal(getattr(fast, field), getattr(slow, field), err_msg=field)
+        a, b = getattr(fast, field), getattr(slow, field)
+        np.testing.assert_array_equal(a, b, err_msg=field)
+        np.testing.assert_array_equal(np.signbit(a), np.signbit(b), err_msg=field)
     for field in ("status", "message", "residual", "iterations"):
         assert getattr(fast, field) == getattr(slow, field), field
+
+
+def test_activity_overwrites_the_solution_only_when_asked():
+    graph, source, sink, blocked, boundary = problems()["one-component"]
+    g, src, snk, b = check_inputs(graph, source, sink, blocked, boundary)
+    problem = Problem(g, src, snk, b, boundary)
+    x = np.random.default_rng(0).random(g.n_nodes)
+    kept = x.copy()
+    a = problem.activity(x)
+    np.testing.assert_array_equal(x, kept)  # default: x untouched
+    assert not np.shares_memory(a, x)
+    b_map = problem.activity(x, overwrite=True)
+    assert b_map is x
+    np.testing.assert_array_equal(b_map, a)
 
 
 def test_results_own_their_arrays_across_solves():
