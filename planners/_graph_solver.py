@@ -420,6 +420,15 @@ def cg_update(x, p, z, alpha, beta):
 
 
 @njit
+def all_zero(x):
+    """Whether every entry of ``x`` is zero (stops at the first that is not)."""
+    for i in range(x.size):
+        if x[i] != 0.0:
+            return False
+    return True
+
+
+@njit
 def axpy(x, p, alpha):
     """x += alpha p"""
     for i in range(x.size):
@@ -942,9 +951,13 @@ def pcg(level, hierarchy, b, x, rtol, max_iter, deadline, restarts=3):
     """
     n = b.size
     r, z, q, p, r_old = hierarchy.cg_vectors(n)  # kept between solves: no page faults
-    bnorm = np.sqrt(dot(b, b))
+    bb = dot(b, b)
+    bnorm = np.sqrt(bb)
     if bnorm == 0.0:
         return 0, "converged", 0.0
+    # from x = 0 (a cold start) the residual b - A x is b itself, bit for bit (every product
+    # with a zero is a zero, and b holds no -0.0): a copy instead of a pass of the stencil
+    zero_start = all_zero(x)
     target = (rtol * bnorm) ** 2
     iterations = 0
     flexible = hierarchy.flexible  # nonlinear/rounded preconditioner: flexible CG
@@ -952,8 +965,13 @@ def pcg(level, hierarchy, b, x, rtol, max_iter, deadline, restarts=3):
     true_rr = None  # ||b - A x||^2 while r holds the true residual of the current x
     for _ in range(restarts + 1):
         status = "converged"
-        level.residual(x, b, r)
-        rr = true_rr = dot(r, r)
+        if zero_start:
+            r[:] = b
+            rr = true_rr = bb
+            zero_start = False
+        else:
+            level.residual(x, b, r)
+            rr = true_rr = dot(r, r)
         if rr <= target or rr > 0.25 * previous:
             break  # done, or the last restart did not halve the true residual
         true_rr = None  # x and r are about to change

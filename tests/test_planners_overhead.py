@@ -347,16 +347,29 @@ def pcg_twin(level, hierarchy, b, x, rtol, max_iter, restarts=3):
 
 
 @pytest.mark.parametrize(
-    "cycle, max_iter, status",
-    [("W", None, "converged"), ("W", 2, "max_iter"), ("K", None, "converged")],
-    ids=["cg-converged", "cg-max-iter", "flexible-converged"],
+    "cycle, max_iter, start, status",
+    [
+        ("W", None, "zero", "converged"),
+        ("W", 2, "zero", "max_iter"),
+        ("W", None, "warm", "converged"),
+        ("K", None, "zero", "converged"),
+        ("K", None, "warm", "converged"),
+    ],
+    ids=["cg-converged", "cg-max-iter", "cg-warm", "flexible-converged", "flexible-warm"],
 )
-def test_pcg_equals_its_textbook_twin_and_reports_the_true_residual(cycle, max_iter, status):
+def test_pcg_equals_its_textbook_twin_and_reports_the_true_residual(
+    cycle, max_iter, start, status
+):
     level, hierarchy, b = small_system(cycle)
     assert hierarchy.flexible == (cycle == "K")
-    x = np.zeros(b.size)
+    # zero: pcg copies b as the first residual instead of computing b - A 0; warm: a start
+    # with a zero first entry (blocked-like) so the zero test must look further
+    x0 = np.zeros(b.size)
+    if start == "warm":
+        x0[1:] = np.random.default_rng(4).standard_normal(b.size - 1)
+    x = x0.copy()
     got = gs.pcg(level, hierarchy, b, x, 1e-10, max_iter, None)
-    x_twin = np.zeros(b.size)
+    x_twin = x0.copy()
     expected = pcg_twin(level, hierarchy, b, x_twin, 1e-10, max_iter)
     assert got == expected and got[1] == status and got[0] >= 1
     np.testing.assert_array_equal(x, x_twin)
