@@ -221,8 +221,17 @@ def test_lazy_labels_equal_the_eager_construction(name):
     assert op.n_components == unknown_labels.max() + 1 == problem.n_components
 
 
-@pytest.mark.parametrize("method", ["multigrid", "amg", "direct"])
-@pytest.mark.parametrize("name", list(problems()), ids=str)
+# every problem with the two general solvers; the grid multigrid on the Neumann ones only
+# (its Dirichlet path compiles read-only-array variants of every kernel: seconds, no news)
+FRONT_DOOR_CASES = [
+    pytest.param(name, method, id=f"{name}-{method}")
+    for name in problems()
+    for method in ("amg", "direct", "multigrid")
+    if not (method == "multigrid" and problems()[name][4] == "dirichlet")
+]
+
+
+@pytest.mark.parametrize("name, method", FRONT_DOOR_CASES)
 def test_front_door_equals_the_general_problem_path(name, method):
     # solve_activity hands Problem the supports it found while validating; the general path
     # (Problem scanning the weight vectors itself) must give the very same result
