@@ -956,7 +956,8 @@ def pcg(level, hierarchy, b, x, rtol, max_iter, deadline, restarts=3):
     if bnorm == 0.0:
         return 0, "converged", 0.0
     # from x = 0 (a cold start) the residual b - A x is b itself, bit for bit (every product
-    # with a zero is a zero, and b holds no -0.0): a copy instead of a pass of the stencil
+    # with a zero is a zero; only a -0.0 in b could come back as +0.0, and right-hand sides
+    # built by Problem hold none): a copy instead of a pass of the stencil and a dot
     zero_start = all_zero(x)
     target = (rtol * bnorm) ** 2
     iterations = 0
