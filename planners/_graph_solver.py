@@ -1000,6 +1000,14 @@ def pcg(level, hierarchy, b, x, rtol, max_iter, deadline, restarts=3):
             if rr <= target:
                 axpy(x, p, alpha)
                 break
+            # out of iterations or time: stop before the next preconditioner application,
+            # whose direction would never be used (a budgeted on-line update of k cycles then
+            # costs k applications after the first, not k + 1)
+            out_of_iterations = max_iter is not None and iterations >= max_iter
+            if out_of_iterations or (deadline is not None and time.perf_counter() > deadline):
+                axpy(x, p, alpha)
+                status = "max_iter" if out_of_iterations else "time_budget"
+                break
             hierarchy.precondition(r, z)
             if flexible:
                 rz_new, z_r_old = dot2(z, r, r_old)
