@@ -484,6 +484,8 @@ class GridMultigridSolver(ActivitySolver):
         nodes = self._nodes
         if nodes is None:
             b = np.ascontiguousarray(rhs, dtype=float)
+            if not b.flags.writeable:  # a shared Dirichlet right-hand side: numba would
+                b = b.copy()  # compile a read-only variant of every kernel it reaches
             x = np.zeros(b.size) if x0 is None else np.array(x0, dtype=float)
         else:
             b = np.ascontiguousarray(rhs[nodes])
