@@ -1,0 +1,210 @@
+"""The fast block aggregation and Galerkin product (planners._block_setup) against the
+reference kernels of planners._multigrid: the same aggregates and the same coarse CSR
+arrays, bit for bit, on random levels and on benchmark-like maps."""
+
+import numpy as np
+import pytest
+from hypothesis import given, settings
+from hypothesis import strategies as st
+
+from planners import GridGraph, random_blocks
+from planners import _block_setup as bs
+from planners import _multigrid as mg
+
+
+# ---------------------------------------------------------------------------------------
+# levels
+# ---------------------------------------------------------------------------------------
+def random_level(shape, periodic, rng, dirichlet=False, mode="cells"):
+    """A structured level as the solver builds it: conductances only between active cells.
+
+    ``mode``: "cells" (each cell active with probability 0.8, 10% of the edges cut: many
+    blocks with several pieces), "sparse" (half the cells, 40% cut), "blocks" (activity in
+    3-cell squares that do not line up with the 2-cell blocks, nothing cut: mostly blocks
+    of one piece next to each other, the common case of a map), "full" (all active, 1% cut).
+    Returns (active, diag, excess, conductances) of ``shape``.
+    """
+    if mode == "blocks":
+        coarse = rng.random(tuple(-(-n // 3) for n in shape)) > 0.25
+        active = coarse
+        for a in range(len(shape)):
+            active = np.repeat(active, 3, axis=a)
+        active = active[tuple(slice(0, n) for n in shape)]
+        p_cut = 0.0
+    else:
+        p_active, p_cut = {"cells": (0.8, 0.1), "sparse": (0.5, 0.4), "full": (1.0, 0.01)}[mode]
+        active = rng.random(shape) < p_active
+    conds = []
+    for a in range(len(shape)):
+        c = rng.uniform(0.5, 2.0, shape) * (active & np.roll(active, -1, axis=a))
+        c = c * (rng.random(shape) >= p_cut)
+        if not periodic[a]:
+            idx = [slice(None)] * len(shape)
+            idx[a] = -1
+            c[tuple(idx)] = 0
+        conds.append(c)
+    diag = sum(c + np.roll(c, 1, axis=a) for a, c in enumerate(conds))
+    excess = np.where(active, rng.uniform(0, 1, shape), 0.0) if dirichlet else np.zeros(shape)
+    diag = np.where(active, diag + excess, 0.0)
+    return active, diag, excess, conds
+
+
+def as_level3(active, diag, excess, conds):
+    """The kernels' arguments: 2-D levels as (1, n0, n1) with a zero axis-0 conductance."""
+    shape3 = (1,) * (3 - active.ndim) + active.shape
+    c3 = [np.zeros(shape3)] * (3 - active.ndim) + [c.reshape(shape3) for c in conds]
+    return active.reshape(shape3), diag.reshape(shape3), excess.reshape(shape3), c3
+
+
+def assert_identical(new, old):
+    """Same tuple of results: arrays of the same dtype and shape, floats bit for bit (the
+    bit patterns are compared too, so even the sign of a zero must agree)."""
+    assert len(new) == len(old)
+    for a, b in zip(new, old, strict=True):
+        if isinstance(b, np.ndarray):
+            assert a.dtype == b.dtype and a.shape == b.shape
+            np.testing.assert_array_equal(a, b)
+            if b.dtype == np.float64:
+                np.testing.assert_array_equal(a.view(np.uint64), b.view(np.uint64))
+        else:
+            assert int(a) == int(b)
+
+
+def check_level(active, diag, excess, conds):
+    """Both functions against the reference (and the faithful fallback copies too, which
+    the fast paths hand partial blocks and thin grids to)."""
+    a3, d3, e3, c3 = as_level3(active, diag, excess, conds)
+    old = mg.grid_block_aggregate(a3, *c3)
+    new = bs.block_aggregate(a3, *c3)
+    assert_identical(new, old)
+    assert_identical(bs._aggregate(a3, *c3, generic=True), old)
+    aggregate, n_agg, _ = old
+    shape = np.array(a3.shape, dtype=np.int64)
+    old_g = mg.grid_galerkin(shape, d3, e3, *c3, aggregate, n_agg)
+    assert_identical(bs.block_galerkin(shape, d3, e3, *c3, aggregate, n_agg), old_g)
+    assert_identical(bs._galerkin(shape, d3, e3, *c3, aggregate, n_agg, generic=True), old_g)
+    return n_agg
+
+
+# sizes 1 and 2 (thin grids, wraps inside a block), 3 and 4 (fewer than 3 blocks), odd sizes
+# (partial blocks) and enough blocks per axis for the fast paths
+SHAPES_2D = {
+    "1x1": (1, 1),
+    "1x9": (1, 9),
+    "9x1": (9, 1),
+    "2x2": (2, 2),
+    "2x11": (2, 11),
+    "7x2": (7, 2),
+    "3x3": (3, 3),
+    "4x5": (4, 5),
+    "5x5": (5, 5),
+    "6x7": (6, 7),
+    "9x12": (9, 12),
+    "16x16": (16, 16),
+    "21x18": (21, 18),
+}
+SHAPES_3D = {
+    "2x2x2": (2, 2, 2),
+    "1x6x7": (1, 6, 7),
+    "2x6x7": (2, 6, 7),
+    "6x1x7": (6, 1, 7),
+    "6x7x2": (6, 7, 2),
+    "3x3x3": (3, 3, 3),
+    "5x5x5": (5, 5, 5),
+    "6x8x10": (6, 8, 10),
+    "9x7x11": (9, 7, 11),
+    "12x12x12": (12, 12, 12),
+}
+MODES = ["cells", "sparse", "blocks", "full"]
+
+
+@pytest.mark.parametrize("mode", MODES)
+@pytest.mark.parametrize("shape", SHAPES_2D.values(), ids=SHAPES_2D.keys())
+def test_2d_levels_match_reference(shape, mode):
+    rng = np.random.default_rng(sum(shape) * 7 + MODES.index(mode))
+    for periodic in [(False, False), (True, False), (False, True), (True, True)]:
+        for dirichlet in (False, True):
+            check_level(*random_level(shape, periodic, rng, dirichlet, mode))
+
+
+@pytest.mark.parametrize("mode", MODES)
+@pytest.mark.parametrize("shape", SHAPES_3D.values(), ids=SHAPES_3D.keys())
+def test_3d_levels_match_reference(shape, mode):
+    rng = np.random.default_rng(sum(shape) * 11 + MODES.index(mode))
+    for periodic in [(False, False, False), (True, False, True), (True, True, True)]:
+        check_level(*random_level(shape, periodic, rng, dirichlet=periodic[1], mode=mode))
+
+
+def test_3d_call_with_one_layer_and_a_self_loop():
+    # a (1, n1, n2) call whose axis-0 "wrap" conductance is non-zero couples each cell with
+    # itself; the reference subtracts it twice from the diagonal, the 2-D path must not run
+    rng = np.random.default_rng(3)
+    active, diag, excess, conds = random_level((1, 8, 9), (True, True, False), rng, True)
+    assert np.any(conds[0])
+    check_level(active, diag, excess, conds)
+
+
+def test_no_active_cell():
+    for shape in [(10, 12), (6, 8, 10)]:
+        active = np.zeros(shape, dtype=bool)
+        zeros = np.zeros(shape)
+        assert check_level(active, zeros, zeros, [zeros] * len(shape)) == 0
+
+
+@settings(max_examples=60, deadline=None)
+@given(
+    shape=st.lists(st.integers(1, 11), min_size=2, max_size=3),
+    periodic=st.lists(st.booleans(), min_size=3, max_size=3),
+    mode=st.sampled_from(MODES),
+    dirichlet=st.booleans(),
+    seed=st.integers(0, 2**32 - 1),
+)
+def test_random_small_grids_match_reference(shape, periodic, mode, dirichlet, seed):
+    rng = np.random.default_rng(seed)
+    check_level(*random_level(tuple(shape), periodic[: len(shape)], rng, dirichlet, mode))
+
+
+# ---------------------------------------------------------------------------------------
+# the benchmark's maps, smaller, with the solver's conductances
+# ---------------------------------------------------------------------------------------
+def map_level(shape, periodic, blocked, dirichlet):
+    """The level of a map: ``grid_conductances`` between free cells, the diagonal their sum
+    plus, with ``dirichlet``, the excess (the conductances to blocked neighbours, which the
+    Dirichlet operator clamps)."""
+    graph = GridGraph(shape, periodic=periodic)
+    active = ~blocked
+    conds = [c.reshape(shape) for c in mg.grid_conductances(graph, active.reshape(-1))]
+    every = [c.reshape(shape) for c in mg.grid_conductances(graph, np.ones(graph.n_nodes, bool))]
+    excess = np.zeros(shape)
+    if dirichlet:
+        for a, c in enumerate(every):  # edges from a free cell to a blocked one, both ways
+            excess += c * (active & ~np.roll(active, -1, axis=a))
+            excess += np.roll(c * (~active & np.roll(active, -1, axis=a)), 1, axis=a)
+    diag = sum(c + np.roll(c, 1, axis=a) for a, c in enumerate(conds)) + excess
+    return active, np.where(active, diag, 0.0), np.where(active, excess, 0.0), conds
+
+
+MAPS = {
+    "blocks-200x200": ((200, 200), False, 0.2, (2, 32)),
+    "blocks-odd-periodic-151x97": ((151, 97), True, 0.2, (2, 16)),
+    "blocks-40x40x40": ((40, 40, 40), False, 0.15, (2, 10)),
+    "blocks-odd-periodic-23x30x27": ((23, 30, 27), True, 0.15, (2, 6)),
+}
+
+
+@pytest.mark.parametrize("dirichlet", [False, True], ids=["neumann", "dirichlet"])
+@pytest.mark.parametrize("shape, periodic, density, sizes", MAPS.values(), ids=MAPS.keys())
+def test_benchmark_maps_match_reference(shape, periodic, density, sizes, dirichlet):
+    corner = tuple(n - 1 for n in shape)
+    blocked = random_blocks(
+        shape,
+        density,
+        block_size=sizes,
+        seed=0,
+        keep_free=[(0,) * len(shape), corner],
+        margin=2,
+    )
+    active, diag, excess, conds = map_level(shape, periodic, blocked, dirichlet)
+    assert np.any(excess) == dirichlet
+    n_agg = check_level(active, diag, excess, conds)
+    assert n_agg >= active.sum() / 2 ** len(shape)  # an aggregate has at most 2^d cells
