@@ -43,22 +43,25 @@ is non-zero). Such shapes (last axis <= 2, or middle axis <= 2 in 3-D) take the 
 so the results stay identical; real grids do not have them with a wrap (a periodic
 ``GridGraph`` axis has at least 3 cells).
 
-Measured on the shared 2-core machine (min of 5 after a warm-up, old and new alternating in
-one process, three runs; the benchmark's maps ``random_blocks(1024, 0.2, block_size=(2, 32),
-seed=0, ...)`` and ``random_blocks((128,) * 3, 0.15, block_size=(2, 10), seed=0, ...)``,
-conductances from ``grid_conductances``, diagonal their sums as in the tests):
+Measured on the shared 2-core machine (other sessions running; min of 5 after a warm-up, the
+old functions then the new in one process, repeated over an hour; the benchmark's maps
+``random_blocks(1024, 0.2, block_size=(2, 32), seed=0, ...)`` and ``random_blocks((128,) * 3,
+0.15, block_size=(2, 10), seed=0, ...)``, conductances from ``grid_conductances``, diagonal
+their sums as in the tests), in milliseconds:
 
-=============  =====================  ======================  ==================
-map            aggregate old -> new   Galerkin old -> new     both old -> new
-=============  =====================  ======================  ==================
-1024^2 blocks  9.5-10.2 -> 1.6-1.8    27.5-28.3 -> 7.4-8.0    37-38 -> 9.0-9.6
-128^3 blocks   26.2-27.5 -> 6.4-8.5   50.9-54 -> 16.0-17.8    77-81 -> 22.4-25.6
-=============  =====================  ======================  ==================
+=============  ====================  =====================  ================
+map            aggregate old -> new  Galerkin old -> new    both old -> new
+=============  ====================  =====================  ================
+1024^2 blocks  9.5-10.4 -> 1.6-1.9   27.3-28.6 -> 7.3-8.0   37-39 -> 9-10
+128^3 blocks   25-27 -> 4.6-8.6      50-52 -> 15.7-18.1     75-79 -> 21-27
+=============  ====================  =====================  ================
 
-(milliseconds). The 3-D Galerkin is ~9 ms in sweep 1 (a third of it the one-piece diagonal,
-short vector loops of 64 blocks whose alias checks and gathers dominate), ~4.5 ms in sweep 2
-and ~2 ms in first touches of the outputs; the aggregation is near the memory bound (50 MB
-read, 16 MB written).
+The spread in 3-D follows the machine's load (first-touch page faults and memory bandwidth:
+the aggregation reads 50 MB and writes 16 MB, the Galerkin reads 96 MB). Where the 3-D
+Galerkin goes: ~9 ms sweep 1 (a third of it the one-piece diagonals, vector loops of 64
+blocks whose alias checks and gathers dominate), ~3.5 ms sweep 2, ~2 ms first touches of
+the outputs. In ``GridMultigridSolver`` (patched in for a check, not committed) the set-up
+went 0.101 -> 0.060 s at 1024^2 and 0.185 -> 0.122 s at 128^3 with identical solves.
 """
 
 from functools import cache
@@ -1310,6 +1313,7 @@ def _clean_rows3(
     row_jm,
     row_jp,
     wrap_ij,
+    wrap_sides,
     piece,
     face,
     opened,
@@ -1352,8 +1356,17 @@ def _clean_rows3(
             indices[nxt] = gip
             data[nxt] = face[0, row + bk]
             nxt += opened[0, row + bk]
+            # out of order only when a face across a wrap is open (periodic axes)
             if wrap_ij or bk == 0 or bk + 1 == b2:
-                _sort_row(indices, data, lo, nxt)
+                if (
+                    (wrap_sides & 1 and opened[0, row_im + bk])
+                    or (wrap_sides & 2 and opened[0, row + bk])
+                    or (wrap_sides & 4 and opened[1, row_jm + bk])
+                    or (wrap_sides & 8 and opened[1, row + bk])
+                    or (bk == 0 and opened[2, row + bkm])
+                    or (bk + 1 == b2 and opened[2, row + bk])
+                ):
+                    _sort_row(indices, data, lo, nxt)
             indptr[g + 1] = nxt
         bk += 1
     return bk, nxt
@@ -1430,6 +1443,8 @@ def _rows3(
             bjm = bj - 1 if bj > 0 else b1 - 1
             bjp = bj + 1 if bj + 1 < b1 else 0
             wrap_ij = wrap_i or bj == 0 or j + 2 >= n1
+            # the sides -i, +i, -j, +j whose neighbour is across a wrap
+            wrap_sides = (bi == 0) | ((i + 2 >= n0) << 1) | ((bj == 0) << 2) | ((j + 2 >= n1) << 3)
             row = (bi * b1 + bj) * b2
             row_im = (bim * b1 + bj) * b2
             row_ip = (bip * b1 + bj) * b2
@@ -1447,6 +1462,7 @@ def _rows3(
                     row_jm,
                     row_jp,
                     wrap_ij,
+                    wrap_sides,
                     piece,
                     face,
                     opened,
