@@ -1,10 +1,12 @@
 """Fast set-up of the first coarse level of grid multigrid: block pieces and their Galerkin.
 
-:func:`block_aggregate` and :func:`block_galerkin` return exactly what
-``_multigrid.grid_block_aggregate`` and ``_multigrid.grid_galerkin`` return: the same
+:func:`block_aggregate` and :func:`block_galerkin` return exactly what the generic
+block-by-block kernels ``_aggregate_generic`` and ``_galerkin_generic`` return: the same
 aggregate numbering (blocks in C order, the pieces of a block in the order of their first
-active cell) and the same CSR arrays, bit for bit. Those generic kernels stay as the slow
-reference the tests compare with. The speed comes from specialising on the 2 x 2 (x 2) block:
+active cell) and the same CSR arrays, bit for bit. The generic kernels (formerly
+``_multigrid.grid_block_aggregate`` / ``grid_galerkin``) are the slow reference the tests
+compare with (``_aggregate(..., generic=True)``, ``_galerkin(..., generic=True)``) and run
+the shapes the fast paths do not cover. The speed comes from specialising on the 2 x 2 (x 2) block:
 
 * Aggregation. A block's pieces are a function of a few bits: which cells are active and which
   internal edges count (an edge counts when its lower cell is active and its conductance is
@@ -68,6 +70,7 @@ from functools import cache
 
 import numpy as np
 
+from ._graph_solver import _sort_row
 from ._jit import njit
 
 __all__ = ["block_aggregate", "block_galerkin"]
@@ -414,8 +417,8 @@ def _number3(n0, n1, n2, acode, ecode, roots, root_bits, popcount, agg, coords):
 
 @njit
 def _aggregate_generic(n0, n1, n2, active, c0, c1, c2):
-    """The reference algorithm (``grid_block_aggregate``) on flat arrays, for the shapes
-    whose flat-index edge test aliases (see the module docstring)."""
+    """The reference algorithm: union-find over each block's cells (an internal edge found by
+    the difference of flat indices, which aliases on thin axes: see the module docstring)."""
     f = (c0, c1, c2)
     stride = (n1 * n2, n2, 1)
     aggregate = np.full(n0 * n1 * n2, -1, dtype=np.int64)
@@ -493,8 +496,9 @@ def _flat(a):
 def block_aggregate(active, c0, c1, c2):
     """Connected pieces of the active cells of each 2 x 2 x 2 block (2-D as (1, n0, n1)).
 
-    Same result as ``_multigrid.grid_block_aggregate``: aggregates numbered block by block in
-    C order of the blocks, the pieces of a block in the order of their first active cell.
+    Same result as the generic kernel (``_aggregate(..., generic=True)``): aggregates
+    numbered block by block in C order of the blocks, the pieces of a block in the order of
+    their first active cell.
 
     Parameters
     ----------
@@ -543,20 +547,6 @@ def _aggregate(active, c0, c1, c2, generic):
 # ---------------------------------------------------------------------------------------
 # Galerkin product
 # ---------------------------------------------------------------------------------------
-@njit
-def _sort_row(indices, data, lo, hi):
-    for a in range(lo + 1, hi):  # insertion sort; rows are short and nearly sorted
-        col = indices[a]
-        val = data[a]
-        b = a - 1
-        while b >= lo and indices[b] > col:
-            indices[b + 1] = indices[b]
-            data[b + 1] = data[b]
-            b -= 1
-        indices[b + 1] = col
-        data[b + 1] = val
-
-
 @njit
 def _generic_block(
     n0,
@@ -645,7 +635,7 @@ def _generic_block(
 def _galerkin_generic(
     n0, n1, n2, d, ex, f0, f1, f2, agg, n_agg, indptr, indices, data, c_diag, c_excess
 ):
-    """The reference (``grid_galerkin``) block by block, into the given outputs; returns the
+    """The reference Galerkin product, block by block, into the given outputs; returns the
     number of entries."""
     cells = np.empty(8, dtype=np.int64)
     nbr = np.empty(6, dtype=np.int64)
@@ -1533,7 +1523,7 @@ def _rows3(
 def block_galerkin(shape, diag, excess, c0, c1, c2, aggregate, n_aggregates):
     """P^T A P of the stencil operator for the piecewise-constant P of :func:`block_aggregate`.
 
-    Same result as ``_multigrid.grid_galerkin``, bit for bit.
+    Same result as the generic kernel (``_galerkin(..., generic=True)``), bit for bit.
 
     Parameters
     ----------

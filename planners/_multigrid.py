@@ -46,196 +46,13 @@ import numpy as np
 
 from . import _grid2_kernels as g2
 from . import _grid3_kernels as g3
-from ._graph_solver import AggregationHierarchy, CSRLevel, _sort_row, pcg
+from ._block_setup import block_aggregate, block_galerkin
+from ._graph_solver import AggregationHierarchy, CSRLevel, pcg
 from ._grid import GridGraph
 from ._grid3_kernels import edge_mask
-from ._jit import njit
 from ._solver_base import ActivitySolver
 
 __all__ = ["GridMultigridSolver", "grid_conductances"]
-
-
-@njit
-def _block_cells(n0, n1, n2, bi, bj, bk, cells, ci, cj, ck):
-    """Cells of block (bi, bj, bk) in local (di, dj, dk) order: flat indices into ``cells``
-    and coordinates into ``ci, cj, ck``; returns their number."""
-    m = 0
-    for di in range(2):
-        i = 2 * bi + di
-        if i >= n0:
-            continue
-        for dj in range(2):
-            j = 2 * bj + dj
-            if j >= n1:
-                continue
-            for dk in range(2):
-                k = 2 * bk + dk
-                if k < n2:
-                    cells[m] = (i * n1 + j) * n2 + k
-                    ci[m] = i
-                    cj[m] = j
-                    ck[m] = k
-                    m += 1
-    return m
-
-
-@njit
-def grid_block_aggregate(active, c0, c1, c2):
-    """Connected pieces of the active cells of each 2x2x2 block.
-
-    Aggregates are numbered block by block in C order of the blocks (the pieces of one block
-    get consecutive numbers), which ``grid_galerkin`` relies on. Returns (aggregate (n,) int64
-    with -1 for inactive cells, n_aggregates, block coordinates (n_aggregates, 3)).
-    """
-    n0, n1, n2 = active.shape
-    flat_active = active.ravel()
-    f = (c0.ravel(), c1.ravel(), c2.ravel())
-    stride = (n1 * n2, n2, 1)
-    aggregate = np.full(n0 * n1 * n2, -1, dtype=np.int64)
-    b0, b1, b2 = (n0 + 1) // 2, (n1 + 1) // 2, (n2 + 1) // 2
-    coords = np.empty((b0 * b1 * b2 * 4, 3), dtype=np.int64)  # <= 4 pieces per block
-    cells = np.empty(8, dtype=np.int64)
-    ci = np.empty(8, dtype=np.int64)
-    cj = np.empty(8, dtype=np.int64)
-    ck = np.empty(8, dtype=np.int64)
-    parent = np.empty(8, dtype=np.int64)
-    label = np.empty(8, dtype=np.int64)
-    count = 0
-    for bi in range(b0):
-        for bj in range(b1):
-            for bk in range(b2):
-                m = _block_cells(n0, n1, n2, bi, bj, bk, cells, ci, cj, ck)
-                for u in range(m):
-                    parent[u] = u
-                # union cells joined by an edge inside the block
-                for u in range(m):
-                    cu = cells[u]
-                    if not flat_active[cu]:
-                        continue
-                    for v in range(u + 1, m):
-                        cv = cells[v]
-                        d = cv - cu
-                        for a in range(3):
-                            if d == stride[a] and f[a][cu] != 0.0:
-                                ru = u
-                                while parent[ru] != ru:
-                                    ru = parent[ru]
-                                rv = v
-                                while parent[rv] != rv:
-                                    rv = parent[rv]
-                                if ru != rv:
-                                    parent[max(ru, rv)] = min(ru, rv)
-                for u in range(m):
-                    label[u] = -1
-                for u in range(m):
-                    cu = cells[u]
-                    if not flat_active[cu]:
-                        continue
-                    r = u
-                    while parent[r] != r:
-                        r = parent[r]
-                    if label[r] < 0:
-                        label[r] = count
-                        coords[count, 0] = bi
-                        coords[count, 1] = bj
-                        coords[count, 2] = bk
-                        count += 1
-                    aggregate[cu] = label[r]
-    return aggregate, count, coords[:count].copy()
-
-
-@njit
-def grid_galerkin(shape, diag, excess, c0, c1, c2, aggregate, n_aggregates):
-    """P^T A P of the stencil operator for piecewise-constant P.
-
-    Works block by block (the aggregates of a block are consecutive, see
-    ``grid_block_aggregate``). Returns the coarse CSR level arrays (indptr, indices (int32),
-    off-diagonal data, diagonal, excess) with sorted rows.
-    """
-    n0, n1, n2 = shape[0], shape[1], shape[2]
-    d = diag.ravel()
-    ex = excess.ravel()
-    f0 = c0.ravel()
-    f1 = c1.ravel()
-    f2 = c2.ravel()
-    marker = np.full(n_aggregates, -1, dtype=np.int64)
-    position = np.zeros(n_aggregates, dtype=np.int64)
-    nbr = np.empty(6, dtype=np.int64)
-    cond = np.empty(6)
-    cells = np.empty(8, dtype=np.int64)
-    ci = np.empty(8, dtype=np.int64)
-    cj = np.empty(8, dtype=np.int64)
-    ck = np.empty(8, dtype=np.int64)
-    cap = 8 * n_aggregates + 64  # grown below if a level needs more (rarely)
-    indices = np.empty(cap, dtype=np.int32)
-    data = np.zeros(cap)
-    c_diag = np.zeros(n_aggregates)
-    c_excess = np.zeros(n_aggregates)
-    indptr = np.zeros(n_aggregates + 1, dtype=np.int64)
-    nxt = 0
-    big = 0
-    b0, b1, b2 = (n0 + 1) // 2, (n1 + 1) // 2, (n2 + 1) // 2
-    for bi in range(b0):
-        for bj in range(b1):
-            for bk in range(b2):
-                m = _block_cells(n0, n1, n2, bi, bj, bk, cells, ci, cj, ck)
-                lo_agg = n_aggregates
-                hi_agg = -1
-                for u in range(m):
-                    a = aggregate[cells[u]]
-                    if a >= 0:
-                        lo_agg = min(lo_agg, a)
-                        hi_agg = max(hi_agg, a)
-                for big in range(lo_agg, hi_agg + 1):
-                    if nxt + 48 > cap:  # a row has at most 6 entries per cell of the block
-                        cap *= 2
-                        grown_i = np.empty(cap, dtype=np.int32)
-                        grown_d = np.zeros(cap)
-                        grown_i[:nxt] = indices[:nxt]
-                        grown_d[:nxt] = data[:nxt]
-                        indices, data = grown_i, grown_d
-                    lo = nxt
-                    for u in range(m):
-                        here = cells[u]
-                        if aggregate[here] != big:
-                            continue
-                        i, j, k = ci[u], cj[u], ck[u]
-                        ip = i + 1 if i < n0 - 1 else 0
-                        im = i - 1 if i > 0 else n0 - 1
-                        jp = j + 1 if j < n1 - 1 else 0
-                        jm = j - 1 if j > 0 else n1 - 1
-                        kp = k + 1 if k < n2 - 1 else 0
-                        km = k - 1 if k > 0 else n2 - 1
-                        nbr[0] = (ip * n1 + j) * n2 + k
-                        cond[0] = f0[here]
-                        nbr[1] = (im * n1 + j) * n2 + k
-                        cond[1] = f0[nbr[1]]
-                        nbr[2] = (i * n1 + jp) * n2 + k
-                        cond[2] = f1[here]
-                        nbr[3] = (i * n1 + jm) * n2 + k
-                        cond[3] = f1[nbr[3]]
-                        nbr[4] = (i * n1 + j) * n2 + kp
-                        cond[4] = f2[here]
-                        nbr[5] = (i * n1 + j) * n2 + km
-                        cond[5] = f2[nbr[5]]
-                        c_diag[big] += d[here]
-                        c_excess[big] += ex[here]
-                        for t in range(6):
-                            if cond[t] == 0.0:
-                                continue
-                            other = aggregate[nbr[t]]
-                            if other == big:
-                                c_diag[big] -= cond[t]
-                                continue
-                            if marker[other] != big:
-                                marker[other] = big
-                                position[other] = nxt
-                                indices[nxt] = other
-                                nxt += 1
-                            data[position[other]] -= cond[t]
-                    _sort_row(indices, data, lo, nxt)
-                    indptr[big + 1] = nxt
-    return indptr, indices[:nxt].copy(), data[:nxt].copy(), c_diag, c_excess
 
 
 def grid_conductances(graph, unknown):
@@ -404,7 +221,7 @@ class GridLevel:
         shape3 = (1,) * (3 - len(self.shape)) + self.shape
         zeros = (np.zeros(shape3),) * (3 - len(self.shape))
         c3 = zeros + tuple(c.reshape(shape3) for c in self.c)
-        arrays = grid_galerkin(
+        arrays = block_galerkin(
             np.array(shape3, dtype=np.int64),
             self.diag.reshape(shape3),
             self.excess.reshape(shape3),
@@ -463,7 +280,7 @@ class GridMultigridSolver(ActivitySolver):
             shape3 = (1,) * (3 - len(shape)) + shape
             active = op.unknown.reshape(shape3)
             c3 = [np.zeros(shape3)] * (3 - len(shape)) + [c.reshape(shape3) for c in self._finest.c]
-            aggregate, n_agg, coords = grid_block_aggregate(active, *c3)
+            aggregate, n_agg, coords = block_aggregate(active, *c3)
             self.hierarchy = AggregationHierarchy(
                 self._finest,
                 first_aggregate=(aggregate, n_agg),

@@ -71,18 +71,15 @@ def assert_identical(new, old):
 
 
 def check_level(active, diag, excess, conds):
-    """Both functions against the reference (and the faithful fallback copies too, which
-    the fast paths hand partial blocks and thin grids to)."""
+    """Both fast functions against the generic block-by-block reference (itself checked
+    against NumPy/scipy twins in tests/test_planners_solve.py)."""
     a3, d3, e3, c3 = as_level3(active, diag, excess, conds)
-    old = mg.grid_block_aggregate(a3, *c3)
-    new = bs.block_aggregate(a3, *c3)
-    assert_identical(new, old)
-    assert_identical(bs._aggregate(a3, *c3, generic=True), old)
+    old = bs._aggregate(a3, *c3, generic=True)
+    assert_identical(bs.block_aggregate(a3, *c3), old)
     aggregate, n_agg, _ = old
     shape = np.array(a3.shape, dtype=np.int64)
-    old_g = mg.grid_galerkin(shape, d3, e3, *c3, aggregate, n_agg)
+    old_g = bs._galerkin(shape, d3, e3, *c3, aggregate, n_agg, generic=True)
     assert_identical(bs.block_galerkin(shape, d3, e3, *c3, aggregate, n_agg), old_g)
-    assert_identical(bs._galerkin(shape, d3, e3, *c3, aggregate, n_agg, generic=True), old_g)
     return n_agg
 
 

@@ -8,6 +8,7 @@ from hypothesis import given, settings
 from hypothesis import strategies as st
 
 from planners import Graph, GridGraph, solve_activity
+from planners import _block_setup as bs
 from planners import _graph_solver as gs
 from planners import _multigrid as mg
 from planners import _solver_reference as ref
@@ -443,7 +444,7 @@ def test_structured_kernels_match_numpy(shape, periodic, dirichlet):
     # aggregation: connected pieces of 2x2(x2) blocks
     shape3 = (1,) * (3 - len(shape)) + tuple(shape)
     c3 = [np.zeros(shape3)] * (3 - len(shape)) + [c.reshape(shape3) for c in conds]
-    aggregate, n_agg, coords = mg.grid_block_aggregate(active.reshape(shape3), *c3)
+    aggregate, n_agg, coords = bs.block_aggregate(active.reshape(shape3), *c3)
     expect = ref.block_pieces_numpy(active, conds)
     np.testing.assert_array_equal(
         ref.canonical_partition(aggregate), ref.canonical_partition(expect)
@@ -528,7 +529,7 @@ def test_zero_start_on_odd_periodic_grids(shape, periodic):
     level = mg.GridLevel(shape, diag, excess, conds)
     shape3 = (1,) * (3 - len(shape)) + tuple(shape)
     c3 = [np.zeros(shape3)] * (3 - len(shape)) + [c.reshape(shape3) for c in conds]
-    aggregate, n_agg, _ = mg.grid_block_aggregate(active.reshape(shape3), *c3)
+    aggregate, n_agg, _ = bs.block_aggregate(active.reshape(shape3), *c3)
     b = rng.normal(size=level.n) * active.reshape(-1)
     y, z = np.full(level.n, np.nan), np.zeros(level.n)
     cy, cz = np.empty(n_agg), np.empty(n_agg)
