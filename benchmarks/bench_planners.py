@@ -96,7 +96,10 @@ def _numpy_sweep(a, free):
     return np.where(free, total / (2 * a.ndim), 0.0)
 
 
-def measured_sweep_seconds(free, repeat=5):
+def measured_sweep_seconds(free, repeat=25):
+    """Best of ``repeat`` numba 5-point (7-point) sweeps: the unit of "sweep-equivalents".
+    Many repeats because one sweep is short (~0.6 ms at 1024^2) and a single interruption
+    by the other core's work would otherwise inflate it (seen: 1.43 ms once with 5)."""
     a = np.random.default_rng(0).random(free.shape)
     out = np.empty_like(a)
     kernel = jacobi_sweep_2d if free.ndim == 2 else jacobi_sweep_3d
