@@ -616,6 +616,11 @@ class AggregationHierarchy:
         Block coordinates of the first coarse level's nodes for the ``"blocks"`` rule.
     rule : {"blocks", "greedy"}
     cycle : {"W", "V"}
+    coarse_grid : (level, aggregate, n_agg, keys) or None
+        A structured first coarse level (``first_aggregate`` then maps the finest cells onto
+        its cells), its aggregation to the first CSR level and that level's block keys.
+    grid_smooth : int
+        Sweeps before and after on a structured coarse level.
     """
 
     #: levels with at most this many nodes are solved directly (dense Cholesky)
@@ -634,6 +639,8 @@ class AggregationHierarchy:
         post_smooth=1,
         dtype=np.float64,
         fine_smooth=None,
+        coarse_grid=None,
+        grid_smooth=1,
     ):
         self.levels = [finest]
         self.aggregates = []
@@ -645,11 +652,23 @@ class AggregationHierarchy:
         # sweeps before and after on the finest level (its structured sweep is the cheapest
         # work per node of the whole cycle, so more of it buys iterations cheaply)
         self.fine_smooth = pre_smooth if fine_smooth is None else fine_smooth
+        self.grid_smooth = grid_smooth  # sweeps on a structured coarse level
         level = finest
         coords = keys  # block coordinates of the nodes of the level being aggregated next
+        #: levels below this one are CSR (run by the compiled coarse cycle)
+        self.first_csr = 1
         if first_aggregate is not None:
             self.aggregates.append(first_aggregate[0])
-            level = finest.galerkin(*first_aggregate)
+            if coarse_grid is None:
+                level = finest.galerkin(*first_aggregate)
+            else:
+                # a structured first coarse level (its operator is finest's Galerkin product)
+                # and its own block aggregation to the first CSR level
+                level, aggregate, n_agg, coords = coarse_grid
+                self.levels.append(level)
+                self.aggregates.append(aggregate)
+                level = level.galerkin(aggregate, n_agg)
+                self.first_csr = 2
             self.levels.append(level)
         while level.n > self.coarsest_size:
             if rule == "blocks":
@@ -703,7 +722,8 @@ class AggregationHierarchy:
         """Concatenate the CSR levels below the finest into flat arrays so that the coarse
         part of a V/W-cycle runs as one compiled recursive call (Python would otherwise visit
         2^levels coarse levels per W-cycle); the work vectors become views into them."""
-        coarse = self.cycle_levels[1:]
+        first = self.first_csr
+        coarse = self.cycle_levels[first:]
         self._packed = None
         if not coarse or not all(isinstance(lv, CSRLevel) for lv in coarse):
             return
@@ -711,7 +731,7 @@ class AggregationHierarchy:
         offs = np.concatenate([[0], np.cumsum(sizes), [sum(sizes)]]).astype(np.int64)
         ipo = np.concatenate([[0], np.cumsum([lv.n + 1 for lv in coarse])]).astype(np.int64)
         io = np.concatenate([[0], np.cumsum([lv.indices.size for lv in coarse])]).astype(np.int64)
-        aggs = self.aggregates[1:]
+        aggs = self.aggregates[first:]
         ao = np.concatenate([[0], np.cumsum([a.size for a in aggs])]).astype(np.int64)
         dtype = self.dtype
         x_all = np.zeros(offs[-1], dtype)
@@ -731,8 +751,8 @@ class AggregationHierarchy:
             b_all,
             self.coarsest.inverse.astype(dtype, copy=False),
         )
-        for lev in range(1, len(self.levels)):
-            lo, hi = offs[lev - 1], offs[lev]
+        for lev in range(first, len(self.levels)):
+            lo, hi = offs[lev - first], offs[lev - first + 1]
             self.work[lev] = (x_all[lo:hi], b_all[lo:hi])
 
     @property
@@ -780,12 +800,12 @@ class AggregationHierarchy:
         if zero and lev >= 1:  # only the finest level's sweep starts from zero by itself
             x[:] = 0.0
             zero = False
-        if lev >= 1 and self._packed is not None and self.cycle != "K":
+        if lev >= self.first_csr and self._packed is not None and self.cycle != "K":
             # x, b are this level's work vectors, i.e. views into the packed arrays
             p = self._packed
             coarse_cycle(
-                lev - 1,
-                len(self.levels) - 1,
+                lev - self.first_csr,
+                len(self.levels) - self.first_csr,
                 *p[:12],
                 p[12],
                 self.scale,
@@ -801,7 +821,7 @@ class AggregationHierarchy:
         level = levels[lev]
         xc, bc = self.work[lev + 1]
         aggregate = self.aggregates[lev]
-        sweeps = self.fine_smooth if lev == 0 else self.pre_smooth
+        sweeps = self._sweeps(lev, self.pre_smooth)
         level.smooth_restrict(x, b, sweeps, aggregate, bc, zero)
         xc[:] = 0.0
         inner = lev + 1 < len(levels) - 1  # the coarsest solve is exact: once suffices
@@ -812,8 +832,15 @@ class AggregationHierarchy:
             repeats = (self.top_repeats if lev == 0 else 2) if (self.cycle == "W" and inner) else 1
             for _ in range(repeats):
                 self._cycle(lev + 1, xc, bc)
-        sweeps = self.fine_smooth if lev == 0 else self.post_smooth
+        sweeps = self._sweeps(lev, self.post_smooth)
         level.prolong_smooth(x, b, sweeps, aggregate, xc, self.scale)
+
+    def _sweeps(self, lev, csr_sweeps):
+        """Smoothing sweeps on level ``lev``: the finest's, a structured coarse level's, or
+        ``csr_sweeps``."""
+        if lev == 0:
+            return self.fine_smooth
+        return self.grid_smooth if lev < self.first_csr else csr_sweeps
 
     def _krylov_correction(self, lev, r, out):
         """K-cycle (Notay & Vassilevski): two flexible-CG steps on level ``lev`` preconditioned
@@ -938,6 +965,9 @@ def combine(out, a, alpha, b, beta):
         out[i] = alpha * a[i] + beta * b[i]
 
 
+PCG_ITERATION_CAP = 1000
+
+
 def pcg(level, hierarchy, b, x, rtol, max_iter, deadline, restarts=3):
     """Preconditioned conjugate gradients on ``level`` (the finest), in place on ``x``.
 
@@ -947,8 +977,14 @@ def pcg(level, hierarchy, b, x, rtol, max_iter, deadline, restarts=3):
     floating-point floor of its own size (a long maze: activities ~1e5 with differences ~1
     carry only ~1e-11 absolute precision per node) and the status is ``"stagnated"``.
 
+    ``max_iter`` None means at most :data:`PCG_ITERATION_CAP` iterations: a safety net (a
+    working hierarchy needs 5-30), so that a preconditioner broken by a bad level ends with
+    the status "max_iter" instead of a loop that never returns.
+
     Returns (iterations, status, relative residual of the final x).
     """
+    if max_iter is None:
+        max_iter = PCG_ITERATION_CAP
     n = b.size
     r, z, q, p, r_old = hierarchy.cg_vectors(n)  # kept between solves: no page faults
     bb = dot(b, b)
@@ -980,7 +1016,7 @@ def pcg(level, hierarchy, b, x, rtol, max_iter, deadline, restarts=3):
         hierarchy.precondition(r, p)  # the first direction is z = B r itself: no copy
         rz = dot(r, p)
         while True:
-            if max_iter is not None and iterations >= max_iter:
+            if iterations >= max_iter:
                 status = "max_iter"
                 break
             if deadline is not None and time.perf_counter() > deadline:
@@ -1003,7 +1039,7 @@ def pcg(level, hierarchy, b, x, rtol, max_iter, deadline, restarts=3):
             # out of iterations or time: stop before the next preconditioner application,
             # whose direction would never be used (a budgeted on-line update of k cycles then
             # costs k applications after the first, not k + 1)
-            out_of_iterations = max_iter is not None and iterations >= max_iter
+            out_of_iterations = iterations >= max_iter
             if out_of_iterations or (deadline is not None and time.perf_counter() > deadline):
                 axpy(x, p, alpha)
                 status = "max_iter" if out_of_iterations else "time_budget"

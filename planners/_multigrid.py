@@ -50,6 +50,7 @@ from ._block_setup import block_aggregate, block_galerkin
 from ._graph_solver import AggregationHierarchy, CSRLevel, pcg
 from ._grid import GridGraph
 from ._grid3_kernels import edge_mask
+from ._grid_coarse import block_grid_level
 from ._solver_base import ActivitySolver
 
 __all__ = ["GridMultigridSolver", "grid_conductances"]
@@ -252,6 +253,14 @@ class GridMultigridSolver(ActivitySolver):
     #: of two-grid convergence. Below 2 the two-level iteration stays convergent, so the
     #: preconditioner stays positive definite (measured: 25 -> 13 CG iterations at 1024^2).
     correction_scale = 1.9
+    #: 2-D: run the first coarse level on the grid kernels when it is a grid (no block holds
+    #: two pieces of free space), see :mod:`planners._grid_coarse`
+    structured_coarse = True
+    #: red-black sweeps before and after on that level. A/B against the CSR level (min of 5,
+    #: cold, rtol 1e-8): one sweep 1024^2 blocks 0.533 -> 0.465 s (9 it), serpentine 0.420 ->
+    #: 0.416 s (7), 512^2 blocks 0.104 -> 0.108 s (9 -> 10 it); two sweeps keep 9 iterations
+    #: at 512^2 but cost what they save (0.495, 0.451, 0.105 s)
+    coarse_grid_smooth = 1
     #: precision of the multigrid cycle (the outer CG is always float64)
     cycle_dtype = np.float64
 
@@ -281,11 +290,20 @@ class GridMultigridSolver(ActivitySolver):
             active = op.unknown.reshape(shape3)
             c3 = [np.zeros(shape3)] * (3 - len(shape)) + [c.reshape(shape3) for c in self._finest.c]
             aggregate, n_agg, coords = block_aggregate(active, *c3)
+            coarse_grid = None
+            if len(shape) == 2 and self.structured_coarse:
+                coarse_grid = self._coarse_grid(shape, op, aggregate, n_agg)
+            if coarse_grid is not None:
+                aggregate, n_agg = coarse_grid[0], coarse_grid[1]
+                coords = None
+                coarse_grid = coarse_grid[2:]
             self.hierarchy = AggregationHierarchy(
                 self._finest,
                 first_aggregate=(aggregate, n_agg),
                 keys=coords,
                 rule="blocks",
+                coarse_grid=coarse_grid,
+                grid_smooth=self.coarse_grid_smooth,
                 **opts,
             )
             self._finest.release_setup_arrays()
@@ -296,6 +314,24 @@ class GridMultigridSolver(ActivitySolver):
             self._finest = CSRLevel.from_scipy(op.csr(), op.excess()[op.nodes])
             cells = np.stack(np.unravel_index(nodes, graph.shape), axis=1).astype(np.int64)
             self.hierarchy = AggregationHierarchy(self._finest, keys=cells, rule="blocks", **opts)
+
+    def _coarse_grid(self, shape, op, aggregate, n_agg):
+        """(fine-to-block map, n blocks, block level, its aggregate, n, keys) when the first
+        coarse level is a grid (:mod:`planners._grid_coarse`), else None."""
+        fine = self._finest
+        built = block_grid_level(
+            shape, fine.diag, fine.excess, fine.c, op.unknown.reshape(shape), n_agg
+        )
+        if built is None:
+            return None
+        coarse_shape, diag, excess, cond, block_active, cell_of = built
+        level = GridLevel(coarse_shape, diag, excess, cond)
+        shape3 = (1, *coarse_shape)
+        zeros = np.zeros(shape3)
+        agg, n, keys = block_aggregate(
+            block_active.reshape(shape3), zeros, *(c.reshape(shape3) for c in level.c)
+        )
+        return cell_of, level.n, level, agg, n, keys
 
     def _solve_impl(self, rhs, x0, rtol, max_iter, deadline):
         nodes = self._nodes

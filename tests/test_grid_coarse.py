@@ -1,0 +1,148 @@
+"""The structured first coarse level of 2-D grid multigrid (planners._grid_coarse)."""
+
+import numpy as np
+import pytest
+
+from planners import GridGraph, serpentine_maze, solve_activity
+from planners import _block_setup as bs
+from planners import _multigrid as mg
+from planners import _solver_reference as ref
+from planners._grid_coarse import block_grid_level
+from planners._solve import Problem, check_inputs
+
+
+def thick_obstacles(shape, rng, density=0.3):
+    """Obstacles made of 2 x 2 squares on the even lattice: no block can hold two pieces."""
+    b0, b1 = (shape[0] + 1) // 2, (shape[1] + 1) // 2
+    coarse = rng.random((b0, b1)) < density
+    return np.kron(coarse, np.ones((2, 2), dtype=bool))[: shape[0], : shape[1]]
+
+
+def level_arrays(blocked, periodic, rng, dirichlet):
+    """Fine diag, excess, conductances and active mask of a grid with random axis
+    conductances (from random spacings; random excess as a Dirichlet-like clamp)."""
+    shape = blocked.shape
+    g = GridGraph(shape, spacing=rng.uniform(0.5, 2.0, 2), periodic=periodic)
+    active = ~blocked
+    cond = mg.grid_conductances(g, active.reshape(-1))
+    excess = np.where(active, rng.uniform(0, 1, shape), 0.0) if dirichlet else np.zeros(shape)
+    diag = np.where(active, sum(c + np.roll(c, 1, axis=a) for a, c in enumerate(cond)), 0.0)
+    return diag + excess, excess, cond, active
+
+
+CASES = {
+    "even": ((12, 14), (False, False)),
+    "odd": ((13, 11), (False, False)),
+    "odd-periodic": ((11, 15), (True, True)),
+    "even-periodic": ((10, 12), (True, False)),
+}
+
+
+@pytest.mark.parametrize("dirichlet", [False, True], ids=["neumann", "dirichlet"])
+@pytest.mark.parametrize("shape, periodic", CASES.values(), ids=CASES.keys())
+def test_block_grid_is_the_galerkin_operator(shape, periodic, dirichlet):
+    rng = np.random.default_rng(61)
+    blocked = thick_obstacles(shape, rng)
+    diag, excess, cond, active = level_arrays(blocked, periodic, rng, dirichlet)
+    shape3 = (1, *shape)
+    c3 = [np.zeros(shape3)] + [c.reshape(shape3) for c in cond]
+    _, n_agg, _ = bs.block_aggregate(active.reshape(shape3), *c3)
+    built = block_grid_level(shape, diag, excess, cond, active, n_agg)
+    assert built is not None
+    coarse_shape, c_diag, c_excess, c_cond, block_active, cell_of = built
+    assert coarse_shape == ((shape[0] + 1) // 2, (shape[1] + 1) // 2)
+    n_blocks = coarse_shape[0] * coarse_shape[1]
+    # P^T A P with P: fine cell -> its block (inactive blocks get empty rows)
+    expect = ref.galerkin_scipy(ref.stencil_csr(diag, cond), cell_of, n_blocks).toarray()
+    got = ref.stencil_csr(c_diag, c_cond).toarray()
+    # sums of a few conductances in another order: rounding only
+    np.testing.assert_allclose(got, expect, rtol=1e-13, atol=1e-13)
+    np.testing.assert_allclose(
+        c_excess.reshape(-1),
+        np.bincount(cell_of[cell_of >= 0], excess.reshape(-1)[cell_of >= 0], n_blocks),
+        rtol=1e-13,
+    )
+    np.testing.assert_array_equal(block_active.reshape(-1), np.isin(np.arange(n_blocks), cell_of))
+
+
+def test_a_block_with_two_pieces_keeps_the_csr_level():
+    # free cells on one diagonal of a 2 x 2 block are two pieces: no grid level
+    blocked = np.zeros((8, 8), dtype=bool)
+    blocked[2, 3] = blocked[3, 2] = True  # block (1, 1) holds (2, 2) and (3, 3) apart
+    rng = np.random.default_rng(62)
+    diag, excess, cond, active = level_arrays(blocked, (False, False), rng, False)
+    shape3 = (1, 8, 8)
+    c3 = [np.zeros(shape3)] + [c.reshape(shape3) for c in cond]
+    _, n_agg, _ = bs.block_aggregate(active.reshape(shape3), *c3)
+    assert block_grid_level((8, 8), diag, excess, cond, active, n_agg) is None
+    g = GridGraph((8, 8))
+    graph, src, snk, bl = check_inputs(g, 0, 63, blocked.reshape(-1), "neumann")
+    h = mg.GridMultigridSolver(Problem(graph, src, snk, bl, "neumann").operator).hierarchy
+    assert h.first_csr == 1
+
+
+def hierarchy(blocked, periodic=(False, False)):
+    g = GridGraph(blocked.shape, periodic=periodic)
+    free = np.flatnonzero(~blocked.reshape(-1))
+    graph, src, snk, bl = check_inputs(g, int(free[0]), int(free[-1]), blocked.reshape(-1),
+                                       "neumann")
+    problem = Problem(graph, src, snk, bl, "neumann")
+    return mg.GridMultigridSolver(problem.operator).hierarchy, problem
+
+
+@pytest.mark.parametrize("periodic", [(False, False), (True, True)], ids=["open", "periodic"])
+def test_preconditioner_with_a_grid_level_is_symmetric_positive(periodic):
+    rng = np.random.default_rng(63)
+    blocked = thick_obstacles((30, 34), rng)
+    blocked[:2, :2] = False
+    h, problem = hierarchy(blocked, periodic)
+    assert h.first_csr == 2 and isinstance(h.levels[1], mg.GridLevel)
+    h.scale = mg.GridMultigridSolver.correction_scale
+    n = h.levels[0].n
+    mask = problem.operator.unknown
+    u, v = rng.normal(size=n) * mask, rng.normal(size=n) * mask
+    bu, bv = np.empty(n), np.empty(n)
+    h.precondition(u, bu)
+    h.precondition(v, bv)
+    assert u @ bv == pytest.approx(v @ bu, rel=1e-10)
+    assert v @ bv > 0 and u @ bu > 0
+
+
+def test_grid_level_gives_the_same_map_as_the_csr_level(monkeypatch):
+    # the same operator on both paths; the maps agree to what rtol 1e-8 leaves (each has
+    # relative residual <= 1e-8; the map's error is bounded by cond(A) times that, but it is
+    # the descent that matters: the same path)
+    blocked = serpentine_maze(96, corridor=4, wall=2)
+    g = GridGraph(blocked.shape)
+    free = np.flatnonzero(~blocked.reshape(-1))
+    maps = {}
+    for structured in (False, True):
+        monkeypatch.setattr(mg.GridMultigridSolver, "structured_coarse", structured)
+        r = solve_activity(g, free[0], free[-1], blocked.reshape(-1), rtol=1e-10)
+        assert r.status == "converged" and r.residual <= 1e-10
+        maps[structured] = r.activity
+    h, _ = hierarchy(blocked)
+    assert h.first_csr == 2
+    scale = np.abs(maps[False]).max()
+    np.testing.assert_allclose(maps[True], maps[False], atol=1e-6 * scale)
+
+
+def test_a_broken_preconditioner_ends_with_a_status_not_a_hang(monkeypatch):
+    # without max_iter, pcg stops at its cap: with an indefinite "preconditioner" (half of
+    # the cycle's output negated) CG does not converge, and the solve must still return
+    from planners import _graph_solver as gs
+
+    monkeypatch.setattr(gs, "PCG_ITERATION_CAP", 25)
+    original = gs.AggregationHierarchy.precondition
+
+    def indefinite(self, r, z):
+        original(self, r, z)
+        z[::2] *= -1.0
+
+    monkeypatch.setattr(gs.AggregationHierarchy, "precondition", indefinite)
+    blocked = serpentine_maze(32, corridor=2, wall=2)
+    free = np.flatnonzero(~blocked.reshape(-1))
+    r = solve_activity(GridGraph(blocked.shape), free[0], free[-1], blocked.reshape(-1),
+                       method="multigrid")
+    assert r.status == "max_iter" and r.iterations == 25
+    assert np.isfinite(r.residual) and r.residual > 1e-8
