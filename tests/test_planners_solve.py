@@ -83,6 +83,24 @@ def system_residual(result):
     return np.linalg.norm(r) / norm if norm > 0 else np.linalg.norm(r)  # no wall: flat map
 
 
+def residual_rounding(result):
+    """Size of the rounding in an evaluation of the relative residual ``|b - A a| / |b|``:
+    each row of ``A a`` sums k + 1 products (k neighbours) and the map's normalising shift
+    rounds every entry of ``a`` once more, k + 2 roundings of size eps |A| |a| per row. The
+    worst case adds them up (k + 2); independent roundings add in quadrature (sqrt(k + 2)),
+    which is what two evaluations in different orders differ by; twice that as a margin."""
+    g = result.graph
+    lap = abs(g.laplacian(~result.reached if result.boundary == "neumann" else None))
+    k = int(np.diff(lap.tocsr().indptr).max())
+    b = (result.source - result.sink)[result.reached]
+    if result.boundary != "neumann":
+        b = g.adjacency_matvec(result.blocked.astype(float))[result.reached]
+    norm_b = np.linalg.norm(b)
+    spread = np.linalg.norm((lap @ np.abs(result.activity))[result.reached])
+    eps = np.finfo(float).eps
+    return 2 * np.sqrt(k + 2) * eps * spread / norm_b if norm_b > 0 else 1e-14
+
+
 def error_bound(result, other):
     """Bound on max |map - other| from both residuals: |e| <= ||r|| / lambda_min.
 
@@ -110,8 +128,12 @@ def check_against_direct(graph, source, sink, blocked, method, boundary="neumann
         return fast, exact
     assert fast.status == "converged", fast
     assert fast.residual <= rtol
-    # the reported residual is the true one (independently recomputed)
-    assert system_residual(fast) == pytest.approx(fast.residual, rel=1e-3, abs=1e-14)
+    # the reported residual is the true one (independently recomputed), to within what two
+    # evaluations of b - A a can differ by in floating point (near the floor of a long maze,
+    # whose map is large, that is more than 1e-3 of the residual itself)
+    assert system_residual(fast) == pytest.approx(
+        fast.residual, rel=1e-3, abs=residual_rounding(fast)
+    )
     err = np.abs(fast.activity - exact.activity).max()
     assert err <= error_bound(fast, exact), (err, error_bound(fast, exact))
     return fast, exact
