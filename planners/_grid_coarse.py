@@ -12,6 +12,8 @@ W-cycle visits this level twice per iteration and it is the largest coarse level
 
 import numpy as np
 
+from ._jit import njit
+
 __all__ = ["block_grid_level"]
 
 
@@ -39,34 +41,39 @@ def block_grid_level(shape, diag, excess, conductances, active, n_aggregates):
     """
     n0, n1 = shape
     b0, b1 = (n0 + 1) // 2, (n1 + 1) // 2
-    # which blocks hold an active cell: one piece per block iff that many aggregates
     block_active = np.zeros((b0, b1), dtype=bool)
-    for di in range(2):
-        for dj in range(2):
-            sub = active[di::2, dj::2]
-            block_active[: sub.shape[0], : sub.shape[1]] |= sub
+    coarse = [np.zeros((b0, b1)), np.zeros((b0, b1))]
+    coarse_excess = np.zeros((b0, b1))
+    cell_of = np.empty(n0 * n1, dtype=np.int64)
+    _blocks(active, excess, *conductances, block_active, *coarse, coarse_excess, cell_of)
+    # one piece per block iff as many aggregates as blocks holding an unknown
     if int(block_active.sum()) != int(n_aggregates):
         return None
-    coarse = []
-    for axis, c in enumerate(conductances):
-        # the fine edges from block p to block p + 1 along ``axis`` leave the block's last
-        # fine row (column) along that axis: row 2p + 1, or 2p in a partial last block
-        n = shape[axis]
-        last = np.minimum(2 * np.arange((n + 1) // 2) + 1, n - 1)
-        edges = np.take(c, last, axis=axis)
-        # sum over the (one or two) fine cells of the block across the other axis
-        other = 1 - axis
-        pairs = np.add.reduceat(edges, np.arange(0, shape[other], 2), axis=other)
-        coarse.append(pairs)
-    coarse_excess = np.add.reduceat(
-        np.add.reduceat(np.where(active, excess, 0.0), np.arange(0, n0, 2), axis=0),
-        np.arange(0, n1, 2),
-        axis=1,
-    )
     coarse_diag = coarse_excess.copy()
     for axis, c in enumerate(coarse):
         coarse_diag += c + np.roll(c, 1, axis=axis)
     coarse_diag = np.where(block_active, coarse_diag, 0.0)
-    rows, cols = np.indices(shape)
-    cell_of = np.where(active, (rows // 2) * b1 + cols // 2, -1).reshape(-1).astype(np.int64)
     return (b0, b1), coarse_diag, coarse_excess, coarse, block_active, cell_of
+
+
+@njit
+def _blocks(active, excess, c0, c1, block_active, cc0, cc1, c_excess, cell_of):
+    """One pass over the fine grid: which blocks hold unknowns, their summed excess, the
+    block of every fine cell, and the conductances across block faces (the fine edges that
+    leave a block's last row or column: 2p + 1, or 2p in a partial last block)."""
+    n0, n1 = active.shape
+    b1 = (n1 + 1) // 2
+    for i in range(n0):
+        last_row = i % 2 == 1 or i == n0 - 1
+        for j in range(n1):
+            bi, bj = i // 2, j // 2
+            if active[i, j]:
+                block_active[bi, bj] = True
+                c_excess[bi, bj] += excess[i, j]
+                cell_of[i * n1 + j] = bi * b1 + bj
+            else:
+                cell_of[i * n1 + j] = -1
+            if last_row:
+                cc0[bi, bj] += c0[i, j]
+            if j % 2 == 1 or j == n1 - 1:
+                cc1[bi, bj] += c1[i, j]
