@@ -257,9 +257,10 @@ class GridMultigridSolver(ActivitySolver):
     #: two pieces of free space), see :mod:`planners._grid_coarse`
     structured_coarse = True
     #: red-black sweeps before and after on that level. A/B against the CSR level (min of 5,
-    #: cold, rtol 1e-8): one sweep 1024^2 blocks 0.533 -> 0.465 s (9 it), serpentine 0.420 ->
-    #: 0.416 s (7), 512^2 blocks 0.104 -> 0.108 s (9 -> 10 it); two sweeps keep 9 iterations
-    #: at 512^2 but cost what they save (0.495, 0.451, 0.105 s)
+    #: cold, rtol 1e-8, one process): one sweep 1024^2 blocks 0.468 -> 0.424 s (9 it),
+    #: serpentine 0.428 -> 0.380 s (7), 512^2 blocks 0.104 -> 0.101 s (9 -> 10 it),
+    #: serpentine 0.091 -> 0.085 s; two sweeps keep 9 iterations at 512^2 but are slower at
+    #: 1024^2 (0.449, 0.407 s)
     coarse_grid_smooth = 1
     #: precision of the multigrid cycle (the outer CG is always float64)
     cycle_dtype = np.float64
