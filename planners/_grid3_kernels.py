@@ -45,17 +45,32 @@ def edge_mask(conductances):
     mask = np.zeros(conductances[0].shape, dtype=np.uint8)
     g = []
     for a, c in enumerate(conductances):
-        on = c != 0
-        values = c[on]
-        value = float(values[0]) if values.size else 0.0
-        if values.size and not np.all(values == value):
+        value, low, high = _mark_edges(c.reshape(-1), mask.reshape(-1), np.uint8(1 << a))
+        if low != high:
             raise ValueError(
                 f"conductances[{a}] must take one non-zero value per axis (a grid's axis "
-                f"conductance), got values from {values.min():g} to {values.max():g}"
+                f"conductance), got values from {low:g} to {high:g}"
             )
-        mask |= on.astype(np.uint8) << a
-        g.append(value)
+        g.append(float(value))
     return mask, tuple(g)
+
+
+@njit
+def _mark_edges(c, mask, bit):
+    """Set ``bit`` in ``mask`` where ``c`` is non-zero; returns (first non-zero value, min,
+    max of the non-zero values), all 0.0 when there is none."""
+    value = low = high = 0.0
+    seen = False
+    for k in range(c.size):
+        v = c[k]
+        if v != 0.0:
+            mask[k] |= bit
+            if not seen:
+                value = low = high = v
+                seen = True
+            low = min(low, v)
+            high = max(high, v)
+    return value, low, high
 
 
 # The conductance of an edge: g if its bit is set. A select (compare, blend) vectorises; a
