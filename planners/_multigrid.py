@@ -1,43 +1,46 @@
-"""Multigrid on regular grids: a structured finest level under an aggregation hierarchy.
+"""Multigrid on regular grids: structured levels under an aggregation hierarchy.
 
-The finest level, which costs most, is the grid itself: a (2d+1)-point stencil with one
-conductance array per axis (zero where an edge is cut by an obstacle, at a non-periodic border,
-or leads out of the solved region; the wrap conductance on a periodic axis) and red-black
-Gauss-Seidel smoothing, with no index arrays to load. 1-D grids run as (1, n). The first coarse
-level aggregates the connected pieces of each 2 x 2 (x 2) block of cells; from there the coarse
-levels are CSR matrices aggregated the same way on the halved block coordinates (see
-:mod:`planners._graph_solver` for the design and why aggregates must be connected). Grids with
-more than three axes start from the CSR level directly.
+The finest level, which costs most, is the grid itself: a (2d+1)-point stencil and red-black
+Gauss-Seidel smoothing with no index arrays to load; 1-D grids run as (1, n). Its kernels
+live in :mod:`planners._grid2_kernels` (one float conductance array per axis: the 2-D sweep
+is bound by arithmetic, a row of every array stays in cache) and
+:mod:`planners._grid3_kernels` (a one-byte edge mask and one conductance per axis: the 3-D
+sweep is bound by streaming memory). The first coarse level aggregates the connected pieces
+of each 2 x 2 (x 2) block of cells (:mod:`planners._block_setup`); in 2-D, when no block holds
+two pieces, that level is itself a grid and runs on the same kernels
+(:mod:`planners._grid_coarse`). Below, the levels are CSR matrices aggregated the same way on
+the halved block coordinates (see :mod:`planners._graph_solver` for the design and why
+aggregates must be connected). Grids with more than three axes start from CSR directly.
 
-The fine-level sweep: within one colour every interior cell depends only on the other colour,
-so a row's update is computed for the whole row in one contiguous loop (which LLVM turns into
-SIMD) and stored for that colour by a strided copy; the ``2 * sweeps`` half-sweeps, the
-residual restriction (after the pre-sweeps) and the prolongation (before the post-sweeps) are
-pipelined over the rows (planes in 3-D), so the arrays stream through memory once per
-smoothing step; the cycle's first half-sweep starts from zero by itself (red cells b / d).
-All of this is bit-identical to the plain sweeps one after another (twins in the tests).
+Sweeps: within one colour every interior cell depends only on the other colour, so a row's
+update is computed in one contiguous (SIMD) loop and stored for that colour; the ``2 * sweeps``
+half-sweeps, the residual restriction (after the pre-sweeps) and the prolongation (before the
+post-sweeps) are pipelined over the rows (planes in 3-D); the adjoint sweep keeps the forward
+order when the colours are independent; the cycle's first half-sweep starts from zero by
+itself (red cells b / d). All of this is exactly the plain sweeps one after another (NumPy
+twins and symmetry checks of the preconditioner on every path in the tests).
 
-Measured on the shared 2-core machine (same session, the commit before these changes against
-them, twice each; min of 5 cold ``solve_activity(..., method="multigrid", rtol=1e-8)``):
-1024^2 random blocks 0.545-0.548 s -> 0.489-0.530 s (9 iterations), serpentine 0.461-0.478 s
--> 0.433-0.473 s (7), 128^3 1.07-1.23 s -> 1.11-1.14 s (8): a few per cent, of the order of
-the machine's noise. ``benchmarks/bench_planners.py`` (a quieter run): 0.521 s = 857 measured
-sweeps at 1024^2 blocks, 0.450 s = 737 on the serpentine, 1.049 s = 618 at 128^3.
-Where the time goes at 1024^2 (blocks): one preconditioner
-application ~34 ms = ~57 numba 5-point sweeps (0.6 ms each), of which the fine level ~18 ms
-(four red-black sweeps at ~2.7 ms, compute-bound: the stencil has five coefficient arrays),
-the two W visits of the CSR levels ~16 ms (8 ms each: level 1 has 215k nodes, a CSR
-Gauss-Seidel sweep there costs 1.1 ms); CG vectors and A p ~5 ms; set-up ~0.1 s, problem
-assembly ~0.05 s. At 128^3 one application costs ~88 ms, ~72 ms of it on the fine level (the
-2 x 2 x 2 coarsening makes the CSR levels cheap), set-up ~0.16 s.
+Where the time goes (cProfile of one cold ``solve_activity(..., rtol=1e-8)``, this 2-core
+machine, session 2): 1024^2 random blocks 0.44-0.52 s, 9 iterations: the grid levels (the
+finest, and twice per iteration the block grid) ~25 ms per iteration, the CSR levels below
+the block grid ~5 ms per visit (four per iteration), A p and the CG vectors ~5 ms per
+iteration, set-up ~40 ms. 128^3 0.8-0.9 s on a quiet machine (1.0-1.2 s when the host is
+busy), 8 iterations: finest level ~40 ms per iteration, CSR levels ~10 ms per W visit (two per
+iteration), set-up ~0.1 s.
 
 Tried and dropped (measured): a V-cycle below the first one or two coarse levels (1024^2
 blocks 9 -> 11-16 iterations; serpentine 7 -> 28-141: the maze needs the W-cycle all the way
-down); one fine sweep (9 -> 12 iterations, no faster), three (no fewer iterations), two coarse
-sweeps (no fewer iterations), correction scale 1.8 (one iteration more); a single-precision
-cycle (``cycle_dtype``, off by default: no gain in 2-D, ~20% in 3-D but flexible CG and float32
-coarse levels for a gain within the noise of the 2-D cases) and a colour-ordered renumbering
-of the coarse levels (removed) measured no faster.
+down); topological (greedy) aggregation where blocks coarsen poorly (serpentine 7 -> 11
+iterations); one fine sweep (9 -> 12 iterations, no faster), three (no fewer iterations), two
+sweeps on the CSR levels (no fewer iterations), correction scale 1.8 (one iteration more);
+red-black SOR with omega 1.15 or 1.3 (no fewer iterations); a 1/d rounded to float32 (the
+overwrite form x = (b + W x) / d is then no longer a Gauss-Seidel step of A, and the cycle
+stops being symmetric: caught by the symmetry test); a 2-D half-sweep over its colour's
+cells only (vectorised with gathers stand-alone, 4.4 vs 5.3 ms per two sweeps at 1024^2,
+but not when inlined into the pipeline, 7.3 ms); numba ``prange`` over rows (the parallel
+loop body did not vectorise: 25 ms against 6 ms serial); a single-precision cycle
+(``cycle_dtype``, off by default: no gain in 2-D, ~15 % in 3-D before the edge mask, with
+flexible CG); a colour-ordered renumbering of the coarse levels (no faster).
 """
 
 import time
