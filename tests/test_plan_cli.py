@@ -143,3 +143,14 @@ def test_serpentine_plan_is_the_one_corridor(tmp_path):
     free = np.argwhere(~blocked)
     _check_plan(report, blocked, tuple(free[0]), tuple(free[-1]))
     assert code == 0 and report["path_length"] == report["shortest_length"]
+
+
+def test_long_paths_skip_the_streamline_in_the_figure(tmp_path, monkeypatch, capsys):
+    # the streamline integrator steps in Python: the figure leaves it out of long paths
+    from pda_net.cli import _plan
+
+    monkeypatch.setattr(_plan, "STREAMLINE_MAX_CELLS", 10)
+    fig = tmp_path / "plan.png"
+    assert main(["plan", "--maze", "15", "--seed", "1", "--out", str(fig)]) == 0
+    assert fig.stat().st_size > 0
+    assert "no streamline for a path of" in capsys.readouterr().out

@@ -150,6 +150,11 @@ def run(args):
     return 0
 
 
+#: the figure integrates a streamline (planners.streamline, a Python loop of RK4 steps) only
+#: for descent paths up to this many cells: a 1001^2 serpentine (63 505 cells) took 40 s
+STREAMLINE_MAX_CELLS = 20_000
+
+
 def _figure(graph, result, path, shortest, args):
     import matplotlib
 
@@ -165,11 +170,16 @@ def _figure(graph, result, path, shortest, args):
         paths.append(planners.Path(graph.positions[nodes], nodes, "reached", "", shortest.length,
                                    "dijkstra"))
         labels.append(f"Dijkstra shortest ({shortest.length:.0f})")
-        line = planners.streamline(field, graph.positions[path.nodes[0]], result=result,
-                                   max_length=4.0 * max(path.length, 1.0))
-        if line.reached:
-            paths.append(line)
-            labels.append(f"streamline ({line.length:.0f})")
+        if len(path.nodes) <= STREAMLINE_MAX_CELLS:
+            line = planners.streamline(field, graph.positions[path.nodes[0]], result=result,
+                                       max_length=4.0 * max(path.length, 1.0))
+            if line.reached:
+                paths.append(line)
+                labels.append(f"streamline ({line.length:.0f})")
+        elif not args.quiet:
+            print(f"figure: no streamline for a path of {len(path.nodes)} cells (more than "
+                  f"{STREAMLINE_MAX_CELLS}: the RK4 integration steps in Python, ~0.6 ms per "
+                  "cell); the descent path is drawn")
     title = "pda-net plan" + ("" if result.reachable else ": goal unreachable")
     figure = planners.plot_plan(graph, result, field=field, paths=paths, labels=labels,
                                 title=title, kind=args.field)
