@@ -719,9 +719,10 @@ class AggregationHierarchy:
         self._pack()
 
     def _pack(self):
-        """Concatenate the CSR levels below the finest into flat arrays so that the coarse
-        part of a V/W-cycle runs as one compiled recursive call (Python would otherwise visit
-        2^levels coarse levels per W-cycle); the work vectors become views into them."""
+        """Concatenate the CSR levels (those below the structured ones) into flat arrays so
+        that the coarse part of a V/W-cycle runs as one compiled recursive call (Python would
+        otherwise visit 2^levels coarse levels per W-cycle); the work vectors become views
+        into them."""
         first = self.first_csr
         coarse = self.cycle_levels[first:]
         self._packed = None
