@@ -4,6 +4,7 @@ arrays, bit for bit, on random levels and on benchmark-like maps."""
 
 import numpy as np
 import pytest
+from _levels import level_on
 from hypothesis import given, settings
 from hypothesis import strategies as st
 
@@ -34,19 +35,7 @@ def random_level(shape, periodic, rng, dirichlet=False, mode="cells"):
     else:
         p_active, p_cut = {"cells": (0.8, 0.1), "sparse": (0.5, 0.4), "full": (1.0, 0.01)}[mode]
         active = rng.random(shape) < p_active
-    conds = []
-    for a in range(len(shape)):
-        c = rng.uniform(0.5, 2.0, shape) * (active & np.roll(active, -1, axis=a))
-        c = c * (rng.random(shape) >= p_cut)
-        if not periodic[a]:
-            idx = [slice(None)] * len(shape)
-            idx[a] = -1
-            c[tuple(idx)] = 0
-        conds.append(c)
-    diag = sum(c + np.roll(c, 1, axis=a) for a, c in enumerate(conds))
-    excess = np.where(active, rng.uniform(0, 1, shape), 0.0) if dirichlet else np.zeros(shape)
-    diag = np.where(active, diag + excess, 0.0)
-    return active, diag, excess, conds
+    return (active, *level_on(active, periodic, rng, p_cut, dirichlet))
 
 
 def as_level3(active, diag, excess, conds):

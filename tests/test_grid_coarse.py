@@ -91,21 +91,14 @@ def hierarchy(blocked, periodic=(False, False)):
 
 
 @pytest.mark.parametrize("periodic", [(False, False), (True, True)], ids=["open", "periodic"])
-def test_preconditioner_with_a_grid_level_is_symmetric_positive(periodic):
+def test_preconditioner_with_a_grid_level_is_symmetric_positive(periodic, check_symmetric_positive):
     rng = np.random.default_rng(63)
     blocked = thick_obstacles((30, 34), rng)
     blocked[:2, :2] = False
     h, problem = hierarchy(blocked, periodic)
     assert h.first_csr == 2 and isinstance(h.levels[1], mg.GridLevel)
     h.scale = mg.GridMultigridSolver.correction_scale
-    n = h.levels[0].n
-    mask = problem.operator.unknown
-    u, v = rng.normal(size=n) * mask, rng.normal(size=n) * mask
-    bu, bv = np.empty(n), np.empty(n)
-    h.precondition(u, bu)
-    h.precondition(v, bv)
-    assert u @ bv == pytest.approx(v @ bu, rel=1e-10)
-    assert v @ bv > 0 and u @ bu > 0
+    check_symmetric_positive(h, problem.operator.unknown, rng)
 
 
 def test_grid_level_gives_the_same_map_as_the_csr_level(monkeypatch):

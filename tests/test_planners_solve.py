@@ -4,6 +4,7 @@ and every kernel against its NumPy twin."""
 import numpy as np
 import pytest
 import scipy.ndimage as ndi
+from _levels import level_on
 from hypothesis import given, settings
 from hypothesis import strategies as st
 
@@ -416,20 +417,7 @@ def random_level(shape, periodic, rng, dirichlet=False):
     ``axis_conductance``), so there the random value is drawn once per axis.
     """
     active = rng.random(shape) > 0.2
-    conds = []
-    for a in range(len(shape)):
-        size = shape if len(shape) == 2 else None
-        c = rng.uniform(0.5, 2.0, size) * (active & np.roll(active, -1, axis=a))
-        c = c * (rng.random(shape) > 0.1)
-        if not periodic[a]:
-            idx = [slice(None)] * len(shape)
-            idx[a] = -1
-            c[tuple(idx)] = 0
-        conds.append(c)
-    diag = sum(c + np.roll(c, 1, axis=a) for a, c in enumerate(conds))
-    excess = np.where(active, rng.uniform(0, 1, shape), 0.0) if dirichlet else np.zeros(shape)
-    diag = np.where(active, diag + excess, 0.0)
-    return active, diag, excess, conds
+    return (active, *level_on(active, periodic, rng, 0.1, dirichlet, per_edge=len(shape) == 2))
 
 
 LEVEL_CASES = {
@@ -628,7 +616,7 @@ def test_aggregates_are_connected():
 
 
 @pytest.mark.parametrize("method", FAST)
-def test_preconditioner_is_symmetric_positive(method):
+def test_preconditioner_is_symmetric_positive(method, check_symmetric_positive):
     rng = np.random.default_rng(51)
     g = GridGraph((33, 30))
     blocked = rng.random(g.n_nodes) < 0.2
@@ -642,14 +630,7 @@ def test_preconditioner_is_symmetric_positive(method):
         h.cycle = "W"
     n = h.levels[0].n
     mask = problem.operator.unknown if method == "multigrid" else np.ones(n, dtype=bool)
-    if method == "amg":
-        mask = np.ones(n, dtype=bool)
-    u, v = rng.normal(size=n) * mask, rng.normal(size=n) * mask
-    bu, bv = np.empty(n), np.empty(n)
-    h.precondition(u, bu)
-    h.precondition(v, bv)
-    assert u @ bv == pytest.approx(v @ bu, rel=1e-10)
-    assert v @ bv > 0 and u @ bu > 0
+    check_symmetric_positive(h, mask, rng)
 
 
 GRID_PRECONDITIONER_CASES = {
@@ -664,7 +645,7 @@ GRID_PRECONDITIONER_CASES = {
 @pytest.mark.parametrize(
     "shape, periodic", GRID_PRECONDITIONER_CASES.values(), ids=GRID_PRECONDITIONER_CASES.keys()
 )
-def test_grid_preconditioner_is_symmetric_positive(shape, periodic):
+def test_grid_preconditioner_is_symmetric_positive(shape, periodic, check_symmetric_positive):
     # CG needs B symmetric: the post-sweeps must be the exact adjoint of the pre-sweeps on
     # every path of the structured kernels (rounding only: rel 1e-10)
     rng = np.random.default_rng(52)
@@ -675,11 +656,4 @@ def test_grid_preconditioner_is_symmetric_positive(shape, periodic):
     problem = Problem(graph, src, snk, blocked, "neumann")
     h = mg.GridMultigridSolver(problem.operator).hierarchy
     h.scale = mg.GridMultigridSolver.correction_scale
-    n = h.levels[0].n
-    mask = problem.operator.unknown
-    u, v = rng.normal(size=n) * mask, rng.normal(size=n) * mask
-    bu, bv = np.empty(n), np.empty(n)
-    h.precondition(u, bu)
-    h.precondition(v, bv)
-    assert u @ bv == pytest.approx(v @ bu, rel=1e-10)
-    assert v @ bv > 0 and u @ bu > 0
+    check_symmetric_positive(h, problem.operator.unknown, rng)
