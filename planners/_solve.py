@@ -533,7 +533,9 @@ def solve_activity(
     rtol : float, default 1e-8
         Target relative residual ``||s - L a|| / ||s||``.
     max_iter : int, optional
-        Iteration cap of iterative methods.
+        Iteration cap of iterative methods (default: none for the map's accuracy; the
+        multigrid and AMG conjugate gradients still stop at 1000 iterations, a safety net for
+        a broken preconditioner: a working one needs 5-30).
     time_budget : float, optional
         Seconds; an iterative method stops after the iteration that passes it.
 
