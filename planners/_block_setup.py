@@ -548,32 +548,13 @@ def _aggregate(active, c0, c1, c2, generic):
 # Galerkin product
 # ---------------------------------------------------------------------------------------
 @njit
-def _generic_block(
-    n0,
-    n1,
-    n2,
-    bi,
-    bj,
-    bk,
-    d,
-    ex,
-    f0,
-    f1,
-    f2,
-    agg,
-    indptr,
-    indices,
-    data,
-    c_diag,
-    c_excess,
-    nxt,
-    cells,
-    nbr,
-    cond,
-):
+def _generic_block(n0, n1, n2, bi, bj, bk, fine, rows, nxt, scratch):
     """The reference's rows for the pieces of one block (any block, any shape); returns the
     new fill. Entries are appended in order of first contribution and sorted at the end,
     like the reference's marker arrays."""
+    d, ex, f0, f1, f2, agg = fine
+    indptr, indices, data, c_diag, c_excess = rows
+    cells, nbr, cond = scratch
     m = _block_cells(n0, n1, n2, bi, bj, bk, cells)
     lo_agg = agg.size
     hi_agg = -1
@@ -640,33 +621,15 @@ def _galerkin_generic(
     cells = np.empty(8, dtype=np.int64)
     nbr = np.empty(6, dtype=np.int64)
     cond = np.empty(6)
+    # the reference block's inputs, outputs and scratch, bundled for its calls
+    fine = (d, ex, f0, f1, f2, agg)
+    rows = (indptr, indices, data, c_diag, c_excess)
+    scratch = (cells, nbr, cond)
     nxt = np.int64(0)  # not a literal: one compilation of the callees
     for bi in range((n0 + 1) // 2):
         for bj in range((n1 + 1) // 2):
             for bk in range((n2 + 1) // 2):
-                nxt = _generic_block(
-                    n0,
-                    n1,
-                    n2,
-                    bi,
-                    bj,
-                    bk,
-                    d,
-                    ex,
-                    f0,
-                    f1,
-                    f2,
-                    agg,
-                    indptr,
-                    indices,
-                    data,
-                    c_diag,
-                    c_excess,
-                    nxt,
-                    cells,
-                    nbr,
-                    cond,
-                )
+                nxt = _generic_block(n0, n1, n2, bi, bj, bk, fine, rows, nxt, scratch)
     return nxt
 
 
@@ -926,35 +889,17 @@ def _rows2(
     cells = np.empty(8, dtype=np.int64)
     nbr = np.empty(6, dtype=np.int64)
     cond = np.empty(6)
+    # the reference block's inputs, outputs and scratch, bundled for its calls
+    fine = (d, ex, c0, c1, c2, agg)
+    rows = (indptr, indices, data, c_diag, c_excess)
+    scratch = (cells, nbr, cond)
     face_j, face_k = face[0], face[1]
     open_j, open_k = opened[0], opened[1]
     nxt = np.int64(0)  # not a literal: one compilation of the callees
     for bj in range(b1):
         if bj >= nf1:  # partial last block row
             for bk in range(b2):
-                nxt = _generic_block(
-                    one,
-                    n1,
-                    n2,
-                    zero,
-                    bj,
-                    bk,
-                    d,
-                    ex,
-                    c0,
-                    c1,
-                    c2,
-                    agg,
-                    indptr,
-                    indices,
-                    data,
-                    c_diag,
-                    c_excess,
-                    nxt,
-                    cells,
-                    nbr,
-                    cond,
-                )
+                nxt = _generic_block(one, n1, n2, zero, bj, bk, fine, rows, nxt, scratch)
             continue
         j = 2 * bj
         r0 = j * n2
@@ -1018,29 +963,7 @@ def _rows2(
                 _sort_row(indices, data, lo, nxt)
             indptr[g + 1] = nxt
         for bk in range(nf2, b2):  # partial last block of the row
-            nxt = _generic_block(
-                one,
-                n1,
-                n2,
-                zero,
-                bj,
-                bk,
-                d,
-                ex,
-                c0,
-                c1,
-                c2,
-                agg,
-                indptr,
-                indices,
-                data,
-                c_diag,
-                c_excess,
-                nxt,
-                cells,
-                nbr,
-                cond,
-            )
+            nxt = _generic_block(one, n1, n2, zero, bj, bk, fine, rows, nxt, scratch)
     return nxt
 
 
@@ -1391,6 +1314,10 @@ def _rows3(
     cells = np.empty(8, dtype=np.int64)
     nbr = np.empty(6, dtype=np.int64)
     cond = np.empty(6)
+    # the reference block's inputs, outputs and scratch, bundled for its calls
+    fine = (d, ex, c0, c1, c2, agg)
+    rows = (indptr, indices, data, c_diag, c_excess)
+    scratch = (cells, nbr, cond)
     nxt = np.int64(0)  # not a literal: one compilation of the callees
     for bi in range(b0):
         i = 2 * bi
@@ -1404,29 +1331,7 @@ def _rows3(
             p0 = i * s0 + j * s1
             if bi >= nf0 or bj >= nf1:
                 for bk in range(b2):
-                    nxt = _generic_block(
-                        n0,
-                        n1,
-                        n2,
-                        bi,
-                        bj,
-                        bk,
-                        d,
-                        ex,
-                        c0,
-                        c1,
-                        c2,
-                        agg,
-                        indptr,
-                        indices,
-                        data,
-                        c_diag,
-                        c_excess,
-                        nxt,
-                        cells,
-                        nbr,
-                        cond,
-                    )
+                    nxt = _generic_block(n0, n1, n2, bi, bj, bk, fine, rows, nxt, scratch)
                 continue
             jm = ((j - 1 if j > 0 else n1 - 1) - j) * s1
             jp = ((j + 2 if j + 2 < n1 else 0) - (j + 1)) * s1
@@ -1494,29 +1399,7 @@ def _rows3(
                 )
                 bk += 1
             for bk in range(nf2, b2):  # partial last block of the row
-                nxt = _generic_block(
-                    n0,
-                    n1,
-                    n2,
-                    bi,
-                    bj,
-                    bk,
-                    d,
-                    ex,
-                    c0,
-                    c1,
-                    c2,
-                    agg,
-                    indptr,
-                    indices,
-                    data,
-                    c_diag,
-                    c_excess,
-                    nxt,
-                    cells,
-                    nbr,
-                    cond,
-                )
+                nxt = _generic_block(n0, n1, n2, bi, bj, bk, fine, rows, nxt, scratch)
     return nxt
 
 
