@@ -27,6 +27,7 @@ no flow, or it pushes straight into a wall) or ``"max_length"``.
 
 from __future__ import annotations
 
+import math
 from dataclasses import dataclass, field
 
 import numpy as np
@@ -209,6 +210,22 @@ def descent_path(graph, result, start=None, *, goal=None, tolerance=0.0, success
     return Path(positions[nodes], nodes, status, message, path_length(graph, nodes), "descent")
 
 
+def _sum_of_squares(vector):
+    """``|v|^2`` of a small vector, the squares summed in axis order from 0.0.
+
+    Not ``np.linalg.norm`` or ``einsum``: they sum in an order (and with fused multiply-adds)
+    that depends on the machine, and the compiled integrator must repeat the reference exactly.
+    """
+    total = 0.0
+    for x in vector.tolist():
+        total += x * x
+    return total
+
+
+def _norm(vector):
+    return math.sqrt(_sum_of_squares(vector))
+
+
 def _slide(move, is_free):
     """The move with some components zeroed, largest first, that ``is_free`` accepts."""
     dim = move.size
@@ -216,7 +233,7 @@ def _slide(move, is_free):
     for mask in range(1, 2**dim):
         keep = np.array([(mask >> k) & 1 for k in range(dim)], dtype=bool)
         options.append(np.where(keep, move, 0.0))
-    options.sort(key=lambda m: -float(np.linalg.norm(m)))
+    options.sort(key=lambda m: -_norm(m))  # stable: ties stay in mask order
     for option in options:
         if is_free(option):
             return option
@@ -228,7 +245,7 @@ def _nearest_node(graph):
         shape = np.asarray(graph.shape, dtype=np.int64)
         origin, spacing = np.asarray(graph.origin), np.asarray(graph.spacing)
         periodic = np.asarray(graph.periodic, dtype=bool)
-        strides = np.array([int(np.prod(shape[k + 1 :])) for k in range(shape.size)])
+        strides = _strides(shape)
 
         def nearest(q):  # GridGraph.locate(clip=True) + index, without the checks
             cell = np.rint((q - origin) / spacing).astype(np.int64)
@@ -240,6 +257,28 @@ def _nearest_node(graph):
 
     tree = cKDTree(np.asarray(graph.positions, dtype=float))
     return lambda q: tree.query(q)[1]
+
+
+def _strides(shape):
+    return np.array([int(np.prod(shape[k + 1 :])) for k in range(len(shape))], dtype=np.int64)
+
+
+@dataclass(eq=False)
+class _Streamline:
+    """A checked streamline problem: what both integrators start from."""
+
+    field: object
+    start: np.ndarray
+    free: np.ndarray  # (n_nodes,) bool: cells a streamline may enter
+    step: float
+    goal_radius: float
+    max_length: float
+    max_steps: int
+    stall_speed: float  # stop when |raw field| <= this
+    goal_positions: np.ndarray  # (n_goals, dim)
+    successors: np.ndarray | None  # descent successors (n_nodes,), None without a result
+    is_free: object  # position (dim,) -> bool
+    nearest: object  # positions (k, dim) -> nodes (k,)
 
 
 def streamline(
@@ -280,7 +319,34 @@ def streamline(
     Returns
     -------
     Path
+        ``info`` counts the wall ``"slides"`` and the ``"descent_hops"``.
+
+    Notes
+    -----
+    On a grid (multilinear interpolation) the whole integration is one compiled call
+    (:func:`planners._streamline_kernels.streamline_kernel`), bit-identical to the Python
+    loop that integrates on general graphs (inverse-distance interpolation).
     """
+    problem = _prepare_streamline(field, start, result, goal, step, goal_radius, max_length,
+                                  stall_tolerance)
+    if isinstance(problem, Path):
+        return problem
+    if field.interpolation == "multilinear":
+        return _integrate_compiled(problem)
+    return _integrate_python(problem)
+
+
+def _streamline_reference(field, start, **options):
+    """:func:`streamline` with the Python loop on every graph: the compiled kernel's twin."""
+    problem = _prepare_streamline(field, start, options.get("result"), options.get("goal"),
+                                  options.get("step"), options.get("goal_radius"),
+                                  options.get("max_length"), options.get("stall_tolerance"))
+    return problem if isinstance(problem, Path) else _integrate_python(problem)
+
+
+def _prepare_streamline(field, start, result, goal, step, goal_radius, max_length,
+                        stall_tolerance):
+    """Check the arguments, fill in the defaults; a :class:`Path` when there is nothing to do."""
     graph = field.graph
     start = np.asarray(start, dtype=float).reshape(-1)
     if start.shape != (graph.dim,) or not np.isfinite(start).all():
@@ -296,6 +362,7 @@ def streamline(
     goal_radius = 2.0 * step if goal_radius is None else float(goal_radius)
     if max_length is None:
         max_length = 2.0 * spacing * max(int(free.sum()), 1)
+    max_length = float(max_length)
     stall = field.eps if stall_tolerance is None else float(stall_tolerance)
     if not (step > 0 and goal_radius > 0 and max_length > 0):
         raise ValueError("step, goal_radius and max_length must be positive")
@@ -321,55 +388,104 @@ def streamline(
     goal_positions = np.asarray(graph.positions, dtype=float)[np.atleast_1d(goal)]
     if not is_free(start):
         raise ValueError("start lies in an obstacle (or in a cell cut off from the goal)")
+    successors = None
+    if result is not None:
+        goal_mask = np.zeros(graph.n_nodes, dtype=bool)
+        goal_mask[np.atleast_1d(goal)] = True
+        successors = descent_successors(graph, np.asarray(result.activity, dtype=float), free,
+                                        goal_mask, 0.0)
+    return _Streamline(
+        field=field,
+        start=start,
+        free=free,
+        step=step,
+        goal_radius=goal_radius,
+        max_length=max_length,
+        max_steps=int(4 * max_length / step) + 10,  # moves can be shorter than a step
+        stall_speed=stall * field.velocity_scale,
+        goal_positions=goal_positions,
+        successors=successors,
+        is_free=is_free,
+        nearest=nearest,
+    )
+
+
+def _streamline_path(points, code, q, length, problem, slides, hops):
+    """The :class:`Path` of an integration that ended with status ``code`` at ``q``."""
+    from . import _streamline_kernels as k
+
+    where = np.round(q, 3).tolist()
+    message = {
+        k.REACHED: f"reached the goal after arc length {length:.4g}",
+        k.MAX_LENGTH: f"no goal within arc length {problem.max_length:g}",
+        k.STALLED_FIELD: f"the field vanishes at {where}",
+        k.STALLED_WALL: f"the field pushes into a wall at {where}",
+        k.COLLISION: f"a descent hop would enter a wall at {where}",
+    }[code]
+    return Path(np.asarray(points), None, k.STATUS[code], message, length, "streamline",
+                {"slides": int(slides), "descent_hops": int(hops)})
+
+
+def _normalisation_floor(field):
+    # SpeedField._normalise: V / sqrt(|V|^2 + (eps V_max)^2), kept finite where V = 0
+    return max((field.eps * field.velocity_scale) ** 2, np.finfo(float).tiny)
+
+
+def _integrate_python(problem):
+    """RK4 with slides and descent hops, one Python step at a time (any graph)."""
+    from . import _streamline_kernels as k
+
+    field = problem.field
+    graph = field.graph
+    step, is_free, nearest = problem.step, problem.is_free, problem.nearest
+    successors = problem.successors
+    goal_positions = problem.goal_positions
+    floor = _normalisation_floor(field)
 
     def raw(q):
         return field._raw_points(q[None])[0]
 
     def direction(q):
-        return field._normalise(raw(q))
+        # SpeedField._normalise, with |V|^2 summed in axis order (see _sum_of_squares)
+        v = raw(q)
+        return v / math.sqrt(_sum_of_squares(v) + floor)
 
-    points = [start.copy()]
-    q = start.copy()
+    points = [problem.start.copy()]
+    q = problem.start.copy()
     length = 0.0
-    status, message = "max_length", f"no goal within arc length {max_length:g}"
-    scale = field.velocity_scale
+    code = k.MAX_LENGTH
     slides = hops = steps_taken = 0
     hop_target = None
-    max_steps = int(4 * max_length / step) + 10  # moves can be shorter than a step
     positions = np.asarray(graph.positions, dtype=float)
-    successors = None
-    if result is not None:
-        span = float(np.ptp(result.activity[free])) if free.any() else 0.0
-        goal_mask = np.zeros(graph.n_nodes, dtype=bool)
-        goal_mask[np.atleast_1d(goal)] = True
-        successors = descent_successors(graph, np.asarray(result.activity, dtype=float), free,
-                                        goal_mask, 0.0 * span)
-    while length < max_length:
-        gap = np.linalg.norm(_wrap_delta(graph, goal_positions - q), axis=1)
-        if gap.min() <= goal_radius:
+    while length < problem.max_length:
+        delta = _wrap_delta(graph, goal_positions - q)
+        squares = 0.0 + delta[:, 0] * delta[:, 0]  # axis order, as _norm
+        for axis in range(1, graph.dim):
+            squares = squares + delta[:, axis] * delta[:, axis]
+        gap = np.sqrt(squares)
+        if gap.min() <= problem.goal_radius:
             points.append(goal_positions[np.argmin(gap)].copy())
             length += float(gap.min())
-            status, message = "reached", f"reached the goal after arc length {length:.4g}"
+            code = k.REACHED
             break
-        if np.linalg.norm(raw(q)) <= stall * scale:
-            status, message = "stalled", f"the field vanishes at {np.round(q, 3).tolist()}"
+        if _norm(raw(q)) <= problem.stall_speed:
+            code = k.STALLED_FIELD
             break
         if hop_target is not None:
             # Finish a committed hop to a descent node before trusting the field again.
             toward = _wrap_delta(graph, (positions[hop_target] - q)[None])[0]
-            distance = float(np.linalg.norm(toward))
+            distance = _norm(toward)
             move = toward if distance <= step else step * toward / distance
             if distance <= step:
                 hop_target = None
             if not is_free(q + move):  # cannot happen between axis neighbours; be safe
-                status = "collision"
-                message = f"a descent hop would enter a wall at {np.round(q, 3).tolist()}"
+                code = k.COLLISION
                 break
             q = q + move
-            length += float(np.linalg.norm(move))
+            length += _norm(move)
             points.append(q.copy())
             steps_taken += 1
-            if steps_taken > max_steps:
+            if steps_taken > problem.max_steps:
                 break
             continue
         k1 = direction(q)
@@ -382,28 +498,66 @@ def streamline(
             # in free cells.
             move = _slide(move, lambda m, q=q: is_free(q + m))
             slides += 1
-        if np.linalg.norm(move) < 0.25 * step and successors is not None:
+        if _norm(move) < 0.25 * step and successors is not None:
             # Pinned: a wall took most of the move, or the interpolated directions oppose each
             # other within one step (flow meeting a wall face). Head for the node the discrete
             # descent takes from the nearest node (the interneurons' own choice).
             node = int(nearest(q[None])[0])
             target = successors[node] if successors[node] >= 0 else node
             toward = _wrap_delta(graph, (positions[target] - q)[None])[0]
-            distance = float(np.linalg.norm(toward))
+            distance = _norm(toward)
             if distance > 1e-3 * step:
                 move = min(step, distance) * toward / distance
                 hops += 1
                 if distance > step:
                     hop_target = int(target)
-        if np.linalg.norm(move) < 1e-3 * step or not is_free(q + move):
-            status = "stalled"
-            message = f"the field pushes into a wall at {np.round(q, 3).tolist()}"
+        if _norm(move) < 1e-3 * step or not is_free(q + move):
+            code = k.STALLED_WALL
             break
         steps_taken += 1
-        if steps_taken > max_steps:
+        if steps_taken > problem.max_steps:
             break
         q = q + move
-        length += float(np.linalg.norm(move))
+        length += _norm(move)
         points.append(q.copy())
-    return Path(np.asarray(points), None, status, message, length, "streamline",
-                {"slides": slides, "descent_hops": hops})
+    return _streamline_path(points, code, q, length, problem, slides, hops)
+
+
+def _integrate_compiled(problem):
+    """The same integration in one call of the compiled kernel (grids, multilinear field)."""
+    from ._streamline_kernels import streamline_kernel
+
+    field = problem.field
+    graph = field.graph
+    shape, origin, spacing, periodic = field._grid_arrays
+    grid = (
+        shape,
+        origin,
+        spacing,
+        periodic,
+        _strides(shape),
+        graph.origin - 0.5 * graph.spacing,
+        graph.origin + (np.asarray(graph.shape) - 0.5) * graph.spacing,
+        graph.spacing * np.asarray(graph.shape, dtype=float),  # the period of _wrap_delta
+    )
+    hops = problem.successors is not None
+    successors = problem.successors if hops else np.full(graph.n_nodes, -1, dtype=np.int64)
+    descent = (
+        np.ascontiguousarray(problem.free, dtype=np.bool_),
+        np.ascontiguousarray(successors, dtype=np.int64),
+        np.ascontiguousarray(graph.positions, dtype=float),
+    )
+    settings = (
+        problem.step,
+        problem.goal_radius,
+        problem.max_length,
+        _normalisation_floor(field),
+        problem.stall_speed,
+        problem.max_steps,
+        min(problem.max_steps + 3, 4096),  # first buffer rows; it doubles when full
+        hops,
+    )
+    points, code, slides, n_hops, length, q = streamline_kernel(
+        problem.start.copy(), grid, field._interpolated,
+        np.ascontiguousarray(problem.goal_positions), descent, settings)
+    return _streamline_path(points, code, q, length, problem, slides, n_hops)
