@@ -146,7 +146,8 @@ def test_serpentine_plan_is_the_one_corridor(tmp_path):
 
 
 def test_long_paths_skip_the_streamline_in_the_figure(tmp_path, monkeypatch, capsys):
-    # the streamline integrator steps in Python: the figure leaves it out of long paths
+    # the figure leaves the streamline out of paths longer than STREAMLINE_MAX_CELLS (a
+    # bound on the figure's time for huge maps) and says so; shorter ones get it
     from pda_net.cli import _plan
 
     monkeypatch.setattr(_plan, "STREAMLINE_MAX_CELLS", 10)
@@ -154,3 +155,6 @@ def test_long_paths_skip_the_streamline_in_the_figure(tmp_path, monkeypatch, cap
     assert main(["plan", "--maze", "15", "--seed", "1", "--out", str(fig)]) == 0
     assert fig.stat().st_size > 0
     assert "no streamline for a path of" in capsys.readouterr().out
+    monkeypatch.undo()
+    assert main(["plan", "--maze", "15", "--seed", "1", "--out", str(fig)]) == 0
+    assert "no streamline" not in capsys.readouterr().out

@@ -150,9 +150,10 @@ def run(args):
     return 0
 
 
-#: the figure integrates a streamline (planners.streamline, a Python loop of RK4 steps) only
-#: for descent paths up to this many cells: a 1001^2 serpentine (63 505 cells) took 40 s
-STREAMLINE_MAX_CELLS = 20_000
+#: the figure integrates a streamline (planners.streamline: RK4 in one compiled call on a grid,
+#: ~3 us per cell of path, 0.4 s for the 63 505 cells of a 1001^2 serpentine of corridor 8 and
+#: 1.6 s for the 502 001 of corridor 1) only for descent paths up to this many cells
+STREAMLINE_MAX_CELLS = 1_000_000
 
 
 def _figure(graph, result, path, shortest, args):
@@ -178,8 +179,8 @@ def _figure(graph, result, path, shortest, args):
                 labels.append(f"streamline ({line.length:.0f})")
         elif not args.quiet:
             print(f"figure: no streamline for a path of {len(path.nodes)} cells (more than "
-                  f"{STREAMLINE_MAX_CELLS}: the RK4 integration steps in Python, ~0.6 ms per "
-                  "cell); the descent path is drawn")
+                  f"{STREAMLINE_MAX_CELLS}: the RK4 integration takes ~3 us per cell and a "
+                  "point every quarter cell); the descent path is drawn")
     title = "pda-net plan" + ("" if result.reachable else ": goal unreachable")
     figure = planners.plot_plan(graph, result, field=field, paths=paths, labels=labels,
                                 title=title, kind=args.field)
