@@ -17,7 +17,7 @@ and the times are converted to sweep-equivalents: time divided by the time of on
 and a numba sweep measured here. Targets (issue 3): ≥ 25× faster than pyamg at 1024², within
 2× of Dijkstra, 128³ in ≤ 1 s, warm re-plan ≤ 1/10 of cold.
 
-Run: ``python benchmarks/bench_planners.py [--quick] [--repeat N] [--json FILE]``
+Run: ``python benchmarks/bench_planners.py [--quick] [--repeat N] [--json FILE] [--streamline]``
 (pyamg: ``pip install -e .[bench]``).
 """
 
@@ -327,6 +327,8 @@ def main(argv=None):
     parser.add_argument("--no-direct", action="store_true", help="skip the sparse direct solve")
     parser.add_argument("--no-pyamg", action="store_true", help="skip pyamg")
     parser.add_argument("--json", help="also write the rows as JSON")
+    parser.add_argument("--streamline", action="store_true",
+                        help="also time planners.streamline, Python loop vs compiled (own table)")
     args = parser.parse_args(argv)
 
     # Compile the numba kernels outside the timings.
@@ -344,6 +346,58 @@ def main(argv=None):
     if args.json:
         with open(args.json, "w") as handle:
             json.dump(rows, handle, indent=1)
+    if args.streamline:
+        print_streamline_table(bench_streamline(args.quick, args.repeat))
+
+
+# %% streamline: the Python reference loop against the compiled kernel (--streamline) --------
+def bench_streamline(quick, repeat):
+    """Time ``planners.streamline`` on a serpentine maze, Python loop vs compiled kernel.
+
+    The maze is ``serpentine_maze(n, corridor=8, wall=8)`` (n = 512; ``quick``: 128), plant
+    and goal at its two ends, the figure's settings of ``pda-net plan`` (``max_length`` four
+    descent lengths). Both times include the shared set-up (descent successors); best of
+    ``repeat``.
+    """
+    from planners import speed_field, streamline
+    from planners._paths import _streamline_reference
+
+    size = 128 if quick else 512
+    blocked = serpentine_maze(size, corridor=8, wall=8)
+    free = np.argwhere(~blocked)
+    graph = GridGraph(blocked.shape)
+    start, goal = graph.index(free[0]), graph.index(free[-1])
+    result = solve_activity(graph, start, goal, blocked)
+    path = descent_path(graph, result, start)
+    field = speed_field(graph, result)
+    options = {"result": result, "max_length": 4.0 * max(path.length, 1.0)}
+    q = graph.positions[start]
+    streamline(field, q, **options)  # compile outside the timings
+    times = {}
+    lines = {}
+    for name, integrate in (("reference", _streamline_reference), ("compiled", streamline)):
+        best = np.inf
+        for _ in range(repeat):
+            t0 = time.perf_counter()
+            lines[name] = integrate(field, q, **options)
+            best = min(best, time.perf_counter() - t0)
+        times[name] = best
+    same = np.array_equal(lines["reference"].positions, lines["compiled"].positions)
+    return {"case": f"serpentine {size}², corridor 8", "cells": len(path.nodes),
+            "points": len(lines["compiled"].positions), "status": lines["compiled"].status,
+            "reference_s": times["reference"], "compiled_s": times["compiled"],
+            "identical": bool(same)}
+
+
+def print_streamline_table(row):
+    header = (f"{'streamline':<26} {'path cells':>10} {'points':>8} {'python s':>9} "
+              f"{'compiled s':>10} {'ratio':>7} {'same points':>11}")
+    print("\n" + header)
+    print("-" * len(header))
+    print(f"{row['case']:<26} {row['cells']:>10} {row['points']:>8} {row['reference_s']:9.3f} "
+          f"{row['compiled_s']:10.3f} {row['reference_s'] / row['compiled_s']:6.0f}× "
+          f"{'yes' if row['identical'] else 'NO':>11}")
+    print(f"status {row['status']}; both include the shared set-up (descent successors)")
 
 
 if __name__ == "__main__":
