@@ -23,12 +23,19 @@ Every kernel has a NumPy twin in :mod:`planners._solver_reference` (via the floa
 conductance arrays ``g_a * bit_a``), compared in the tests.
 """
 
+import warnings
+
 import numpy as np
+from numba import types
+from numba.core.errors import NumbaIRAssumptionWarning
+from numba.extending import overload
 
 from ._grid2_kernels import line_dot, scatter_line
 from ._jit import njit
 
 __all__ = [
+    "edge_conductance",
+    "edge_conductances",
     "edge_mask",
     "grid3_matvec",
     "grid3_residual",
@@ -73,18 +80,50 @@ def _mark_edges(c, mask, bit):
     return value, low, high
 
 
-# The conductance of an edge: g if its bit is set. A select (compare, blend) vectorises; a
-# multiplication by the extracted bit measured slower.
+def edge_conductances(mask, g):
+    """The per-axis float conductance arrays of an edge array (uint8 mask or uint16 counts)
+    and its per-axis conductances ``g``: what the set-up and the NumPy twins take."""
+    return tuple(edge_conductance(mask, a, float(ga)) for a, ga in enumerate(g))
+
+
+def edge_conductance(m, axis, g):
+    """The conductance along ``axis`` of the edge that an edge-array entry ``m`` describes:
+    ``g`` times bit ``axis`` of a uint8 mask (the finest level: an edge or none), or ``g``
+    times the 3-bit field ``axis`` of a uint16 count (a block grid: how many fine edges cross
+    the face, 0-4). The kernels take either; numba compiles one variant per dtype."""
+    if np.asarray(m).dtype == np.uint8:
+        return g * ((np.asarray(m) >> axis) & 1)
+    return g * ((np.asarray(m) >> (3 * axis)) & 7)
+
+
+# Inlined at numba's IR level: a plain call (LLVM left it un-inlined) took two sweeps at
+# 128^3 from 15 to 30 ms. Its if-expression trips a pedantic SSA check of numba on Python
+# 3.11 (numba#9489: the code is right, the check's scope bookkeeping after inlining is not);
+# the kernels are compared with their NumPy twins in the tests.
+warnings.filterwarnings(
+    "ignore", message=r"variable '_edge_conductance\S*' is not in scope",
+    category=NumbaIRAssumptionWarning,
+)
+
+
+@overload(edge_conductance, inline="always")
+def _edge_conductance(m, axis, g):
+    if isinstance(m, types.Integer) and m.bitwidth == 8:
+        # a select (compare, blend) vectorises; a multiplication by the bit measured slower
+        return lambda m, axis, g: g if m & (1 << axis) else 0.0
+    return lambda m, axis, g: g * ((m >> (3 * axis)) & 7)
+
+
 @njit(inline="always")
 def _nsum(x, m, g0, g1, g2, i, im, ip, j, jm, jp, k, km, kp):
     """sum over neighbours of conductance * x[neighbour]."""
     return (
-        (g0 if m[i, j, k] & 1 else 0.0) * x[ip, j, k]
-        + (g0 if m[im, j, k] & 1 else 0.0) * x[im, j, k]
-        + (g1 if m[i, j, k] & 2 else 0.0) * x[i, jp, k]
-        + (g1 if m[i, jm, k] & 2 else 0.0) * x[i, jm, k]
-        + (g2 if m[i, j, k] & 4 else 0.0) * x[i, j, kp]
-        + (g2 if m[i, j, km] & 4 else 0.0) * x[i, j, km]
+        edge_conductance(m[i, j, k], 0, g0) * x[ip, j, k]
+        + edge_conductance(m[im, j, k], 0, g0) * x[im, j, k]
+        + edge_conductance(m[i, j, k], 1, g1) * x[i, jp, k]
+        + edge_conductance(m[i, jm, k], 1, g1) * x[i, jm, k]
+        + edge_conductance(m[i, j, k], 2, g2) * x[i, j, kp]
+        + edge_conductance(m[i, j, km], 2, g2) * x[i, j, km]
     )
 
 
@@ -93,12 +132,12 @@ def _dsum(x, m, g0, g1, g2, i, im, ip, j, jm, jp, k, km, kp):
     """sum over neighbours of conductance * (x[cell] - x[neighbour])."""
     xi = x[i, j, k]
     return (
-        (g0 if m[i, j, k] & 1 else 0.0) * (xi - x[ip, j, k])
-        + (g0 if m[im, j, k] & 1 else 0.0) * (xi - x[im, j, k])
-        + (g1 if m[i, j, k] & 2 else 0.0) * (xi - x[i, jp, k])
-        + (g1 if m[i, jm, k] & 2 else 0.0) * (xi - x[i, jm, k])
-        + (g2 if m[i, j, k] & 4 else 0.0) * (xi - x[i, j, kp])
-        + (g2 if m[i, j, km] & 4 else 0.0) * (xi - x[i, j, km])
+        edge_conductance(m[i, j, k], 0, g0) * (xi - x[ip, j, k])
+        + edge_conductance(m[im, j, k], 0, g0) * (xi - x[im, j, k])
+        + edge_conductance(m[i, j, k], 1, g1) * (xi - x[i, jp, k])
+        + edge_conductance(m[i, jm, k], 1, g1) * (xi - x[i, jm, k])
+        + edge_conductance(m[i, j, k], 2, g2) * (xi - x[i, j, kp])
+        + edge_conductance(m[i, j, km], 2, g2) * (xi - x[i, j, km])
     )
 
 
@@ -221,7 +260,7 @@ def _rb_plane(x, b, inv_diag, m, g0, g1, g2, i, colour, backward, tmp):
 def _wraps_axis0(m):
     """Whether any edge wraps around axis 0 (a periodic first axis with an open seam)."""
     for v in m[m.shape[0] - 1].ravel():
-        if v & 1:
+        if edge_conductance(v, 0, 1.0) != 0.0:
             return True
     return False
 

@@ -52,8 +52,8 @@ from . import _grid3_kernels as g3
 from ._block_setup import block_aggregate, block_galerkin
 from ._graph_solver import AggregationHierarchy, CSRLevel, pcg
 from ._grid import GridGraph
-from ._grid3_kernels import edge_mask
-from ._grid_coarse import block_grid_level
+from ._grid3_kernels import edge_conductances, edge_mask
+from ._grid_coarse import block_grid_level, block_grid_level3
 from ._solver_base import ActivitySolver
 
 __all__ = ["GridMultigridSolver", "grid_conductances"]
@@ -88,16 +88,23 @@ class GridLevel:
     ``diag``, ``excess`` (row sums: conductance to clamped nodes, zero for Neumann) and one
     conductance array per axis, all of the grid's shape. In 3-D each axis must have one
     conductance (a grid's ``axis_conductance``) on the edges that exist: the kernels of
-    :mod:`planners._grid3_kernels` store the edges as one byte per cell.
+    :mod:`planners._grid3_kernels` store the edges as one byte per cell. A 3-D block grid
+    passes ``edges = (counts, g)`` instead (uint16 edge counts per axis, see
+    :mod:`planners._grid_coarse`), and ``conductances`` is then ignored.
     """
 
-    def __init__(self, shape, diag, excess, conductances):
+    def __init__(self, shape, diag, excess, conductances, edges=None):
         self.shape = tuple(shape)
         self.n = int(np.prod(self.shape))
         self.diag = np.ascontiguousarray(diag.reshape(self.shape), dtype=float)
         self.excess = np.ascontiguousarray(excess.reshape(self.shape), dtype=float)
         pos = self.diag > 0
         self.inv_diag = np.where(pos, 1.0 / np.where(pos, self.diag, 1.0), 0.0)
+        self.three = len(self.shape) == 3
+        if edges is not None:  # 3-D: (mask or counts, per-axis g) instead of float arrays
+            if not self.three:
+                raise ValueError("edges (an edge mask or counts) are for 3-D levels only")
+            conductances = edge_conductances(*edges)
         cond = tuple(np.ascontiguousarray(c.reshape(self.shape), dtype=float) for c in conductances)
         # cells of one colour never touch (no odd axis whose seam is open): then the first
         # half-sweep from zero is just b / d on that colour
@@ -107,11 +114,13 @@ class GridLevel:
                 for a, (n, c) in enumerate(zip(self.shape, cond, strict=True))
             )
         )
-        self.three = len(self.shape) == 3
         self._c = cond  # in 3-D only until the set-up is done (release_setup_arrays)
         self._agg_source = self._agg_kernel = None
         if self.three:
-            self.mask, self.g = edge_mask(cond)
+            if edges is None:
+                edges = edge_mask(cond)
+            self.mask = np.ascontiguousarray(edges[0].reshape(self.shape))
+            self.g = tuple(float(v) for v in edges[1])
             self._coef = (self.mask, *self.g)  # what the kernels take for the stencil
             kernels = (g3.grid3_matvec, g3.grid3_residual, g3.grid3_residual_restrict,
                        g3.grid3_red_black, g3.grid3_smooth_restrict, g3.grid3_prolong_smooth)
@@ -124,10 +133,10 @@ class GridLevel:
 
     @property
     def c(self):
-        """The per-axis conductance arrays (built from the edge mask in 3-D)."""
+        """The per-axis conductance arrays (built from the edge array in 3-D)."""
         if self._c is not None:
             return self._c
-        return tuple(g * ((self.mask >> a) & 1) for a, g in enumerate(self.g))
+        return edge_conductances(self.mask, self.g)
 
     def release_setup_arrays(self):
         """Drop the float conductance arrays that only the set-up needs (3-D)."""
@@ -295,7 +304,7 @@ class GridMultigridSolver(ActivitySolver):
             c3 = [np.zeros(shape3)] * (3 - len(shape)) + [c.reshape(shape3) for c in self._finest.c]
             aggregate, n_agg, coords = block_aggregate(active, *c3)
             coarse_grid = None
-            if len(shape) == 2 and self.structured_coarse:
+            if self.structured_coarse:
                 coarse_grid = self._coarse_grid(shape, op, aggregate, n_agg)
             if coarse_grid is not None:
                 aggregate, n_agg = coarse_grid[0], coarse_grid[1]
@@ -323,18 +332,24 @@ class GridMultigridSolver(ActivitySolver):
         """(fine-to-block map, n blocks, block level, its aggregate, n, keys) when the first
         coarse level is a grid (:mod:`planners._grid_coarse`), else None."""
         fine = self._finest
-        built = block_grid_level(
-            shape, fine.diag, fine.excess, fine.c, op.unknown.reshape(shape), n_agg
-        )
+        active = op.unknown.reshape(shape)
+        if fine.three:
+            built = block_grid_level3(shape, fine.mask, fine.g, fine.excess, active, n_agg)
+        else:
+            built = block_grid_level(shape, fine.diag, fine.excess, fine.c, active, n_agg)
         if built is None:
             return None
-        coarse_shape, diag, excess, cond, block_active, cell_of = built
-        level = GridLevel(coarse_shape, diag, excess, cond)
-        shape3 = (1, *coarse_shape)
-        zeros = np.zeros(shape3)
+        coarse_shape, diag, excess, edges, block_active, cell_of = built
+        if fine.three:
+            level = GridLevel(coarse_shape, diag, excess, None, edges=(edges, fine.g))
+        else:
+            level = GridLevel(coarse_shape, diag, excess, edges)
+        shape3 = (1,) * (3 - len(coarse_shape)) + coarse_shape
+        zeros = (np.zeros(shape3),) * (3 - len(coarse_shape))
         agg, n, keys = block_aggregate(
-            block_active.reshape(shape3), zeros, *(c.reshape(shape3) for c in level.c)
+            block_active.reshape(shape3), *zeros, *(c.reshape(shape3) for c in level.c)
         )
+        level.release_setup_arrays()
         return cell_of, level.n, level, agg, n, keys
 
     def _solve_impl(self, rhs, x0, rtol, max_iter, deadline):

@@ -1,28 +1,29 @@
-"""The structured first coarse level of 2-D grid multigrid (planners._grid_coarse)."""
+"""The structured first coarse level of grid multigrid in 2-D and 3-D (planners._grid_coarse)."""
 
 import numpy as np
 import pytest
 
-from planners import GridGraph, serpentine_maze, solve_activity
+from planners import GridGraph, random_blocks, serpentine_maze, solve_activity
 from planners import _block_setup as bs
 from planners import _multigrid as mg
 from planners import _solver_reference as ref
-from planners._grid_coarse import block_grid_level
+from planners._grid3_kernels import edge_conductances, edge_mask
+from planners._grid_coarse import block_grid_level, block_grid_level3
 from planners._solve import Problem, check_inputs
 
 
 def thick_obstacles(shape, rng, density=0.3):
-    """Obstacles made of 2 x 2 squares on the even lattice: no block can hold two pieces."""
-    b0, b1 = (shape[0] + 1) // 2, (shape[1] + 1) // 2
-    coarse = rng.random((b0, b1)) < density
-    return np.kron(coarse, np.ones((2, 2), dtype=bool))[: shape[0], : shape[1]]
+    """Obstacles made of 2 x 2 (x 2) cubes on the even lattice: no block holds two pieces."""
+    coarse = rng.random(tuple((n + 1) // 2 for n in shape)) < density
+    cubes = np.kron(coarse, np.ones((2,) * len(shape), dtype=bool))
+    return cubes[tuple(slice(0, n) for n in shape)]
 
 
 def level_arrays(blocked, periodic, rng, dirichlet):
     """Fine diag, excess, conductances and active mask of a grid with random axis
     conductances (from random spacings; random excess as a Dirichlet-like clamp)."""
     shape = blocked.shape
-    g = GridGraph(shape, spacing=rng.uniform(0.5, 2.0, 2), periodic=periodic)
+    g = GridGraph(shape, spacing=rng.uniform(0.5, 2.0, len(shape)), periodic=periodic)
     active = ~blocked
     cond = mg.grid_conductances(g, active.reshape(-1))
     excess = np.where(active, rng.uniform(0, 1, shape), 0.0) if dirichlet else np.zeros(shape)
@@ -81,6 +82,56 @@ def test_a_block_with_two_pieces_keeps_the_csr_level():
     assert h.first_csr == 1
 
 
+CASES3 = {
+    "even": ((6, 8, 10), (False, False, False)),
+    "odd": ((7, 5, 9), (False, False, False)),
+    "odd-periodic": ((7, 6, 9), (True, False, True)),
+    "even-periodic": ((6, 8, 6), (True, True, True)),
+}
+
+
+@pytest.mark.parametrize("dirichlet", [False, True], ids=["neumann", "dirichlet"])
+@pytest.mark.parametrize("shape, periodic", CASES3.values(), ids=CASES3.keys())
+def test_3d_block_grid_is_the_galerkin_operator(shape, periodic, dirichlet):
+    rng = np.random.default_rng(64)
+    blocked = thick_obstacles(shape, rng)
+    diag, excess, cond, active = level_arrays(blocked, periodic, rng, dirichlet)
+    mask, g = edge_mask(cond)
+    _, n_agg, _ = bs.block_aggregate(active, *cond)
+    built = block_grid_level3(shape, mask, g, excess, active, n_agg)
+    assert built is not None
+    coarse_shape, c_diag, c_excess, counts, block_active, cell_of = built
+    assert coarse_shape == tuple((n + 1) // 2 for n in shape) and counts.dtype == np.uint16
+    fields = [(counts >> 3 * a) & 7 for a in range(3)]
+    assert max(int(f.max()) for f in fields) == 4  # some faces are crossed by four fine edges
+    n_blocks = int(np.prod(coarse_shape))
+    expect = ref.galerkin_scipy(ref.stencil_csr(diag, cond), cell_of, n_blocks).toarray()
+    got = ref.stencil_csr(c_diag, edge_conductances(counts, g)).toarray()
+    # g * count against a sum of count equal conductances, in another order: rounding only
+    np.testing.assert_allclose(got, expect, rtol=1e-13, atol=1e-13)
+    np.testing.assert_allclose(
+        c_excess.reshape(-1),
+        np.bincount(cell_of[cell_of >= 0], excess.reshape(-1)[cell_of >= 0], n_blocks),
+        rtol=1e-13,
+    )
+    np.testing.assert_array_equal(block_active.reshape(-1), np.isin(np.arange(n_blocks), cell_of))
+
+
+def test_a_3d_block_cut_by_two_boxes_keeps_the_csr_level():
+    # two boxes meeting at an edge leave the block's free cells in two pieces (the free
+    # space stays connected above the boxes)
+    blocked = np.zeros((6, 6, 6), dtype=bool)
+    blocked[:3, 3:, :4] = True
+    blocked[3:, :3, :4] = True  # block (1, 1, 0) holds (2, 2, .) and (3, 3, .) apart
+    rng = np.random.default_rng(65)
+    diag, excess, cond, active = level_arrays(blocked, (False,) * 3, rng, False)
+    mask, g = edge_mask(cond)
+    _, n_agg, _ = bs.block_aggregate(active, *cond)
+    assert block_grid_level3(blocked.shape, mask, g, excess, active, n_agg) is None
+    h, _ = hierarchy(blocked, (False,) * 3)
+    assert h.first_csr == 1
+
+
 def hierarchy(blocked, periodic=(False, False)):
     g = GridGraph(blocked.shape, periodic=periodic)
     free = np.flatnonzero(~blocked.reshape(-1))
@@ -90,22 +141,46 @@ def hierarchy(blocked, periodic=(False, False)):
     return mg.GridMultigridSolver(problem.operator).hierarchy, problem
 
 
-@pytest.mark.parametrize("periodic", [(False, False), (True, True)], ids=["open", "periodic"])
-def test_preconditioner_with_a_grid_level_is_symmetric_positive(periodic, check_symmetric_positive):
+SYMMETRY_CASES = {
+    "2d-open": ((30, 34), (False, False)),
+    "2d-periodic": ((30, 34), (True, True)),
+    "3d-open": ((10, 12, 14), (False, False, False)),
+    "3d-periodic": ((10, 12, 14), (True, True, True)),
+}
+
+
+@pytest.mark.parametrize("shape, periodic", SYMMETRY_CASES.values(), ids=SYMMETRY_CASES.keys())
+def test_preconditioner_with_a_grid_level_is_symmetric_positive(
+    shape, periodic, check_symmetric_positive
+):
     rng = np.random.default_rng(63)
-    blocked = thick_obstacles((30, 34), rng)
-    blocked[:2, :2] = False
+    blocked = thick_obstacles(shape, rng)
+    blocked[(slice(0, 2),) * len(shape)] = False
     h, problem = hierarchy(blocked, periodic)
     assert h.first_csr == 2 and isinstance(h.levels[1], mg.GridLevel)
     h.scale = mg.GridMultigridSolver.correction_scale
     check_symmetric_positive(h, problem.operator.unknown, rng)
 
 
-def test_grid_level_gives_the_same_map_as_the_csr_level(monkeypatch):
-    # the same operator on both paths; the maps agree to what rtol 1e-8 leaves (each has
-    # relative residual <= 1e-8; the map's error is bounded by cond(A) times that, but it is
-    # the descent that matters: the same path)
-    blocked = serpentine_maze(96, corridor=4, wall=2)
+def thick_boxes_3d(n, seed):
+    """A 3-D map of 2-cell-aligned boxes (no block holds two pieces), open at both ends."""
+    coarse = random_blocks((n // 2,) * 3, 0.2, block_size=(1, 3), seed=seed, margin=1,
+                           keep_free=[(0, 0, 0), (n // 2 - 1,) * 3])
+    return np.kron(coarse, np.ones((2, 2, 2), dtype=bool))
+
+
+MAP_CASES = {
+    "2d-serpentine": lambda: serpentine_maze(96, corridor=4, wall=2),
+    "3d-boxes": lambda: thick_boxes_3d(24, 5),
+}
+
+
+@pytest.mark.parametrize("make_map", MAP_CASES.values(), ids=MAP_CASES.keys())
+def test_grid_level_gives_the_same_map_as_the_csr_level(make_map, monkeypatch):
+    # the same operator on both paths; the maps agree to what rtol 1e-10 leaves (each has
+    # relative residual <= 1e-10; the map's error is bounded by cond(A) times that, but it
+    # is the descent that matters: the same path)
+    blocked = make_map()
     g = GridGraph(blocked.shape)
     free = np.flatnonzero(~blocked.reshape(-1))
     maps = {}
@@ -114,7 +189,7 @@ def test_grid_level_gives_the_same_map_as_the_csr_level(monkeypatch):
         r = solve_activity(g, free[0], free[-1], blocked.reshape(-1), rtol=1e-10)
         assert r.status == "converged" and r.residual <= 1e-10
         maps[structured] = r.activity
-    h, _ = hierarchy(blocked)
+    h, _ = hierarchy(blocked, (False,) * blocked.ndim)
     assert h.first_csr == 2
     scale = np.abs(maps[False]).max()
     np.testing.assert_allclose(maps[True], maps[False], atol=1e-6 * scale)

@@ -420,20 +420,39 @@ def random_level(shape, periodic, rng, dirichlet=False):
     return (active, *level_on(active, periodic, rng, 0.1, dirichlet, per_edge=len(shape) == 2))
 
 
+def counts_level(shape, periodic, rng, dirichlet=False):
+    """A 3-D block-grid level: 0-4 edges of one conductance per axis across each face
+    (uint16 counts, 3 bits per axis), as :mod:`planners._grid_coarse` builds it."""
+    active, _, excess, conds = random_level(shape, periodic, rng, dirichlet)
+    g = tuple(float(c.max()) for c in conds)
+    counts = [np.where(c > 0, rng.integers(1, 5, shape), 0).astype(np.uint16) for c in conds]
+    conds = [ga * n for ga, n in zip(g, counts, strict=True)]
+    diag = sum(c + np.roll(c, 1, axis=a) for a, c in enumerate(conds))
+    diag = np.where(active, diag + excess, 0.0)
+    packed = counts[0] | (counts[1] << 3) | (counts[2] << 6)
+    return active, diag, excess, conds, mg.GridLevel(shape, diag, excess, None, edges=(packed, g))
+
+
 LEVEL_CASES = {
-    "2d": ((9, 12), (False, False)),
-    "2d-even-periodic": ((8, 10), (True, True)),
-    "3d": ((5, 6, 7), (False, False, False)),
-    "3d-even-periodic": ((4, 6, 8), (True, False, True)),
+    "2d": ((9, 12), (False, False), False),
+    "2d-even-periodic": ((8, 10), (True, True), False),
+    "3d": ((5, 6, 7), (False, False, False), False),
+    "3d-even-periodic": ((4, 6, 8), (True, False, True), False),
+    "3d-counts": ((5, 6, 7), (False, False, False), True),
+    "3d-counts-even-periodic": ((4, 6, 8), (True, False, True), True),
 }
 
 
 @pytest.mark.parametrize("dirichlet", [False, True], ids=["neumann", "dirichlet"])
-@pytest.mark.parametrize("shape, periodic", LEVEL_CASES.values(), ids=LEVEL_CASES.keys())
-def test_structured_kernels_match_numpy(shape, periodic, dirichlet):
+@pytest.mark.parametrize("shape, periodic, counts", LEVEL_CASES.values(), ids=LEVEL_CASES.keys())
+def test_structured_kernels_match_numpy(shape, periodic, counts, dirichlet):
     rng = np.random.default_rng(21)
-    active, diag, excess, conds = random_level(shape, periodic, rng, dirichlet)
-    level = mg.GridLevel(shape, diag, excess, conds)
+    if counts:
+        active, diag, excess, conds, level = counts_level(shape, periodic, rng, dirichlet)
+        assert level.mask.dtype == np.uint16 and np.any(level.mask >> 1 & 3)  # counts > 1
+    else:
+        active, diag, excess, conds = random_level(shape, periodic, rng, dirichlet)
+        level = mg.GridLevel(shape, diag, excess, conds)
     a = ref.stencil_csr(diag, conds)
     x = rng.normal(size=level.n) * active.reshape(-1)
     b = rng.normal(size=level.n) * active.reshape(-1)
