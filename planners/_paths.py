@@ -336,11 +336,20 @@ def streamline(
     return _integrate_python(problem)
 
 
-def _streamline_reference(field, start, **options):
+def _streamline_reference(
+    field,
+    start,
+    *,
+    result=None,
+    goal=None,
+    step=None,
+    goal_radius=None,
+    max_length=None,
+    stall_tolerance=None,
+):
     """:func:`streamline` with the Python loop on every graph: the compiled kernel's twin."""
-    problem = _prepare_streamline(field, start, options.get("result"), options.get("goal"),
-                                  options.get("step"), options.get("goal_radius"),
-                                  options.get("max_length"), options.get("stall_tolerance"))
+    problem = _prepare_streamline(field, start, result, goal, step, goal_radius, max_length,
+                                  stall_tolerance)
     return problem if isinstance(problem, Path) else _integrate_python(problem)
 
 

@@ -14,7 +14,7 @@ the same floating-point operations in the same order, so that both give bit-iden
   ``list.sort`` in ``_slide``);
 * no ``fastmath``: LLVM neither reassociates nor fuses multiply-adds.
 
-The walk is one call (a Python step costs ~0.15 ms, a compiled one well under a microsecond);
+The walk is one call (a Python step costs ~60 us, a compiled one under a microsecond);
 the points go into a buffer that doubles when full.
 """
 
