@@ -6,9 +6,9 @@ live in :mod:`planners._grid2_kernels` (one float conductance array per axis: th
 is bound by arithmetic, a row of every array stays in cache) and
 :mod:`planners._grid3_kernels` (a one-byte edge mask and one conductance per axis: the 3-D
 sweep is bound by streaming memory). The first coarse level aggregates the connected pieces
-of each 2 x 2 (x 2) block of cells (:mod:`planners._block_setup`); in 2-D, when no block holds
-two pieces, that level is itself a grid and runs on the same kernels
-(:mod:`planners._grid_coarse`). Below, the levels are CSR matrices aggregated the same way on
+of each 2 x 2 (x 2) block of cells (:mod:`planners._block_setup`); when no block holds two
+pieces, that level is itself a grid and runs on the same kernels (:mod:`planners._grid_coarse`;
+in 3-D on uint16 edge counts instead of the one-byte mask). Below, the levels are CSR matrices aggregated the same way on
 the halved block coordinates (see :mod:`planners._graph_solver` for the design and why
 aggregates must be connected). Grids with more than three axes start from CSR directly.
 
@@ -265,8 +265,8 @@ class GridMultigridSolver(ActivitySolver):
     #: of two-grid convergence. Below 2 the two-level iteration stays convergent, so the
     #: preconditioner stays positive definite (measured: 25 -> 13 CG iterations at 1024^2).
     correction_scale = 1.9
-    #: 2-D: run the first coarse level on the grid kernels when it is a grid (no block holds
-    #: two pieces of free space), see :mod:`planners._grid_coarse`
+    #: run the first coarse level on the grid kernels when it is a grid (no block holds two
+    #: pieces of free space), see :mod:`planners._grid_coarse`
     structured_coarse = True
     #: red-black sweeps before and after on that level. A/B against the CSR level (min of 5,
     #: cold, rtol 1e-8, one process): one sweep 1024^2 blocks 0.468 -> 0.424 s (9 it),
