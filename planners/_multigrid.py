@@ -7,10 +7,11 @@ is bound by arithmetic, a row of every array stays in cache) and
 :mod:`planners._grid3_kernels` (a one-byte edge mask and one conductance per axis: the 3-D
 sweep is bound by streaming memory). The first coarse level aggregates the connected pieces
 of each 2 x 2 (x 2) block of cells (:mod:`planners._block_setup`); when no block holds two
-pieces, that level is itself a grid and runs on the same kernels (:mod:`planners._grid_coarse`;
-in 3-D on uint16 edge counts instead of the one-byte mask). Below, the levels are CSR matrices aggregated the same way on
-the halved block coordinates (see :mod:`planners._graph_solver` for the design and why
-aggregates must be connected). Grids with more than three axes start from CSR directly.
+pieces, that level is itself a grid and runs on the same kernels
+(:mod:`planners._grid_coarse`; in 3-D on uint16 edge counts instead of the one-byte mask).
+Below, the levels are CSR matrices aggregated the same way on the halved block coordinates
+(see :mod:`planners._graph_solver` for the design and why aggregates must be connected).
+Grids with more than three axes start from CSR directly.
 
 Sweeps: within one colour every interior cell depends only on the other colour, so a row's
 update is computed in one contiguous (SIMD) loop and stored for that colour; the ``2 * sweeps``
@@ -53,7 +54,7 @@ from ._block_setup import block_aggregate, block_galerkin
 from ._graph_solver import AggregationHierarchy, CSRLevel, pcg
 from ._grid import GridGraph
 from ._grid3_kernels import edge_conductances, edge_mask
-from ._grid_coarse import block_grid_level, block_grid_level3
+from ._grid_coarse import coarsen_structured, structured_coarse_level
 from ._solver_base import ActivitySolver
 
 __all__ = ["GridMultigridSolver", "grid_conductances"]
@@ -305,11 +306,11 @@ class GridMultigridSolver(ActivitySolver):
             aggregate, n_agg, coords = block_aggregate(active, *c3)
             coarse_grid = None
             if self.structured_coarse:
-                coarse_grid = self._coarse_grid(shape, op, aggregate, n_agg)
-            if coarse_grid is not None:
-                aggregate, n_agg = coarse_grid[0], coarse_grid[1]
-                coords = None
-                coarse_grid = coarse_grid[2:]
+                built = structured_coarse_level(self._finest, aggregate, n_agg, coords)
+                if built is not None:
+                    level, aggregate, block_active = built
+                    n_agg, coords = level.n, None
+                    coarse_grid = (level, *coarsen_structured(level, block_active))
             self.hierarchy = AggregationHierarchy(
                 self._finest,
                 first_aggregate=(aggregate, n_agg),
@@ -319,7 +320,8 @@ class GridMultigridSolver(ActivitySolver):
                 grid_smooth=self.coarse_grid_smooth,
                 **opts,
             )
-            self._finest.release_setup_arrays()
+            for level in self.hierarchy.levels[: self.hierarchy.first_csr]:
+                level.release_setup_arrays()
             self._nodes = None
         else:
             nodes = op.nodes
@@ -327,30 +329,6 @@ class GridMultigridSolver(ActivitySolver):
             self._finest = CSRLevel.from_scipy(op.csr(), op.excess()[op.nodes])
             cells = np.stack(np.unravel_index(nodes, graph.shape), axis=1).astype(np.int64)
             self.hierarchy = AggregationHierarchy(self._finest, keys=cells, rule="blocks", **opts)
-
-    def _coarse_grid(self, shape, op, aggregate, n_agg):
-        """(fine-to-block map, n blocks, block level, its aggregate, n, keys) when the first
-        coarse level is a grid (:mod:`planners._grid_coarse`), else None."""
-        fine = self._finest
-        active = op.unknown.reshape(shape)
-        if fine.three:
-            built = block_grid_level3(shape, fine.mask, fine.g, fine.excess, active, n_agg)
-        else:
-            built = block_grid_level(shape, fine.diag, fine.excess, fine.c, active, n_agg)
-        if built is None:
-            return None
-        coarse_shape, diag, excess, edges, block_active, cell_of = built
-        if fine.three:
-            level = GridLevel(coarse_shape, diag, excess, None, edges=(edges, fine.g))
-        else:
-            level = GridLevel(coarse_shape, diag, excess, edges)
-        shape3 = (1,) * (3 - len(coarse_shape)) + coarse_shape
-        zeros = (np.zeros(shape3),) * (3 - len(coarse_shape))
-        agg, n, keys = block_aggregate(
-            block_active.reshape(shape3), *zeros, *(c.reshape(shape3) for c in level.c)
-        )
-        level.release_setup_arrays()
-        return cell_of, level.n, level, agg, n, keys
 
     def _solve_impl(self, rhs, x0, rtol, max_iter, deadline):
         nodes = self._nodes

@@ -359,6 +359,45 @@ class SpeedField:
         return np.einsum("pk,pkd->pd", weight, self.node_velocity[index])
 
 
+@njit(inline="always")
+def multilinear_point(values, shape, origin, spacing, periodic, strides, q, lower, frac, out):
+    """Multilinear interpolation of ``values`` (n_nodes, m) at one point ``q`` (dim,); writes
+    ``out`` (m,). ``strides`` are the C-order node strides; ``lower`` (int64) and ``frac``
+    (float) are (dim,) scratch. Shared by :func:`multilinear_kernel` and the compiled
+    streamline, which must interpolate operation for operation alike."""
+    dim = q.shape[0]
+    m = values.shape[1]
+    for axis in range(dim):
+        n = shape[axis]
+        t = (q[axis] - origin[axis]) / spacing[axis]
+        if periodic[axis]:
+            base = np.floor(t)
+            frac[axis] = t - base
+            lower[axis] = int(base) % n
+        else:
+            t = min(max(t, 0.0), n - 1.0)
+            low = min(int(np.floor(t)), max(n - 2, 0))
+            lower[axis] = low
+            frac[axis] = t - low
+    for j in range(m):
+        out[j] = 0.0
+    for corner in range(2**dim):
+        weight = 1.0
+        index = 0
+        for axis in range(dim):
+            bit = (corner >> axis) & 1
+            cell = lower[axis] + bit
+            if periodic[axis]:
+                cell %= shape[axis]
+            elif cell > shape[axis] - 1:
+                cell = shape[axis] - 1
+            weight *= frac[axis] if bit else 1.0 - frac[axis]
+            index += cell * strides[axis]
+        if weight != 0.0:
+            for j in range(m):
+                out[j] += weight * values[index, j]
+
+
 @njit
 def multilinear_kernel(values, shape, origin, spacing, periodic, points, out):
     """Multilinear interpolation on a C-order grid (the compiled twin of :func:`_multilinear`).
@@ -367,7 +406,6 @@ def multilinear_kernel(values, shape, origin, spacing, periodic, points, out):
     ``points`` (p, dim); writes ``out`` (p, m). Trusting: no checks.
     """
     dim = shape.shape[0]
-    m = values.shape[1]
     lower = np.empty(dim, dtype=np.int64)
     frac = np.empty(dim)
     strides = np.empty(dim, dtype=np.int64)
@@ -376,35 +414,8 @@ def multilinear_kernel(values, shape, origin, spacing, periodic, points, out):
         strides[axis] = stride
         stride *= shape[axis]
     for p in range(points.shape[0]):
-        for axis in range(dim):
-            n = shape[axis]
-            t = (points[p, axis] - origin[axis]) / spacing[axis]
-            if periodic[axis]:
-                base = np.floor(t)
-                frac[axis] = t - base
-                lower[axis] = int(base) % n
-            else:
-                t = min(max(t, 0.0), n - 1.0)
-                low = min(int(np.floor(t)), max(n - 2, 0))
-                lower[axis] = low
-                frac[axis] = t - low
-        for j in range(m):
-            out[p, j] = 0.0
-        for corner in range(2**dim):
-            weight = 1.0
-            index = 0
-            for axis in range(dim):
-                bit = (corner >> axis) & 1
-                cell = lower[axis] + bit
-                if periodic[axis]:
-                    cell %= shape[axis]
-                elif cell > shape[axis] - 1:
-                    cell = shape[axis] - 1
-                weight *= frac[axis] if bit else 1.0 - frac[axis]
-                index += cell * strides[axis]
-            if weight != 0.0:
-                for j in range(m):
-                    out[p, j] += weight * values[index, j]
+        multilinear_point(values, shape, origin, spacing, periodic, strides, points[p], lower,
+                          frac, out[p])
 
 
 def _multilinear(graph, values, points):

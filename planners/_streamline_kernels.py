@@ -8,8 +8,8 @@ the same floating-point operations in the same order, so that both give bit-iden
 
 * every norm sums the squares in axis order from 0.0 (the reference's ``_norm``, not the
   BLAS dot of ``np.linalg.norm``, whose order and fused multiply-adds depend on the machine);
-* the interpolation repeats :func:`planners._speed.multilinear_kernel` operation by
-  operation; the normalisation is ``raw / sqrt(|raw|^2 + floor)``;
+* the interpolation is :func:`planners._speed.multilinear_point`, the body of
+  :func:`~planners._speed.multilinear_kernel`; the normalisation is ``raw / sqrt(|raw|^2 + floor)``;
 * the slide options are tried by decreasing norm, ties in mask order (a stable sort, like
   ``list.sort`` in ``_slide``);
 * no ``fastmath``: LLVM neither reassociates nor fuses multiply-adds.
@@ -23,6 +23,7 @@ import math
 import numpy as np
 
 from ._jit import njit
+from ._speed import multilinear_point
 
 __all__ = ["streamline_kernel", "STATUS"]
 
@@ -88,39 +89,14 @@ def _is_free(q, free, shape, origin, spacing, periodic, strides, low, high):
 
 
 @njit(inline="always")
-def _interpolate(values, shape, origin, spacing, periodic, strides, q, lower, frac, out):
-    """``multilinear_kernel`` at one point ``q``, operation for operation; writes ``out``."""
-    dim = q.shape[0]
-    m = values.shape[1]
-    for axis in range(dim):
-        n = shape[axis]
-        t = (q[axis] - origin[axis]) / spacing[axis]
-        if periodic[axis]:
-            base = np.floor(t)
-            frac[axis] = t - base
-            lower[axis] = int(base) % n
-        else:
-            t = min(max(t, 0.0), n - 1.0)
-            low = min(int(np.floor(t)), max(n - 2, 0))
-            lower[axis] = low
-            frac[axis] = t - low
-    for j in range(m):
-        out[j] = 0.0
-    for corner in range(2**dim):
-        weight = 1.0
-        index = 0
-        for axis in range(dim):
-            bit = (corner >> axis) & 1
-            cell = lower[axis] + bit
-            if periodic[axis]:
-                cell %= shape[axis]
-            elif cell > shape[axis] - 1:
-                cell = shape[axis] - 1
-            weight *= frac[axis] if bit else 1.0 - frac[axis]
-            index += cell * strides[axis]
-        if weight != 0.0:
-            for j in range(m):
-                out[j] += weight * values[index, j]
+def _rk4_stage(values, grid, q, h, k_in, floor, scratch, k_out):
+    """k_out = the normalised field at q + h k_in (one RK4 stage)."""
+    shape, origin, spacing, periodic, strides = grid[:5]
+    probe, lower, frac, raw = scratch
+    for i in range(q.shape[0]):
+        probe[i] = q[i] + h * k_in[i]
+    multilinear_point(values, shape, origin, spacing, periodic, strides, probe, lower, frac, raw)
+    _normalise(raw, floor, k_out)
 
 
 @njit(inline="always")
@@ -225,7 +201,7 @@ def streamline_kernel(start, grid, values, goals, descent, settings):
             length += best
             status = REACHED
             break
-        _interpolate(values, shape, origin, spacing, periodic, strides, q, lower, frac, raw)
+        multilinear_point(values, shape, origin, spacing, periodic, strides, q, lower, frac, raw)
         if _norm(raw) <= stall_speed:
             status = STALLED_FIELD
             break
@@ -253,18 +229,10 @@ def streamline_kernel(start, grid, values, goals, descent, settings):
                 break
             continue
         _normalise(raw, floor, k1)
-        for i in range(dim):
-            probe[i] = q[i] + half * k1[i]
-        _interpolate(values, shape, origin, spacing, periodic, strides, probe, lower, frac, raw)
-        _normalise(raw, floor, k2)
-        for i in range(dim):
-            probe[i] = q[i] + half * k2[i]
-        _interpolate(values, shape, origin, spacing, periodic, strides, probe, lower, frac, raw)
-        _normalise(raw, floor, k3)
-        for i in range(dim):
-            probe[i] = q[i] + step * k3[i]
-        _interpolate(values, shape, origin, spacing, periodic, strides, probe, lower, frac, raw)
-        _normalise(raw, floor, k4)
+        scratch = (probe, lower, frac, raw)
+        _rk4_stage(values, grid, q, half, k1, floor, scratch, k2)
+        _rk4_stage(values, grid, q, half, k2, floor, scratch, k3)
+        _rk4_stage(values, grid, q, step, k3, floor, scratch, k4)
         for i in range(dim):
             move[i] = step * (k1[i] + 2.0 * k2[i] + 2.0 * k3[i] + k4[i]) / 6.0
             probe[i] = q[i] + move[i]

@@ -1,14 +1,16 @@
-"""The structured first coarse level of grid multigrid in 2-D and 3-D (planners._grid_coarse)."""
+"""The structured first coarse level of grid multigrid in 2-D and 3-D (planners._grid_coarse):
+the block grid, and the block grid with extra nodes for blocks that hold several pieces."""
 
 import numpy as np
 import pytest
+import scipy.sparse as sp
 
 from planners import GridGraph, random_blocks, serpentine_maze, solve_activity
 from planners import _block_setup as bs
+from planners import _grid_coarse as gc
 from planners import _multigrid as mg
 from planners import _solver_reference as ref
-from planners._grid3_kernels import edge_conductances, edge_mask
-from planners._grid_coarse import block_grid_level, block_grid_level3
+from planners._grid_coarse import PatchedGridLevel, coarsen_structured, structured_coarse_level
 from planners._solve import Problem, check_inputs
 
 
@@ -31,11 +33,37 @@ def level_arrays(blocked, periodic, rng, dirichlet):
     return diag + excess, excess, cond, active
 
 
+def build_block_grid(diag, excess, cond, active):
+    """(level or None, cell_of, block_active) as the solver builds the structured level."""
+    fine = mg.GridLevel(active.shape, diag, excess, cond)
+    shape3 = (1,) * (3 - active.ndim) + active.shape
+    c3 = [np.zeros(shape3)] * (3 - active.ndim) + [c.reshape(shape3) for c in cond]
+    aggregate, n_agg, coords = bs.block_aggregate(active.reshape(shape3), *c3)
+    built = structured_coarse_level(fine, aggregate, n_agg, coords)
+    return (None, None, None) if built is None else built
+
+
+def assembled(level):
+    """The level's operator as a dense matrix, column by column from its matvec."""
+    out = np.empty((level.n, level.n))
+    e, col = np.zeros(level.n), np.empty(level.n)
+    for k in range(level.n):
+        e[k] = 1.0
+        level.matvec(e, col)
+        out[:, k] = col
+        e[k] = 0.0
+    return out
+
+
 CASES = {
-    "even": ((12, 14), (False, False)),
-    "odd": ((13, 11), (False, False)),
-    "odd-periodic": ((11, 15), (True, True)),
-    "even-periodic": ((10, 12), (True, False)),
+    "2d-even": ((12, 14), (False, False)),
+    "2d-odd": ((13, 11), (False, False)),
+    "2d-odd-periodic": ((11, 15), (True, True)),
+    "2d-even-periodic": ((10, 12), (True, False)),
+    "3d-even": ((6, 8, 10), (False, False, False)),
+    "3d-odd": ((7, 5, 9), (False, False, False)),
+    "3d-odd-periodic": ((7, 6, 9), (True, False, True)),
+    "3d-even-periodic": ((6, 8, 6), (True, True, True)),
 }
 
 
@@ -45,91 +73,159 @@ def test_block_grid_is_the_galerkin_operator(shape, periodic, dirichlet):
     rng = np.random.default_rng(61)
     blocked = thick_obstacles(shape, rng)
     diag, excess, cond, active = level_arrays(blocked, periodic, rng, dirichlet)
-    shape3 = (1, *shape)
-    c3 = [np.zeros(shape3)] + [c.reshape(shape3) for c in cond]
-    _, n_agg, _ = bs.block_aggregate(active.reshape(shape3), *c3)
-    built = block_grid_level(shape, diag, excess, cond, active, n_agg)
-    assert built is not None
-    coarse_shape, c_diag, c_excess, c_cond, block_active, cell_of = built
-    assert coarse_shape == ((shape[0] + 1) // 2, (shape[1] + 1) // 2)
-    n_blocks = coarse_shape[0] * coarse_shape[1]
+    level, cell_of, block_active = build_block_grid(diag, excess, cond, active)
+    assert isinstance(level, mg.GridLevel)  # no block holds two pieces
+    assert level.shape == tuple((n + 1) // 2 for n in shape)
+    if len(shape) == 3:
+        assert level.mask.dtype == np.uint16  # edge counts, 3 bits per axis
+    # faces crossed by several fine edges (in 3-D: counts above one)
+    assert max(float(c.max()) for c in level.c) > max(float(c.max()) for c in cond)
+    n_blocks = level.n
     # P^T A P with P: fine cell -> its block (inactive blocks get empty rows)
     expect = ref.galerkin_scipy(ref.stencil_csr(diag, cond), cell_of, n_blocks).toarray()
-    got = ref.stencil_csr(c_diag, c_cond).toarray()
-    # sums of a few conductances in another order: rounding only
+    got = ref.stencil_csr(level.diag, level.c).toarray()
+    # sums of a few conductances in another order (in 3-D g * count): rounding only
     np.testing.assert_allclose(got, expect, rtol=1e-13, atol=1e-13)
     np.testing.assert_allclose(
-        c_excess.reshape(-1),
+        level.excess.reshape(-1),
         np.bincount(cell_of[cell_of >= 0], excess.reshape(-1)[cell_of >= 0], n_blocks),
         rtol=1e-13,
     )
     np.testing.assert_array_equal(block_active.reshape(-1), np.isin(np.arange(n_blocks), cell_of))
 
 
-def test_a_block_with_two_pieces_keeps_the_csr_level():
-    # free cells on one diagonal of a 2 x 2 block are two pieces: no grid level
-    blocked = np.zeros((8, 8), dtype=bool)
-    blocked[2, 3] = blocked[3, 2] = True  # block (1, 1) holds (2, 2) and (3, 3) apart
+def two_piece_maps():
+    """Maps with a few blocks cut into two pieces: (blocked, number of such blocks)."""
+    # free cells on one diagonal of a 2 x 2 block are two pieces
+    flat = np.zeros((16, 16), dtype=bool)
+    flat[2, 3] = flat[3, 2] = True  # block (1, 1) holds (2, 2) and (3, 3) apart
+    # two boxes meeting at an edge (the free space stays connected above them)
+    boxes = np.zeros((10, 10, 10), dtype=bool)
+    boxes[:3, 3:, :4] = True
+    boxes[3:, :3, :4] = True  # blocks (1, 1, 0..1) hold (2, 2, .) and (3, 3, .) apart
+    return {"2d-diagonal": (flat, 1), "3d-boxes-meeting-at-an-edge": (boxes, 2)}
+
+
+@pytest.mark.parametrize(
+    "blocked, n_cut", two_piece_maps().values(), ids=two_piece_maps().keys()
+)
+def test_a_block_with_two_pieces_gets_an_extra_node(blocked, n_cut):
     rng = np.random.default_rng(62)
-    diag, excess, cond, active = level_arrays(blocked, (False, False), rng, False)
-    shape3 = (1, 8, 8)
-    c3 = [np.zeros(shape3)] + [c.reshape(shape3) for c in cond]
-    _, n_agg, _ = bs.block_aggregate(active.reshape(shape3), *c3)
-    assert block_grid_level((8, 8), diag, excess, cond, active, n_agg) is None
-    g = GridGraph((8, 8))
-    graph, src, snk, bl = check_inputs(g, 0, 63, blocked.reshape(-1), "neumann")
-    h = mg.GridMultigridSolver(Problem(graph, src, snk, bl, "neumann").operator).hierarchy
-    assert h.first_csr == 1
+    diag, excess, cond, active = level_arrays(blocked, (False,) * blocked.ndim, rng, False)
+    level, cell_of, _ = build_block_grid(diag, excess, cond, active)
+    assert isinstance(level, PatchedGridLevel) and level.n == level.n_grid + n_cut
+    # each extra node holds the cells of one piece
+    assert all(np.count_nonzero(cell_of == level.n_grid + e) >= 1 for e in range(n_cut))
+    h, _ = hierarchy(blocked, (False,) * blocked.ndim)
+    assert h.first_csr == 2 and isinstance(h.levels[1], PatchedGridLevel)
 
 
-CASES3 = {
-    "even": ((6, 8, 10), (False, False, False)),
-    "odd": ((7, 5, 9), (False, False, False)),
-    "odd-periodic": ((7, 6, 9), (True, False, True)),
-    "even-periodic": ((6, 8, 6), (True, True, True)),
+def noisy_obstacles(shape, rng, density=0.4):
+    """Single-cell obstacles: many blocks cut into several pieces."""
+    return rng.random(shape) < density
+
+
+PATCH_CASES = {
+    "2d": ((12, 14), (False, False)),
+    "2d-odd-periodic": ((11, 13), (True, True)),
+    "3d": ((6, 8, 6), (False, False, False)),
+    "3d-periodic": ((6, 7, 6), (True, True, False)),
 }
 
 
+@pytest.fixture
+def any_number_of_extras(monkeypatch):
+    # small noisy maps cut far more blocks than the solver accepts; the level is exact anyway
+    monkeypatch.setattr(gc, "MAX_EXTRA", np.inf)
+
+
 @pytest.mark.parametrize("dirichlet", [False, True], ids=["neumann", "dirichlet"])
-@pytest.mark.parametrize("shape, periodic", CASES3.values(), ids=CASES3.keys())
-def test_3d_block_grid_is_the_galerkin_operator(shape, periodic, dirichlet):
-    rng = np.random.default_rng(64)
-    blocked = thick_obstacles(shape, rng)
-    diag, excess, cond, active = level_arrays(blocked, periodic, rng, dirichlet)
-    mask, g = edge_mask(cond)
-    _, n_agg, _ = bs.block_aggregate(active, *cond)
-    built = block_grid_level3(shape, mask, g, excess, active, n_agg)
-    assert built is not None
-    coarse_shape, c_diag, c_excess, counts, block_active, cell_of = built
-    assert coarse_shape == tuple((n + 1) // 2 for n in shape) and counts.dtype == np.uint16
-    fields = [(counts >> 3 * a) & 7 for a in range(3)]
-    assert max(int(f.max()) for f in fields) == 4  # some faces are crossed by four fine edges
-    n_blocks = int(np.prod(coarse_shape))
-    expect = ref.galerkin_scipy(ref.stencil_csr(diag, cond), cell_of, n_blocks).toarray()
-    got = ref.stencil_csr(c_diag, edge_conductances(counts, g)).toarray()
-    # g * count against a sum of count equal conductances, in another order: rounding only
-    np.testing.assert_allclose(got, expect, rtol=1e-13, atol=1e-13)
-    np.testing.assert_allclose(
-        c_excess.reshape(-1),
-        np.bincount(cell_of[cell_of >= 0], excess.reshape(-1)[cell_of >= 0], n_blocks),
-        rtol=1e-13,
-    )
-    np.testing.assert_array_equal(block_active.reshape(-1), np.isin(np.arange(n_blocks), cell_of))
+@pytest.mark.parametrize("shape, periodic", PATCH_CASES.values(), ids=PATCH_CASES.keys())
+def test_patched_level_is_the_galerkin_operator_of_the_pieces(
+    shape, periodic, dirichlet, any_number_of_extras
+):
+    rng = np.random.default_rng(66)
+    diag, excess, cond, active = level_arrays(noisy_obstacles(shape, rng), periodic, rng,
+                                              dirichlet)
+    level, cell_of, block_active = build_block_grid(diag, excess, cond, active)
+    assert isinstance(level, PatchedGridLevel) and level.n - level.n_grid >= 2
+    fine = ref.stencil_csr(diag, cond)
+    expect = ref.galerkin_scipy(fine, cell_of, level.n).toarray()
+    # sums of a few conductances in another order: rounding only
+    np.testing.assert_allclose(assembled(level), expect, rtol=1e-12, atol=1e-12)
+    # every fine cell of a piece maps to one node, every node is one connected piece
+    assert np.array_equal(cell_of >= 0, active.reshape(-1))
+    # the next coarsening and its Galerkin product
+    agg, n_agg, keys = coarsen_structured(level, block_active)
+    assert keys.shape == (n_agg, 3)
+    got = level.galerkin(agg, n_agg).to_scipy().toarray()
+    np.testing.assert_allclose(got, ref.galerkin_scipy(sp.csr_matrix(expect), agg, n_agg).toarray(),
+                               rtol=1e-12, atol=1e-12)
 
 
-def test_a_3d_block_cut_by_two_boxes_keeps_the_csr_level():
-    # two boxes meeting at an edge leave the block's free cells in two pieces (the free
-    # space stays connected above the boxes)
-    blocked = np.zeros((6, 6, 6), dtype=bool)
-    blocked[:3, 3:, :4] = True
-    blocked[3:, :3, :4] = True  # block (1, 1, 0) holds (2, 2, .) and (3, 3, .) apart
-    rng = np.random.default_rng(65)
-    diag, excess, cond, active = level_arrays(blocked, (False,) * 3, rng, False)
-    mask, g = edge_mask(cond)
-    _, n_agg, _ = bs.block_aggregate(active, *cond)
-    assert block_grid_level3(blocked.shape, mask, g, excess, active, n_agg) is None
-    h, _ = hierarchy(blocked, (False,) * 3)
-    assert h.first_csr == 1
+def block_gauss_seidel(level, a, x, b, reverse):
+    """NumPy twin of the patched level's smoother: the grid's red-black sweep with the extra
+    nodes held (their couplings moved to the right-hand side), then Gauss-Seidel over the
+    extra nodes; ``reverse``: extra nodes backwards first, then the adjoint grid sweep."""
+    ng, grid = level.n_grid, level.grid
+    x = x.copy()
+    extras = range(ng, level.n)
+
+    def extra_pass(order):
+        for e in order:
+            x[e] = (b[e] - a[e] @ x + a[e, e] * x[e]) / a[e, e]
+
+    if reverse:
+        extra_pass(reversed(extras))
+    held = b[:ng] - a[:ng, ng:] @ x[ng:]
+    x[:ng] = ref.red_black_numpy(x[:ng].reshape(grid.shape), held.reshape(grid.shape),
+                                 grid.inv_diag, grid.c, reverse).reshape(-1)
+    if not reverse:
+        extra_pass(extras)
+    return x
+
+
+@pytest.mark.parametrize("shape, periodic", [PATCH_CASES["2d"], PATCH_CASES["3d"]],
+                         ids=["2d", "3d"])
+def test_patched_smoother_matches_numpy(shape, periodic, any_number_of_extras):
+    rng = np.random.default_rng(67)
+    diag, excess, cond, active = level_arrays(noisy_obstacles(shape, rng), periodic, rng, True)
+    level, _, block_active = build_block_grid(diag, excess, cond, active)
+    a = assembled(level)
+    agg, n_agg, _ = coarsen_structured(level, block_active)
+    p = sp.csr_matrix((np.ones(level.n), (np.arange(level.n), agg)), shape=(level.n, n_agg))
+    used = np.diag(a) > 0
+    x = rng.normal(size=level.n) * used
+    b = rng.normal(size=level.n) * used
+    b_before = b.copy()
+    # pre-smoothing and restriction
+    y, coarse = x.copy(), np.empty(n_agg)
+    level.smooth_restrict(y, b, 1, agg, coarse)
+    expect = block_gauss_seidel(level, a, x, b, False)
+    np.testing.assert_allclose(y, expect, atol=1e-12)
+    np.testing.assert_allclose(coarse, p.T @ (b - a @ expect), atol=1e-11)
+    # from zero whatever x holds (the extra values too)
+    y = np.full(level.n, 7.0)
+    level.smooth_restrict(y, b, 1, agg, coarse, zero_start=True)
+    expect = block_gauss_seidel(level, a, np.zeros(level.n), b, False)
+    np.testing.assert_allclose(y, expect, atol=1e-12)
+    np.testing.assert_allclose(coarse, p.T @ (b - a @ expect), atol=1e-11)
+    # prolongation and post-smoothing (the adjoint)
+    correction = rng.normal(size=n_agg)
+    y = x.copy()
+    level.prolong_smooth(y, b, 1, agg, correction, 1.9)
+    expect = block_gauss_seidel(level, a, x + 1.9 * (p @ correction), b, True)
+    np.testing.assert_allclose(y, expect, atol=1e-12)
+    # the right-hand side (shifted by the held extra values during the grid sweeps) is
+    # restored bit for bit
+    np.testing.assert_array_equal(b, b_before)
+
+
+def test_too_many_extra_pieces_keep_the_csr_level():
+    rng = np.random.default_rng(68)
+    diag, excess, cond, active = level_arrays(noisy_obstacles((20, 20), rng, 0.35),
+                                              (False, False), rng, False)
+    assert build_block_grid(diag, excess, cond, active)[0] is None
 
 
 def hierarchy(blocked, periodic=(False, False)):
@@ -142,22 +238,28 @@ def hierarchy(blocked, periodic=(False, False)):
 
 
 SYMMETRY_CASES = {
-    "2d-open": ((30, 34), (False, False)),
-    "2d-periodic": ((30, 34), (True, True)),
-    "3d-open": ((10, 12, 14), (False, False, False)),
-    "3d-periodic": ((10, 12, 14), (True, True, True)),
+    "2d-open": ((30, 34), (False, False), thick_obstacles),
+    "2d-periodic": ((30, 34), (True, True), thick_obstacles),
+    "3d-open": ((10, 12, 14), (False, False, False), thick_obstacles),
+    "3d-periodic": ((10, 12, 14), (True, True, True), thick_obstacles),
+    "2d-patched": ((30, 34), (False, False), noisy_obstacles),
+    "3d-patched-periodic": ((10, 12, 14), (True, False, True), noisy_obstacles),
 }
 
 
-@pytest.mark.parametrize("shape, periodic", SYMMETRY_CASES.values(), ids=SYMMETRY_CASES.keys())
+@pytest.mark.parametrize(
+    "shape, periodic, obstacles", SYMMETRY_CASES.values(), ids=SYMMETRY_CASES.keys()
+)
 def test_preconditioner_with_a_grid_level_is_symmetric_positive(
-    shape, periodic, check_symmetric_positive
+    shape, periodic, obstacles, check_symmetric_positive, any_number_of_extras
 ):
     rng = np.random.default_rng(63)
-    blocked = thick_obstacles(shape, rng)
+    # noisy cells cut the free space apart above ~20 % (the plant must reach the goal)
+    blocked = obstacles(shape, rng, 0.3 if obstacles is thick_obstacles else 0.15)
     blocked[(slice(0, 2),) * len(shape)] = False
     h, problem = hierarchy(blocked, periodic)
-    assert h.first_csr == 2 and isinstance(h.levels[1], mg.GridLevel)
+    kind = PatchedGridLevel if obstacles is noisy_obstacles else mg.GridLevel
+    assert h.first_csr == 2 and type(h.levels[1]) is kind
     h.scale = mg.GridMultigridSolver.correction_scale
     check_symmetric_positive(h, problem.operator.unknown, rng)
 
@@ -169,9 +271,16 @@ def thick_boxes_3d(n, seed):
     return np.kron(coarse, np.ones((2, 2, 2), dtype=bool))
 
 
+def cut_boxes_3d(n, seed):
+    """Boxes anywhere: some meet at an edge and cut a block in two (a patched level)."""
+    return random_blocks((n,) * 3, 0.2, block_size=(2, 6), seed=seed, margin=1,
+                         keep_free=[(0, 0, 0), (n - 1,) * 3])
+
+
 MAP_CASES = {
     "2d-serpentine": lambda: serpentine_maze(96, corridor=4, wall=2),
-    "3d-boxes": lambda: thick_boxes_3d(24, 5),
+    "3d-aligned-boxes": lambda: thick_boxes_3d(24, 5),
+    "3d-cut-boxes": lambda: cut_boxes_3d(24, 6),
 }
 
 
@@ -191,6 +300,8 @@ def test_grid_level_gives_the_same_map_as_the_csr_level(make_map, monkeypatch):
         maps[structured] = r.activity
     h, _ = hierarchy(blocked, (False,) * blocked.ndim)
     assert h.first_csr == 2
+    if make_map is MAP_CASES["3d-cut-boxes"]:
+        assert isinstance(h.levels[1], PatchedGridLevel)
     scale = np.abs(maps[False]).max()
     np.testing.assert_allclose(maps[True], maps[False], atol=1e-6 * scale)
 
