@@ -10,9 +10,11 @@ cache), so the float arrays stay and the work per cell is what is cut:
   vectorises, and stores it for its colour by a strided copy; a loop over the colour's cells
   only (``j = lo + 2 q``) vectorised with gathers in a stand-alone kernel (two sweeps at
   1024^2: 4.4 instead of 5.3 ms) but not once inlined into the pipeline (7.3 ms);
-* the ``2 * sweeps`` half-sweeps (and the residual restriction after them, or the
-  prolongation before them) are pipelined over the rows, so the arrays stream through memory
-  once; exactly the result of the half-sweeps one after another;
+* the ``2 * sweeps`` half-sweeps (and the prolongation before them) are pipelined over the
+  rows, so the arrays stream through memory once; exactly the result of the half-sweeps one
+  after another. The residual restriction after them is a pass of its own: as one more
+  stage it measured slower (1024^2 serpentine, two sweeps: 10.2-11.4 against 8.8-9.0 ms;
+  the prolongation fused is 3-6 % faster than apart);
 * the adjoint sweep (black, then red) keeps the forward row order when the two colours are
   independent (no odd periodic axis with an open seam); otherwise every loop is reversed,
   which the exact adjoint then needs. A seam open across axis 0 couples the last row to the
@@ -241,9 +243,11 @@ def _red_from_zero_row(x, b, inv_diag, i):
 def grid2_smooth_restrict(
     x, b, inv_diag, excess, c0, c1, sweeps, aggregate, coarse, zero_start, independent
 ):
-    """``sweeps`` forward sweeps, then coarse = P^T (b - A x), in one pass through memory (the
-    residual of a row is one more stage of the pipeline). ``zero_start``: from x = 0
-    whatever ``x`` holds (the cycle's first visit; needs ``independent``)."""
+    """``sweeps`` forward sweeps (pipelined), then coarse = P^T (b - A x) in a second pass.
+    ``zero_start``: from x = 0 whatever ``x`` holds (the cycle's first visit; needs
+    ``independent``). The restriction as one more stage of the pipeline measured slower
+    (1024^2 serpentine, 2 sweeps: 10.2-11.4 ms against 8.8-9.0 ms, bit-identical): the rows
+    stay in cache either way, and the fused loop nest was what cost."""
     n0 = x.shape[0]
     tmp = np.empty_like(x[0])
     coarse[:] = 0.0
@@ -252,22 +256,20 @@ def grid2_smooth_restrict(
         if zero_start:
             x[:] = 0.0
         grid2_red_black(x, b, inv_diag, c0, c1, False, sweeps, independent)
-        for i in range(n0):
-            _restrict_row(x, b, excess, c0, c1, aggregate, coarse, i, tmp)
-        return
-    if zero_start:  # row 0 reads the last row through a zero (wrap) conductance: not NaN
-        x[n0 - 1] = 0.0
-    for t in range(n0 + stages):
-        for s in range(stages + 1):
-            i = t - s
-            if i < 0 or i >= n0:
-                continue
-            if s == stages:
-                _restrict_row(x, b, excess, c0, c1, aggregate, coarse, i, tmp)
-            elif s == 0 and zero_start:
-                _red_from_zero_row(x, b, inv_diag, i)
-            else:
-                _rb_row(x, b, inv_diag, c0, c1, i, s % 2, False, tmp)
+    else:
+        if zero_start:  # row 0 reads the last row through a zero (wrap) conductance: not NaN
+            x[n0 - 1] = 0.0
+        for t in range(n0 + stages - 1):
+            for s in range(stages):
+                i = t - s
+                if i < 0 or i >= n0:
+                    continue
+                if s == 0 and zero_start:
+                    _red_from_zero_row(x, b, inv_diag, i)
+                else:
+                    _rb_row(x, b, inv_diag, c0, c1, i, s % 2, False, tmp)
+    for i in range(n0):
+        _restrict_row(x, b, excess, c0, c1, aggregate, coarse, i, tmp)
 
 
 @njit(inline="always")

@@ -11,9 +11,11 @@ mask.
 
 Pipelining: within one colour every cell depends only on the other colour, so half-sweep
 ``s`` can run on plane ``r - s`` as soon as half-sweep ``s - 1`` has finished planes
-``r - s - 1 .. r - s + 1``; the ``2 * sweeps`` half-sweeps (and the residual restriction
-after them, or the prolongation before them) then stream through memory once. The result is
-exactly that of the half-sweeps one after another. When the two colours are independent (no
+``r - s - 1 .. r - s + 1``; the ``2 * sweeps`` half-sweeps then stream through memory once.
+The result is exactly that of the half-sweeps one after another. The residual restriction
+after them and the prolongation before them are passes of their own: as further stages of
+the pipeline they measured slower (128^3, two sweeps: 23-25 against 18.5 ms, and 21-25
+against 17-18 ms). When the two colours are independent (no
 odd periodic axis with an open seam) the adjoint sweep (black, then red) visits the planes in
 the same forward order, which the hardware prefetches best; otherwise it reverses every
 loop, which the exact adjoint then needs. A seam open across axis 0 couples the last plane to
@@ -308,9 +310,10 @@ def _red_from_zero_plane(x, b, inv_diag, i):
 def grid3_smooth_restrict(
     x, b, inv_diag, excess, m, g0, g1, g2, sweeps, aggregate, coarse, zero_start, independent
 ):
-    """``sweeps`` forward sweeps, then coarse = P^T (b - A x), in one pass through memory (the
-    residual of a plane is one more stage of the pipeline). ``zero_start``: from x = 0
-    whatever ``x`` holds (the cycle's first visit; needs ``independent``)."""
+    """``sweeps`` forward sweeps (pipelined), then coarse = P^T (b - A x) in a second pass.
+    ``zero_start``: from x = 0 whatever ``x`` holds (the cycle's first visit; needs
+    ``independent``). The restriction as one more stage of the pipeline measured slower
+    (128^3, 2 sweeps: 23-25 ms against 18.5 ms, bit-identical)."""
     n0 = x.shape[0]
     tmp = np.empty_like(x[0, 0])
     coarse[:] = 0.0
@@ -319,22 +322,20 @@ def grid3_smooth_restrict(
         if zero_start:
             x[:] = 0.0
         grid3_red_black(x, b, inv_diag, m, g0, g1, g2, False, sweeps, independent)
-        for i in range(n0):
-            _restrict_plane(x, b, excess, m, g0, g1, g2, aggregate, coarse, i, tmp)
-        return
-    if zero_start:  # plane 0 reads the last plane through a zero (wrap) conductance: not NaN
-        x[n0 - 1] = 0.0
-    for t in range(n0 + stages):
-        for s in range(stages + 1):
-            i = t - s
-            if i < 0 or i >= n0:
-                continue
-            if s == stages:
-                _restrict_plane(x, b, excess, m, g0, g1, g2, aggregate, coarse, i, tmp)
-            elif s == 0 and zero_start:
-                _red_from_zero_plane(x, b, inv_diag, i)
-            else:
-                _rb_plane(x, b, inv_diag, m, g0, g1, g2, i, s % 2, False, tmp)
+    else:
+        if zero_start:  # plane 0 reads the last plane through a zero (wrap) conductance
+            x[n0 - 1] = 0.0
+        for t in range(n0 + stages - 1):
+            for s in range(stages):
+                i = t - s
+                if i < 0 or i >= n0:
+                    continue
+                if s == 0 and zero_start:
+                    _red_from_zero_plane(x, b, inv_diag, i)
+                else:
+                    _rb_plane(x, b, inv_diag, m, g0, g1, g2, i, s % 2, False, tmp)
+    for i in range(n0):
+        _restrict_plane(x, b, excess, m, g0, g1, g2, aggregate, coarse, i, tmp)
 
 
 @njit(inline="always")
@@ -352,24 +353,9 @@ def _prolong_plane(x, aggregate, coarse, scale, i):
 def grid3_prolong_smooth(
     x, b, inv_diag, m, g0, g1, g2, sweeps, aggregate, coarse, scale, independent
 ):
-    """x += scale P coarse, then ``sweeps`` reverse (adjoint) sweeps, in one pass (the
-    correction of a plane is the first stage of the pipeline)."""
-    n0 = x.shape[0]
-    tmp = np.empty_like(x[0, 0])
-    stages = 2 * sweeps
-    backward = not independent
-    if _wraps_axis0(m):
-        for i in range(n0):
-            _prolong_plane(x, aggregate, coarse, scale, i)
-        grid3_red_black(x, b, inv_diag, m, g0, g1, g2, True, sweeps, independent)
-        return
-    for t in range(n0 + stages):
-        for s in range(stages + 1):
-            r = t - s
-            if r < 0 or r >= n0:
-                continue
-            i = n0 - 1 - r if backward else r
-            if s == 0:
-                _prolong_plane(x, aggregate, coarse, scale, i)
-            else:
-                _rb_plane(x, b, inv_diag, m, g0, g1, g2, i, s % 2, backward, tmp)  # black first
+    """x += scale P coarse, then ``sweeps`` reverse (adjoint) sweeps. Two passes: the
+    correction as the first stage of the sweeps' pipeline measured slower (128^3, 2 sweeps:
+    21-25 ms against 17-18 ms)."""
+    for i in range(x.shape[0]):
+        _prolong_plane(x, aggregate, coarse, scale, i)
+    grid3_red_black(x, b, inv_diag, m, g0, g1, g2, True, sweeps, independent)

@@ -15,8 +15,8 @@ Grids with more than three axes start from CSR directly.
 
 Sweeps: within one colour every interior cell depends only on the other colour, so a row's
 update is computed in one contiguous (SIMD) loop and stored for that colour; the ``2 * sweeps``
-half-sweeps, the residual restriction (after the pre-sweeps) and the prolongation (before the
-post-sweeps) are pipelined over the rows (planes in 3-D); the adjoint sweep keeps the forward
+half-sweeps are pipelined over the rows (planes in 3-D), and in 2-D the prolongation (before
+the post-sweeps) with them; the adjoint sweep keeps the forward
 order when the colours are independent; the cycle's first half-sweep starts from zero by
 itself (red cells b / d). All of this is exactly the plain sweeps one after another (NumPy
 twins and symmetry checks of the preconditioner on every path in the tests).
