@@ -21,13 +21,13 @@ order when the colours are independent; the cycle's first half-sweep starts from
 itself (red cells b / d). All of this is exactly the plain sweeps one after another (NumPy
 twins and symmetry checks of the preconditioner on every path in the tests).
 
-Where the time goes (cProfile of one cold ``solve_activity(..., rtol=1e-8)``, this 2-core
-machine, session 2): 1024^2 random blocks 0.44-0.52 s, 9 iterations: the grid levels (the
-finest, and twice per iteration the block grid) ~25 ms per iteration, the CSR levels below
-the block grid ~5 ms per visit (four per iteration), A p and the CG vectors ~5 ms per
-iteration, set-up ~40 ms. 128^3 0.8-0.9 s on a quiet machine (1.0-1.2 s when the host is
-busy), 8 iterations: finest level ~40 ms per iteration, CSR levels ~10 ms per W visit (two per
-iteration), set-up ~0.1 s.
+Where the time goes (one cold ``solve_activity(..., rtol=1e-8)`` with each level method
+timed, this 2-core machine, session 3): 1024^2 random blocks ~0.48 s, 9 iterations: finest
+level ~23 ms per iteration (sweeps and restriction ~11, prolongation and sweeps ~8, A p ~3),
+the block grid ~6 ms (two visits), the CSR levels below it ~11 ms (four visits), the CG
+vectors ~6 ms; set-up ~50-70 ms. The 1024^2 serpentine spends more below: CSR levels ~20 ms
+per iteration (they coarsen by only ~2.4 per level there). 128^3 0.72-0.85 s, 8 iterations:
+finest level ~45 ms per iteration, block grid ~9 ms, CSR levels ~7 ms; set-up 0.14-0.2 s.
 
 Tried and dropped (measured): a V-cycle below the first one or two coarse levels (1024^2
 blocks 9 -> 11-16 iterations; serpentine 7 -> 28-141: the maze needs the W-cycle all the way
@@ -41,7 +41,12 @@ cells only (vectorised with gathers stand-alone, 4.4 vs 5.3 ms per two sweeps at
 but not when inlined into the pipeline, 7.3 ms); numba ``prange`` over rows (the parallel
 loop body did not vectorise: 25 ms against 6 ms serial); a single-precision cycle
 (``cycle_dtype``, off by default: no gain in 2-D, ~15 % in 3-D before the edge mask, with
-flexible CG); a colour-ordered renumbering of the coarse levels (no faster).
+flexible CG); a colour-ordered renumbering of the coarse levels (no faster). Session 3:
+deeper structured levels in 2-D (a block grid of the block grid, up to 9 levels, 1 or 2
+sweeps below the first): within +-3 % (min of 6), 1024^2 blocks 9 -> 10 iterations with one
+sweep; a colour-split storage of the rows (each half-sweep a unit-stride loop over its own
+colour): a prototype of two sweeps at 1024^2 7.1 -> 6.3 ms, too little for rewriting every
+kernel.
 """
 
 import time
