@@ -228,11 +228,17 @@ def run_case(name, blocked, *, repeat, rtol, with_direct, with_pyamg):
         elapsed = time.perf_counter() - begin
         if elapsed < warm_seconds:
             warm_seconds, warm = elapsed, result
-    # The on-line mode: a fixed budget of cycles per control tick after the move.
-    online.set_source(s2 if online.result is not None and online.result.source[s] > 0 else s)
-    begin = time.perf_counter()
-    budget = online.update(max_cycles=2)
-    budget_seconds = time.perf_counter() - begin
+    # The on-line mode: a fixed budget of cycles per control tick after the move, each time
+    # from a converged map (best of ``repeat``: a single sample caught host stalls).
+    budget_seconds, budget = np.inf, None
+    for _ in range(max(repeat, 2)):
+        online.set_source(s2 if online.result.source[s] > 0 else s)
+        begin = time.perf_counter()
+        result = online.update(max_cycles=2)
+        elapsed = time.perf_counter() - begin
+        if elapsed < budget_seconds:
+            budget_seconds, budget = elapsed, result
+        online.update()  # converge again before the next sample
     budget_path = descent_path(graph, budget)
     warm_start_seconds, warm_start = best_of(
         repeat, lambda: solve_activity(graph, s2, t, flat, rtol=rtol, initial=cold.activity)
