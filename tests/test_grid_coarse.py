@@ -325,3 +325,20 @@ def test_a_broken_preconditioner_ends_with_a_status_not_a_hang(monkeypatch):
                        method="multigrid")
     assert r.status == "max_iter" and r.iterations == 25
     assert np.isfinite(r.residual) and r.residual > 1e-8
+
+
+@pytest.mark.slow  # compiles a float32 variant of every kernel (~45 s on a cold cache)
+@pytest.mark.parametrize("make_map", [MAP_CASES["2d-serpentine"], MAP_CASES["3d-cut-boxes"]],
+                         ids=["2d-grid-level", "3d-patched-level"])
+def test_single_precision_cycle_on_structured_levels(make_map, monkeypatch):
+    # the cycle may run in float32 (cycle_dtype): every level, structured ones included,
+    # gets a float32 copy, and the flexible outer CG still reaches rtol 1e-8 in float64
+    monkeypatch.setattr(mg.GridMultigridSolver, "cycle_dtype", np.float32)
+    blocked = make_map()
+    free = np.flatnonzero(~blocked.reshape(-1))
+    h, _ = hierarchy(blocked, (False,) * blocked.ndim)
+    level = h.cycle_levels[1]
+    assert h.first_csr == 2 and getattr(level, "grid", level).inv_diag.dtype == np.float32
+    r = solve_activity(GridGraph(blocked.shape), free[0], free[-1], blocked.reshape(-1),
+                       rtol=1e-8)
+    assert r.status == "converged" and r.residual <= 1e-8
