@@ -7,6 +7,7 @@ equilibrium map leads from the plant to the goal.
 
 from ._graph import Graph
 from ._grid import GridGraph
+from ._memory import avoid_hugepage_stalls
 from ._online import OnlinePlanner
 from ._relax import relax
 from ._result import ActivityResult
@@ -20,6 +21,7 @@ __all__ = [
     "GridGraph",
     "OnlinePlanner",
     "SOLVERS",
+    "avoid_hugepage_stalls",
     "register_solver",
     "relax",
     "solve_activity",

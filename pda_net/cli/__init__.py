@@ -42,6 +42,11 @@ def build_parser():
 
 def main(argv=None):
     args = build_parser().parse_args(argv)
+    # every subcommand allocates large arrays: no synchronous compaction stalls for NumPy's
+    # huge-page advice (planners._memory; NUMPY_MADVISE_HUGEPAGE overrides)
+    from planners import avoid_hugepage_stalls
+
+    avoid_hugepage_stalls()
     try:
         return importlib.import_module(args._module).run(args)
     except KeyboardInterrupt:
