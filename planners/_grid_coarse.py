@@ -36,8 +36,8 @@ from ._jit import njit
 __all__ = ["PatchedGridLevel", "coarsen_structured", "structured_coarse_level"]
 
 #: most extra nodes, as a fraction of the blocks that hold free space, for which the
-#: structured level is built (beyond, most of the level would be extra: the CSR level is
-#: as good)
+#: structured level is built (chosen, not tuned: the benchmark maps have 0 to 0.012 %; a level
+#: with many extra nodes is an irregular graph, which the CSR level handles as well)
 MAX_EXTRA = 0.05
 
 

@@ -1,25 +1,25 @@
 """Multigrid on regular grids: structured levels under an aggregation hierarchy.
 
 The finest level, which costs most, is the grid itself: a (2d+1)-point stencil and red-black
-Gauss-Seidel smoothing with no index arrays to load; 1-D grids run as (1, n). Its kernels
-live in :mod:`planners._grid2_kernels` (one float conductance array per axis: the 2-D sweep
-is bound by arithmetic, a row of every array stays in cache) and
-:mod:`planners._grid3_kernels` (a one-byte edge mask and one conductance per axis: the 3-D
-sweep is bound by streaming memory). The first coarse level aggregates the connected pieces
-of each 2 x 2 (x 2) block of cells (:mod:`planners._block_setup`); when no block holds two
-pieces, that level is itself a grid and runs on the same kernels
-(:mod:`planners._grid_coarse`; in 3-D on uint16 edge counts instead of the one-byte mask).
-Below, the levels are CSR matrices aggregated the same way on the halved block coordinates
-(see :mod:`planners._graph_solver` for the design and why aggregates must be connected).
-Grids with more than three axes start from CSR directly.
+Gauss-Seidel smoothing with no index arrays to load; 1-D grids run as (1, n). Its kernels live
+in :mod:`planners._grid2_kernels` (one float conductance array per axis: the 2-D sweep is bound
+by arithmetic, a row of every array stays in cache) and :mod:`planners._grid3_kernels` (a
+one-byte edge mask and one conductance per axis: the 3-D sweep is bound by streaming memory). The
+first coarse level aggregates the connected pieces of each 2 x 2 (x 2) block of cells
+(:mod:`planners._block_setup`). That level is a grid of blocks and runs on the same kernels
+(:mod:`planners._grid_coarse`; in 3-D on uint16 edge counts instead of the one-byte mask); a
+block cut into several pieces adds the smaller ones as extra nodes beside the grid, exactly (a
+CSR level when more than 5 % are). Below, the levels are CSR matrices aggregated the same way
+on the halved block coordinates (see :mod:`planners._graph_solver` for the design and why
+aggregates must be connected). Grids with more than three axes start from CSR directly.
 
 Sweeps: within one colour every interior cell depends only on the other colour, so a row's
 update is computed in one contiguous (SIMD) loop and stored for that colour; the ``2 * sweeps``
-half-sweeps are pipelined over the rows (planes in 3-D), and in 2-D the prolongation (before
-the post-sweeps) with them; the adjoint sweep keeps the forward
-order when the colours are independent; the cycle's first half-sweep starts from zero by
-itself (red cells b / d). All of this is exactly the plain sweeps one after another (NumPy
-twins and symmetry checks of the preconditioner on every path in the tests).
+half-sweeps are pipelined over the rows (planes in 3-D), in 2-D with the prolongation before
+the post-sweeps; the adjoint sweep keeps the forward order when the colours are independent;
+the cycle's first half-sweep starts from zero by itself (red cells b / d). All of this is
+exactly the plain sweeps one after another (NumPy twins and symmetry checks of the
+preconditioner on every path in the tests).
 
 Where the time goes (one cold ``solve_activity(..., rtol=1e-8)`` with each level method
 timed, this 2-core machine, session 3): 1024^2 random blocks ~0.48 s, 9 iterations: finest
@@ -271,8 +271,8 @@ class GridMultigridSolver(ActivitySolver):
     #: of two-grid convergence. Below 2 the two-level iteration stays convergent, so the
     #: preconditioner stays positive definite (measured: 25 -> 13 CG iterations at 1024^2).
     correction_scale = 1.9
-    #: run the first coarse level on the grid kernels when it is a grid (no block holds two
-    #: pieces of free space), see :mod:`planners._grid_coarse`
+    #: run the first coarse level on the grid kernels, with the blocks' extra pieces beside
+    #: them (see :mod:`planners._grid_coarse`); False: a CSR level
     structured_coarse = True
     #: red-black sweeps before and after on that level. A/B against the CSR level (min of 5,
     #: cold, rtol 1e-8, one process): one sweep 1024^2 blocks 0.468 -> 0.424 s (9 it),
