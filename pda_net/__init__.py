@@ -9,86 +9,68 @@ lateral connections, and the control layer: the Hebbian Position-and-Direction-t
 (:class:`PDAMap`), an estimate Φ̂(q, q̇) = Â(q) q̇ + b̂(q) that every SDS controller of
 :mod:`sim` accepts. :class:`PDANetwork` composes the layers and learns them from
 :class:`Exploration` of a plant; :func:`save_network` / :func:`load_network` store it.
+
+The names below are imported on first use (PEP 562): ``import pda_net`` stays cheap, and the
+``pda-net`` command line, which imports this package, does not load the simulator or
+scipy.optimize for a subcommand that does not need them (``pda-net plan``).
 """
 
-from pda_net._delaunay import (
-    DelaunayAgreement,
-    delaunay_agreement,
-    delaunay_edges,
-    induced_delaunay_edges,
-)
-from pda_net._evaluation import (
-    EvaluationResult,
-    evaluate_network,
-    learning_curves,
-    run_arm_protocol,
-    run_bioreactor_protocol,
-    sign_properness_margins,
-)
-from pda_net._exploration import (
-    ARM_START,
-    ARM_TARGET,
-    BIOREACTOR_SET_POINTS,
-    Exploration,
-    OperatingRegion,
-    default_region,
-)
-from pda_net._geometry import GeometryLayer, NotFittedError
-from pda_net._interneurons import Interneurons, directed_connections, sense, speed_at
-from pda_net._io import SCHEMA_VERSION, ModelFileError, load_network, save_network
-from pda_net._lateral import LateralConnections
-from pda_net._network import PDANetwork
-from pda_net._occupancy import (
-    Ball,
-    Box,
-    Region,
-    as_shape,
-    occupy_obstacle,
-    occupy_obstacles,
-    occupy_point,
-)
-from pda_net._pda_map import OnlinePDAMap, PDAMap, coarse_code
-from pda_net._planning import FollowResult, NetworkPlanner
+import importlib
 
-__all__ = [
-    "ARM_START",
-    "ARM_TARGET",
-    "BIOREACTOR_SET_POINTS",
-    "SCHEMA_VERSION",
-    "Ball",
-    "Box",
-    "DelaunayAgreement",
-    "EvaluationResult",
-    "Exploration",
-    "FollowResult",
-    "GeometryLayer",
-    "Interneurons",
-    "LateralConnections",
-    "ModelFileError",
-    "NetworkPlanner",
-    "NotFittedError",
-    "OnlinePDAMap",
-    "OperatingRegion",
-    "PDAMap",
-    "PDANetwork",
-    "Region",
-    "as_shape",
-    "coarse_code",
-    "default_region",
-    "delaunay_agreement",
-    "delaunay_edges",
-    "directed_connections",
-    "evaluate_network",
-    "induced_delaunay_edges",
-    "learning_curves",
-    "load_network",
-    "occupy_obstacle",
-    "occupy_obstacles",
-    "occupy_point",
-    "run_arm_protocol",
-    "run_bioreactor_protocol",
-    "save_network",
-    "sense",
-    "sign_properness_margins",
-    "speed_at",
-]
+#: submodule of each public name
+_SUBMODULES = {
+    "_delaunay": (
+        "DelaunayAgreement",
+        "delaunay_agreement",
+        "delaunay_edges",
+        "induced_delaunay_edges",
+    ),
+    "_evaluation": (
+        "EvaluationResult",
+        "evaluate_network",
+        "learning_curves",
+        "run_arm_protocol",
+        "run_bioreactor_protocol",
+        "sign_properness_margins",
+    ),
+    "_exploration": (
+        "ARM_START",
+        "ARM_TARGET",
+        "BIOREACTOR_SET_POINTS",
+        "Exploration",
+        "OperatingRegion",
+        "default_region",
+    ),
+    "_geometry": ("GeometryLayer", "NotFittedError"),
+    "_interneurons": ("Interneurons", "directed_connections", "sense", "speed_at"),
+    "_io": ("ModelFileError", "SCHEMA_VERSION", "load_network", "save_network"),
+    "_lateral": ("LateralConnections",),
+    "_network": ("PDANetwork",),
+    "_occupancy": (
+        "Ball",
+        "Box",
+        "Region",
+        "as_shape",
+        "occupy_obstacle",
+        "occupy_obstacles",
+        "occupy_point",
+    ),
+    "_pda_map": ("OnlinePDAMap", "PDAMap", "coarse_code"),
+    "_planning": ("FollowResult", "NetworkPlanner"),
+}
+_OWNER = {name: module for module, names in _SUBMODULES.items() for name in names}
+
+__all__ = sorted(_OWNER)
+
+
+def __getattr__(name):
+    module = _OWNER.get(name)
+    if module is None:
+        raise AttributeError(f"module 'pda_net' has no attribute {name!r}")
+    value = getattr(importlib.import_module(f"pda_net.{module}"), name)
+    globals()[name] = value  # later lookups skip this function
+    return value
+
+
+def __dir__():
+    return sorted(set(globals()) | set(__all__))
