@@ -221,11 +221,17 @@ def test_patched_smoother_matches_numpy(shape, periodic, any_number_of_extras):
     np.testing.assert_array_equal(b, b_before)
 
 
-def test_too_many_extra_pieces_keep_the_csr_level():
+def test_too_many_extra_pieces_keep_the_csr_level(monkeypatch):
     rng = np.random.default_rng(68)
     diag, excess, cond, active = level_arrays(noisy_obstacles((20, 20), rng, 0.35),
                                               (False, False), rng, False)
+    bound = gc.MAX_EXTRA
     assert build_block_grid(diag, excess, cond, active)[0] is None
+    # ... because of the extra pieces: built without the bound, the level has more
+    monkeypatch.setattr(gc, "MAX_EXTRA", np.inf)
+    level, cell_of, _ = build_block_grid(diag, excess, cond, active)
+    grid_nodes = np.unique(cell_of[(cell_of >= 0) & (cell_of < level.n_grid)]).size
+    assert level.n - level.n_grid > bound * grid_nodes
 
 
 def hierarchy(blocked, periodic=(False, False)):
