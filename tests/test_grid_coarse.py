@@ -290,8 +290,9 @@ MAP_CASES = {
 }
 
 
+@pytest.mark.parametrize("boundary", ["neumann", "dirichlet"])
 @pytest.mark.parametrize("make_map", MAP_CASES.values(), ids=MAP_CASES.keys())
-def test_grid_level_gives_the_same_map_as_the_csr_level(make_map, monkeypatch):
+def test_grid_level_gives_the_same_map_as_the_csr_level(make_map, boundary, monkeypatch):
     # the same operator on both paths; the maps agree to what rtol 1e-10 leaves (each has
     # relative residual <= 1e-10; the map's error is bounded by cond(A) times that, but it
     # is the descent that matters: the same path)
@@ -301,8 +302,10 @@ def test_grid_level_gives_the_same_map_as_the_csr_level(make_map, monkeypatch):
     maps = {}
     for structured in (False, True):
         monkeypatch.setattr(mg.GridMultigridSolver, "structured_coarse", structured)
-        r = solve_activity(g, free[0], free[-1], blocked.reshape(-1), rtol=1e-10)
+        r = solve_activity(g, free[0], free[-1], blocked.reshape(-1), rtol=1e-10,
+                           boundary=boundary)
         assert r.status == "converged" and r.residual <= 1e-10
+        assert r.method == "multigrid"
         maps[structured] = r.activity
     h, _ = hierarchy(blocked, (False,) * blocked.ndim)
     assert h.first_csr == 2
