@@ -13,6 +13,7 @@ from ._relax import relax
 from ._result import ActivityResult
 from ._solve import SOLVERS, register_solver, solve_activity
 from ._solver_base import ActivitySolver
+from ._threads import get_num_threads, set_num_threads
 
 __all__ = [
     "ActivityResult",
@@ -22,8 +23,10 @@ __all__ = [
     "OnlinePlanner",
     "SOLVERS",
     "avoid_hugepage_stalls",
+    "get_num_threads",
     "register_solver",
     "relax",
+    "set_num_threads",
     "solve_activity",
 ]
 

@@ -125,20 +125,41 @@ def scatter_line(values, aggregate, coarse):
 
 
 @njit
-def grid2_matvec(x, excess, c0, c1, out):
-    """out = A x; returns x . out (the CG curvature p.Ap for free)."""
-    acc = 0.0
-    for i in range(x.shape[0]):
+def grid2_matvec_rows(x, excess, c0, c1, out, row_dots, lo, hi):
+    """out = A x over rows ``lo:hi``; row_dots[i] = x[i] . out[i]."""
+    for i in range(lo, hi):
         _apply_row(x, x, excess, c0, c1, i, False, out[i])
-        acc += line_dot(out[i], x[i])
+        row_dots[i] = line_dot(out[i], x[i])
+
+
+@njit
+def ordered_sum(values):
+    """values[0] + values[1] + ... from the left (the order a serial loop adds in)."""
+    acc = 0.0
+    for v in values:
+        acc += v
     return acc
+
+
+@njit
+def grid2_matvec(x, excess, c0, c1, out):
+    """out = A x; returns x . out (the CG curvature p.Ap for free), summed row by row."""
+    row_dots = np.empty(x.shape[0])
+    grid2_matvec_rows(x, excess, c0, c1, out, row_dots, 0, x.shape[0])
+    return ordered_sum(row_dots)
+
+
+@njit
+def grid2_residual_rows(x, b, excess, c0, c1, out, lo, hi):
+    """out = b - A x over rows ``lo:hi``."""
+    for i in range(lo, hi):
+        _apply_row(x, b, excess, c0, c1, i, True, out[i])
 
 
 @njit
 def grid2_residual(x, b, excess, c0, c1, out):
     """out = b - A x."""
-    for i in range(x.shape[0]):
-        _apply_row(x, b, excess, c0, c1, i, True, out[i])
+    grid2_residual_rows(x, b, excess, c0, c1, out, 0, x.shape[0])
 
 
 @njit(inline="always")
@@ -149,12 +170,18 @@ def _restrict_row(x, b, excess, c0, c1, aggregate, coarse, i, tmp):
 
 
 @njit
+def grid2_restrict_rows(x, b, excess, c0, c1, aggregate, coarse, lo, hi):
+    """coarse += P^T (b - A x) over rows ``lo:hi``."""
+    tmp = np.empty_like(x[0])
+    for i in range(lo, hi):
+        _restrict_row(x, b, excess, c0, c1, aggregate, coarse, i, tmp)
+
+
+@njit
 def grid2_residual_restrict(x, b, excess, c0, c1, aggregate, coarse):
     """coarse = P^T (b - A x), without storing the fine residual."""
     coarse[:] = 0.0
-    tmp = np.empty_like(x[0])
-    for i in range(x.shape[0]):
-        _restrict_row(x, b, excess, c0, c1, aggregate, coarse, i, tmp)
+    grid2_restrict_rows(x, b, excess, c0, c1, aggregate, coarse, 0, x.shape[0])
 
 
 @njit(inline="always")
@@ -201,30 +228,9 @@ def _wraps_axis0(c0):
     return False
 
 
-@njit
-def grid2_red_black(x, b, inv_diag, c0, c1, reverse, sweeps, independent):
-    """``sweeps`` red-black Gauss-Seidel sweeps in place: red then black, or (``reverse``)
-    the exact adjoint, black then red. ``independent``: no two cells of one colour touch
-    (then the adjoint keeps the forward row order). Pipelined over the rows."""
-    n0 = x.shape[0]
-    tmp = np.empty_like(x[0])
-    stages = 2 * sweeps
-    backward = reverse and not independent
-    if _wraps_axis0(c0):
-        for s in range(stages):
-            colour = 1 - s % 2 if reverse else s % 2
-            for ii in range(n0):
-                i = n0 - 1 - ii if backward else ii
-                _rb_row(x, b, inv_diag, c0, c1, i, colour, backward, tmp)
-        return
-    for t in range(n0 + stages - 1):
-        for s in range(stages):
-            r = t - s
-            if r < 0 or r >= n0:
-                continue
-            colour = 1 - s % 2 if reverse else s % 2
-            i = n0 - 1 - r if backward else r
-            _rb_row(x, b, inv_diag, c0, c1, i, colour, backward, tmp)
+#: what the first stage of :func:`grid2_pipeline` is: a half-sweep like the others, the red
+#: half-sweep from x = 0, or the prolongation x += scale P coarse
+FIRST_SWEEP, FIRST_FROM_ZERO, FIRST_PROLONG = 0, 1, 2
 
 
 @njit(inline="always")
@@ -239,39 +245,6 @@ def _red_from_zero_row(x, b, inv_diag, i):
         x[i, j] = (b[i, j] + 0.0) * inv_diag[i, j]
 
 
-@njit
-def grid2_smooth_restrict(
-    x, b, inv_diag, excess, c0, c1, sweeps, aggregate, coarse, zero_start, independent
-):
-    """``sweeps`` forward sweeps (pipelined), then coarse = P^T (b - A x) in a second pass.
-    ``zero_start``: from x = 0 whatever ``x`` holds (the cycle's first visit; needs
-    ``independent``). The restriction as one more stage of the pipeline measured slower
-    (1024^2 serpentine, 2 sweeps: 10.2-11.4 ms against 8.8-9.0 ms, bit-identical): the rows
-    stay in cache either way, and the fused loop nest was what cost."""
-    n0 = x.shape[0]
-    tmp = np.empty_like(x[0])
-    coarse[:] = 0.0
-    stages = 2 * sweeps
-    if _wraps_axis0(c0):
-        if zero_start:
-            x[:] = 0.0
-        grid2_red_black(x, b, inv_diag, c0, c1, False, sweeps, independent)
-    else:
-        if zero_start:  # row 0 reads the last row through a zero (wrap) conductance: not NaN
-            x[n0 - 1] = 0.0
-        for t in range(n0 + stages - 1):
-            for s in range(stages):
-                i = t - s
-                if i < 0 or i >= n0:
-                    continue
-                if s == 0 and zero_start:
-                    _red_from_zero_row(x, b, inv_diag, i)
-                else:
-                    _rb_row(x, b, inv_diag, c0, c1, i, s % 2, False, tmp)
-    for i in range(n0):
-        _restrict_row(x, b, excess, c0, c1, aggregate, coarse, i, tmp)
-
-
 @njit(inline="always")
 def _prolong_row(x, aggregate, coarse, scale, i):
     """x += scale P coarse over row ``i``."""
@@ -283,26 +256,113 @@ def _prolong_row(x, aggregate, coarse, scale, i):
             xi[j] += scale * coarse[a]
 
 
+@njit(inline="always")
+def _stage_row(x, b, inv_diag, c0, c1, first, colour_offset, aggregate, coarse, scale, s, i,
+               backward, tmp):
+    """Stage ``s`` of the pipeline on row ``i``: stage 0 is ``first``, the others half-sweeps
+    of colour (s + colour_offset) % 2."""
+    if s == 0 and first == FIRST_FROM_ZERO:
+        _red_from_zero_row(x, b, inv_diag, i)
+    elif s == 0 and first == FIRST_PROLONG:
+        _prolong_row(x, aggregate, coarse, scale, i)
+    else:
+        _rb_row(x, b, inv_diag, c0, c1, i, (s + colour_offset) % 2, backward, tmp)
+
+
+@njit
+def grid2_pipeline(x, b, inv_diag, c0, c1, stages, first, colour_offset, aggregate, coarse,
+                   scale, backward, lo, hi, cut_lo, cut_hi):
+    """``stages`` stages (see :func:`_stage_row`) over rows ``lo:hi``, pipelined: stage s
+    runs on row t - s at step t, one row behind stage s - 1, whose rows t - s - 1 .. t - s + 1
+    it reads. ``backward``: rows in reverse order (the exact adjoint when the colours are not
+    independent; only over the whole grid).
+
+    A band of a threaded sweep has a neighbour band beyond a ``cut`` edge: there stage s
+    stops s + 1 rows short of the edge, so that no band reads a row the other one writes,
+    and :func:`grid2_seam` finishes those rows afterwards."""
+    tmp = np.empty_like(x[0])
+    n0 = x.shape[0]
+    for t in range(lo, hi + stages - 1):
+        for s in range(stages):
+            r = t - s
+            if r < lo + (s + 1) * cut_lo or r >= hi - (s + 1) * cut_hi:
+                continue
+            i = n0 - 1 - r if backward else r
+            _stage_row(x, b, inv_diag, c0, c1, first, colour_offset, aggregate, coarse, scale,
+                       s, i, backward, tmp)
+
+
+@njit
+def grid2_seam(x, b, inv_diag, c0, c1, stages, first, colour_offset, aggregate, coarse, scale,
+               edge):
+    """The rows that the two bands meeting at row ``edge`` left out (stage s on rows
+    edge - s - 1 .. edge + s), stage by stage: each reads stage s - 1, which the bands or the
+    seam's previous stage have written, and stage s + 1 has not yet reached its rows."""
+    tmp = np.empty_like(x[0])
+    for s in range(stages):
+        for i in range(edge - s - 1, edge + s + 1):
+            _stage_row(x, b, inv_diag, c0, c1, first, colour_offset, aggregate, coarse, scale,
+                       s, i, False, tmp)
+
+
+_NO_AGGREGATE = np.zeros((1, 1), dtype=np.int32)
+_NO_COARSE = np.zeros(1)
+
+
+@njit
+def grid2_red_black(x, b, inv_diag, c0, c1, reverse, sweeps, independent):
+    """``sweeps`` red-black Gauss-Seidel sweeps in place: red then black, or (``reverse``)
+    the exact adjoint, black then red. ``independent``: no two cells of one colour touch
+    (then the adjoint keeps the forward row order). Pipelined over the rows."""
+    n0 = x.shape[0]
+    stages = 2 * sweeps
+    backward = reverse and not independent
+    if _wraps_axis0(c0):
+        tmp = np.empty_like(x[0])
+        for s in range(stages):
+            colour = 1 - s % 2 if reverse else s % 2
+            for ii in range(n0):
+                i = n0 - 1 - ii if backward else ii
+                _rb_row(x, b, inv_diag, c0, c1, i, colour, backward, tmp)
+        return
+    grid2_pipeline(x, b, inv_diag, c0, c1, stages, FIRST_SWEEP, 1 if reverse else 0,
+                   _NO_AGGREGATE, _NO_COARSE, 0.0, backward, 0, n0, 0, 0)
+
+
+@njit
+def grid2_smooth_restrict(
+    x, b, inv_diag, excess, c0, c1, sweeps, aggregate, coarse, zero_start, independent
+):
+    """``sweeps`` forward sweeps (pipelined), then coarse = P^T (b - A x) in a second pass.
+    ``zero_start``: from x = 0 whatever ``x`` holds (the cycle's first visit; needs
+    ``independent``). The restriction as one more stage of the pipeline measured slower
+    (1024^2 serpentine, 2 sweeps: 10.2-11.4 ms against 8.8-9.0 ms, bit-identical): the rows
+    stay in cache either way, and the fused loop nest was what cost."""
+    n0 = x.shape[0]
+    coarse[:] = 0.0
+    if _wraps_axis0(c0):
+        if zero_start:
+            x[:] = 0.0
+        grid2_red_black(x, b, inv_diag, c0, c1, False, sweeps, independent)
+    else:
+        if zero_start:  # row 0 reads the last row through a zero (wrap) conductance: not NaN
+            x[n0 - 1] = 0.0
+        first = FIRST_FROM_ZERO if zero_start else FIRST_SWEEP
+        grid2_pipeline(x, b, inv_diag, c0, c1, 2 * sweeps, first, 0, aggregate, coarse, 0.0,
+                       False, 0, n0, 0, 0)
+    grid2_restrict_rows(x, b, excess, c0, c1, aggregate, coarse, 0, n0)
+
+
 @njit
 def grid2_prolong_smooth(x, b, inv_diag, c0, c1, sweeps, aggregate, coarse, scale, independent):
     """x += scale P coarse, then ``sweeps`` reverse (adjoint) sweeps, in one pass (the
     correction of a row is the first stage of the pipeline)."""
     n0 = x.shape[0]
-    tmp = np.empty_like(x[0])
-    stages = 2 * sweeps
-    backward = not independent
     if _wraps_axis0(c0):
         for i in range(n0):
             _prolong_row(x, aggregate, coarse, scale, i)
         grid2_red_black(x, b, inv_diag, c0, c1, True, sweeps, independent)
         return
-    for t in range(n0 + stages):
-        for s in range(stages + 1):
-            r = t - s
-            if r < 0 or r >= n0:
-                continue
-            i = n0 - 1 - r if backward else r
-            if s == 0:
-                _prolong_row(x, aggregate, coarse, scale, i)
-            else:
-                _rb_row(x, b, inv_diag, c0, c1, i, s % 2, backward, tmp)  # black first
+    # stage 1 onwards: black first (colour s % 2)
+    grid2_pipeline(x, b, inv_diag, c0, c1, 2 * sweeps + 1, FIRST_PROLONG, 0, aggregate, coarse,
+                   scale, not independent, 0, n0, 0, 0)

@@ -32,7 +32,7 @@ from numba import types
 from numba.core.errors import NumbaIRAssumptionWarning
 from numba.extending import overload
 
-from ._grid2_kernels import line_dot, scatter_line
+from ._grid2_kernels import line_dot, ordered_sum, scatter_line
 from ._jit import njit
 
 __all__ = [
@@ -178,22 +178,36 @@ def _apply_line(x, b, excess, m, g0, g1, g2, i, j, residual, out):
 
 
 @njit
-def grid3_matvec(x, excess, m, g0, g1, g2, out):
-    """out = A x; returns x . out (the CG curvature p.Ap for free)."""
-    acc = 0.0
-    for i in range(x.shape[0]):
+def grid3_matvec_planes(x, excess, m, g0, g1, g2, out, plane_dots, lo, hi):
+    """out = A x over planes ``lo:hi``; plane_dots[i] = x[i] . out[i] (line by line)."""
+    for i in range(lo, hi):
+        acc = 0.0
         for j in range(x.shape[1]):
             _apply_line(x, x, excess, m, g0, g1, g2, i, j, False, out[i, j])
             acc += line_dot(out[i, j], x[i, j])
-    return acc
+        plane_dots[i] = acc
+
+
+@njit
+def grid3_matvec(x, excess, m, g0, g1, g2, out):
+    """out = A x; returns x . out (the CG curvature p.Ap for free), summed plane by plane."""
+    plane_dots = np.empty(x.shape[0])
+    grid3_matvec_planes(x, excess, m, g0, g1, g2, out, plane_dots, 0, x.shape[0])
+    return ordered_sum(plane_dots)
+
+
+@njit
+def grid3_residual_planes(x, b, excess, m, g0, g1, g2, out, lo, hi):
+    """out = b - A x over planes ``lo:hi``."""
+    for i in range(lo, hi):
+        for j in range(x.shape[1]):
+            _apply_line(x, b, excess, m, g0, g1, g2, i, j, True, out[i, j])
 
 
 @njit
 def grid3_residual(x, b, excess, m, g0, g1, g2, out):
     """out = b - A x."""
-    for i in range(x.shape[0]):
-        for j in range(x.shape[1]):
-            _apply_line(x, b, excess, m, g0, g1, g2, i, j, True, out[i, j])
+    grid3_residual_planes(x, b, excess, m, g0, g1, g2, out, 0, x.shape[0])
 
 
 @njit(inline="always")
@@ -205,12 +219,18 @@ def _restrict_plane(x, b, excess, m, g0, g1, g2, aggregate, coarse, i, tmp):
 
 
 @njit
+def grid3_restrict_planes(x, b, excess, m, g0, g1, g2, aggregate, coarse, lo, hi):
+    """coarse += P^T (b - A x) over planes ``lo:hi``."""
+    tmp = np.empty_like(x[0, 0])
+    for i in range(lo, hi):
+        _restrict_plane(x, b, excess, m, g0, g1, g2, aggregate, coarse, i, tmp)
+
+
+@njit
 def grid3_residual_restrict(x, b, excess, m, g0, g1, g2, aggregate, coarse):
     """coarse = P^T (b - A x), without storing the fine residual."""
     coarse[:] = 0.0
-    tmp = np.empty_like(x[0, 0])
-    for i in range(x.shape[0]):
-        _restrict_plane(x, b, excess, m, g0, g1, g2, aggregate, coarse, i, tmp)
+    grid3_restrict_planes(x, b, excess, m, g0, g1, g2, aggregate, coarse, 0, x.shape[0])
 
 
 @njit(inline="always")
@@ -267,32 +287,6 @@ def _wraps_axis0(m):
     return False
 
 
-@njit
-def grid3_red_black(x, b, inv_diag, m, g0, g1, g2, reverse, sweeps, independent):
-    """``sweeps`` red-black Gauss-Seidel sweeps in place: red then black, or (``reverse``)
-    the exact adjoint, black then red. ``independent``: no two cells of one colour touch
-    (then the adjoint keeps the forward plane order). Pipelined over the planes."""
-    n0 = x.shape[0]
-    tmp = np.empty_like(x[0, 0])
-    stages = 2 * sweeps
-    backward = reverse and not independent
-    if _wraps_axis0(m):
-        for s in range(stages):
-            colour = 1 - s % 2 if reverse else s % 2
-            for ii in range(n0):
-                i = n0 - 1 - ii if backward else ii
-                _rb_plane(x, b, inv_diag, m, g0, g1, g2, i, colour, backward, tmp)
-        return
-    for t in range(n0 + stages - 1):
-        for s in range(stages):
-            r = t - s
-            if r < 0 or r >= n0:
-                continue
-            colour = 1 - s % 2 if reverse else s % 2
-            i = n0 - 1 - r if backward else r
-            _rb_plane(x, b, inv_diag, m, g0, g1, g2, i, colour, backward, tmp)
-
-
 @njit(inline="always")
 def _red_from_zero_plane(x, b, inv_diag, i):
     """The first (red) half-sweep of plane ``i`` from x = 0: red cells b / d, black 0 (valid
@@ -306,6 +300,67 @@ def _red_from_zero_plane(x, b, inv_diag, i):
             x[i, j, k] = (b[i, j, k] + 0.0) * inv_diag[i, j, k]
 
 
+@njit(inline="always")
+def _stage_plane(x, b, inv_diag, m, g0, g1, g2, from_zero, colour_offset, s, i, backward, tmp):
+    """Stage ``s`` of the pipeline on plane ``i``: the half-sweep of colour
+    (s + colour_offset) % 2, stage 0 from x = 0 if ``from_zero``."""
+    if s == 0 and from_zero:
+        _red_from_zero_plane(x, b, inv_diag, i)
+    else:
+        _rb_plane(x, b, inv_diag, m, g0, g1, g2, i, (s + colour_offset) % 2, backward, tmp)
+
+
+@njit
+def grid3_pipeline(x, b, inv_diag, m, g0, g1, g2, stages, from_zero, colour_offset, backward,
+                   lo, hi, cut_lo, cut_hi):
+    """``stages`` half-sweeps over planes ``lo:hi``, pipelined: stage s runs on plane t - s at
+    step t, one plane behind stage s - 1. ``backward``: planes in reverse order (the exact
+    adjoint when the colours are not independent; only over the whole grid). At a ``cut``
+    edge stage s stops s + 1 planes short (a neighbour band is beyond, see
+    :func:`planners._grid2_kernels.grid2_pipeline`); :func:`grid3_seam` finishes them."""
+    tmp = np.empty_like(x[0, 0])
+    n0 = x.shape[0]
+    for t in range(lo, hi + stages - 1):
+        for s in range(stages):
+            r = t - s
+            if r < lo + (s + 1) * cut_lo or r >= hi - (s + 1) * cut_hi:
+                continue
+            i = n0 - 1 - r if backward else r
+            _stage_plane(x, b, inv_diag, m, g0, g1, g2, from_zero, colour_offset, s, i,
+                         backward, tmp)
+
+
+@njit
+def grid3_seam(x, b, inv_diag, m, g0, g1, g2, stages, from_zero, colour_offset, edge):
+    """The planes that the two bands meeting at plane ``edge`` left out, stage by stage (see
+    :func:`planners._grid2_kernels.grid2_seam`)."""
+    tmp = np.empty_like(x[0, 0])
+    for s in range(stages):
+        for i in range(edge - s - 1, edge + s + 1):
+            _stage_plane(x, b, inv_diag, m, g0, g1, g2, from_zero, colour_offset, s, i, False,
+                         tmp)
+
+
+@njit
+def grid3_red_black(x, b, inv_diag, m, g0, g1, g2, reverse, sweeps, independent):
+    """``sweeps`` red-black Gauss-Seidel sweeps in place: red then black, or (``reverse``)
+    the exact adjoint, black then red. ``independent``: no two cells of one colour touch
+    (then the adjoint keeps the forward plane order). Pipelined over the planes."""
+    n0 = x.shape[0]
+    stages = 2 * sweeps
+    backward = reverse and not independent
+    if _wraps_axis0(m):
+        tmp = np.empty_like(x[0, 0])
+        for s in range(stages):
+            colour = 1 - s % 2 if reverse else s % 2
+            for ii in range(n0):
+                i = n0 - 1 - ii if backward else ii
+                _rb_plane(x, b, inv_diag, m, g0, g1, g2, i, colour, backward, tmp)
+        return
+    grid3_pipeline(x, b, inv_diag, m, g0, g1, g2, stages, False, 1 if reverse else 0, backward,
+                   0, n0, 0, 0)
+
+
 @njit
 def grid3_smooth_restrict(
     x, b, inv_diag, excess, m, g0, g1, g2, sweeps, aggregate, coarse, zero_start, independent
@@ -315,9 +370,7 @@ def grid3_smooth_restrict(
     ``independent``). The restriction as one more stage of the pipeline measured slower
     (128^3, 2 sweeps: 23-25 ms against 18.5 ms, bit-identical)."""
     n0 = x.shape[0]
-    tmp = np.empty_like(x[0, 0])
     coarse[:] = 0.0
-    stages = 2 * sweeps
     if _wraps_axis0(m):
         if zero_start:
             x[:] = 0.0
@@ -325,17 +378,9 @@ def grid3_smooth_restrict(
     else:
         if zero_start:  # plane 0 reads the last plane through a zero (wrap) conductance
             x[n0 - 1] = 0.0
-        for t in range(n0 + stages - 1):
-            for s in range(stages):
-                i = t - s
-                if i < 0 or i >= n0:
-                    continue
-                if s == 0 and zero_start:
-                    _red_from_zero_plane(x, b, inv_diag, i)
-                else:
-                    _rb_plane(x, b, inv_diag, m, g0, g1, g2, i, s % 2, False, tmp)
-    for i in range(n0):
-        _restrict_plane(x, b, excess, m, g0, g1, g2, aggregate, coarse, i, tmp)
+        grid3_pipeline(x, b, inv_diag, m, g0, g1, g2, 2 * sweeps, zero_start, 0, False, 0, n0,
+                       0, 0)
+    grid3_restrict_planes(x, b, excess, m, g0, g1, g2, aggregate, coarse, 0, n0)
 
 
 @njit(inline="always")
@@ -350,12 +395,18 @@ def _prolong_plane(x, aggregate, coarse, scale, i):
 
 
 @njit
+def grid3_prolong_planes(x, aggregate, coarse, scale, lo, hi):
+    """x += scale P coarse over planes ``lo:hi``."""
+    for i in range(lo, hi):
+        _prolong_plane(x, aggregate, coarse, scale, i)
+
+
+@njit
 def grid3_prolong_smooth(
     x, b, inv_diag, m, g0, g1, g2, sweeps, aggregate, coarse, scale, independent
 ):
     """x += scale P coarse, then ``sweeps`` reverse (adjoint) sweeps. Two passes: the
     correction as the first stage of the sweeps' pipeline measured slower (128^3, 2 sweeps:
     21-25 ms against 17-18 ms)."""
-    for i in range(x.shape[0]):
-        _prolong_plane(x, aggregate, coarse, scale, i)
+    grid3_prolong_planes(x, aggregate, coarse, scale, 0, x.shape[0])
     grid3_red_black(x, b, inv_diag, m, g0, g1, g2, True, sweeps, independent)

@@ -59,6 +59,7 @@ from ._block_setup import block_aggregate, block_galerkin
 from ._graph_solver import AggregationHierarchy, CSRLevel, pcg
 from ._grid import GridGraph
 from ._grid3_kernels import edge_conductances, edge_mask
+from ._grid_bands import BandedLevel
 from ._grid_coarse import coarsen_structured, structured_coarse_level
 from ._solver_base import ActivitySolver
 
@@ -121,6 +122,7 @@ class GridLevel:
             )
         )
         self._c = cond  # in 3-D only until the set-up is done (release_setup_arrays)
+        self.wraps_axis0 = bool(np.any(np.take(cond[0], -1, axis=0)))
         self._agg_source = self._agg_kernel = None
         if self.three:
             if edges is None:
@@ -136,6 +138,7 @@ class GridLevel:
                        g2.grid2_red_black, g2.grid2_smooth_restrict, g2.grid2_prolong_smooth)
         (self._matvec, self._residual, self._restrict, self._smooth, self._smooth_restrict,
          self._prolong_smooth) = kernels
+        self._bands = BandedLevel(self, self.wraps_axis0)  # the same kernels on threads
 
     @property
     def c(self):
@@ -160,17 +163,27 @@ class GridLevel:
     def matvec(self, x, out):
         """out = A x; returns x . A x."""
         s = self.shape
+        spans = self._bands.spans(0)
+        if len(spans) > 1:
+            return self._bands.matvec(x.reshape(s), out.reshape(s), spans)
         return self._matvec(x.reshape(s), self.excess, *self._coef, out.reshape(s))
 
     def residual(self, x, b, out):
         s = self.shape
+        spans = self._bands.spans(0)
+        if len(spans) > 1:
+            self._bands.residual(x.reshape(s), b.reshape(s), out.reshape(s), spans)
+            return
         self._residual(x.reshape(s), b.reshape(s), self.excess, *self._coef, out.reshape(s))
 
     def residual_restrict(self, x, b, aggregate, coarse):
         s = self.shape
-        self._restrict(
-            x.reshape(s), b.reshape(s), self.excess, *self._coef, self._aggregate(aggregate), coarse
-        )
+        aggregate = self._aggregate(aggregate)
+        spans = self._bands.spans(0)
+        if len(spans) > 1:
+            self._bands.residual_restrict(x.reshape(s), b.reshape(s), aggregate, coarse, spans)
+            return
+        self._restrict(x.reshape(s), b.reshape(s), self.excess, *self._coef, aggregate, coarse)
 
     def smooth(self, x, b, reverse, sweeps=1):
         """``sweeps`` red-black sweeps in place (one pass through memory, see
@@ -193,6 +206,12 @@ class GridLevel:
             x[:] = 0.0
             zero_start = False
         s = self.shape
+        aggregate = self._aggregate(aggregate)
+        spans = self._bands.spans(2 * sweeps)
+        if len(spans) > 1:
+            self._bands.smooth_restrict(x.reshape(s), b.reshape(s), sweeps, aggregate, coarse,
+                                        zero_start, spans)
+            return
         self._smooth_restrict(
             x.reshape(s),
             b.reshape(s),
@@ -200,7 +219,7 @@ class GridLevel:
             self.excess,
             *self._coef,
             sweeps,
-            self._aggregate(aggregate),
+            aggregate,
             coarse,
             zero_start,
             self.independent_colours,
@@ -209,13 +228,19 @@ class GridLevel:
     def prolong_smooth(self, x, b, sweeps, aggregate, coarse, scale):
         """x += scale P coarse, then ``sweeps`` reverse sweeps, in one pass."""
         s = self.shape
+        aggregate = self._aggregate(aggregate)
+        spans = self._bands.spans(2 * sweeps + 1)
+        if len(spans) > 1:
+            self._bands.prolong_smooth(x.reshape(s), b.reshape(s), sweeps, aggregate, coarse,
+                                       scale, spans)
+            return
         self._prolong_smooth(
             x.reshape(s),
             b.reshape(s),
             self.inv_diag,
             *self._coef,
             sweeps,
-            self._aggregate(aggregate),
+            aggregate,
             coarse,
             scale,
             self.independent_colours,
@@ -229,6 +254,7 @@ class GridLevel:
         out.excess = self.excess.astype(dtype)
         out.inv_diag = self.inv_diag.astype(dtype)
         out._agg_source = out._agg_kernel = None
+        out._bands = BandedLevel(out, self.wraps_axis0)
         if not self.three:
             out._c = tuple(c.astype(dtype) for c in self._c)
             out._coef = out._c

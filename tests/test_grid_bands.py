@@ -1,0 +1,255 @@
+"""The structured level's kernels on bands of rows (threads) give the one-band result bit for
+bit, and the thread settings are validated."""
+
+import multiprocessing
+import os
+
+import numpy as np
+import pytest
+from _levels import level_on
+from hypothesis import given, settings
+from hypothesis import strategies as st
+
+from planners import GridGraph, _threads, random_blocks, solve_activity
+from planners import _multigrid as mg
+from planners._grid_bands import aggregates_in_row_pairs
+
+
+@pytest.fixture
+def threads():
+    """Set the thread count for one test and restore it afterwards."""
+    before = _threads.get_num_threads()
+    yield _threads.set_num_threads
+    _threads.set_num_threads(before)
+
+
+def block_aggregate(active):
+    """One aggregate per 2 x 2 (x 2) block of active cells (-1 elsewhere), int32."""
+    coords = np.indices(active.shape) // 2
+    dims = tuple((n + 1) // 2 for n in active.shape)
+    agg = np.ravel_multi_index(tuple(coords), dims).astype(np.int32)
+    return np.where(active, agg, -1).astype(np.int32), int(np.prod(dims))
+
+
+def make_level(shape, kind, dirichlet, rng):
+    """A random structured level (axis 0 not periodic, so that bands apply) and its active
+    cells; ``kind``: "2d" (one conductance per edge), "3d" (edge mask), "3d-counts"."""
+    active = rng.random(shape) > 0.2
+    periodic = (False,) + (True,) * (len(shape) - 1)  # even periodic axes keep colours apart
+    diag, excess, conds = level_on(active, periodic, rng, 0.1, dirichlet, per_edge=kind == "2d")
+    if kind != "3d-counts":
+        return active, mg.GridLevel(shape, diag, excess, conds)
+    g = tuple(float(c.max()) for c in conds)
+    counts = [np.where(c > 0, rng.integers(1, 5, shape), 0).astype(np.uint16) for c in conds]
+    conds = [ga * n for ga, n in zip(g, counts, strict=True)]
+    diag = sum(c + np.roll(c, 1, axis=a) for a, c in enumerate(conds))
+    diag = np.where(active, diag + excess, 0.0)
+    packed = counts[0] | (counts[1] << 3) | (counts[2] << 6)
+    return active, mg.GridLevel(shape, diag, excess, None, edges=(packed, g))
+
+
+def even_spans(n_rows, cuts):
+    """Bands of ``n_rows`` rows with edges at the (even) rows ``cuts``."""
+    edges = [0, *sorted(cuts), n_rows]
+    return list(zip(edges[:-1], edges[1:], strict=True))
+
+
+@st.composite
+def banded_case(draw):
+    kind = draw(st.sampled_from(["2d", "3d", "3d-counts"]))
+    sweeps = draw(st.integers(1, 3))
+    min_rows = max(8, 2 * (2 * sweeps + 1) + 2)  # what BandedLevel.spans asks for
+    n_bands = draw(st.integers(2, 4))
+    n_rows = draw(st.integers(n_bands * min_rows, n_bands * min_rows + 9))
+    # even edges, each band at least min_rows thick
+    slack = n_rows - n_bands * min_rows
+    extra = sorted(draw(st.lists(st.integers(0, slack), min_size=n_bands - 1,
+                                 max_size=n_bands - 1)))
+    cuts = [k * min_rows + e for k, e in zip(range(1, n_bands), extra, strict=True)]
+    cuts = [c + c % 2 for c in cuts]
+    if any(b - a < min_rows for a, b in zip([0, *cuts], [*cuts, n_rows], strict=True)):
+        cuts = [k * min_rows + (k * min_rows) % 2 for k in range(1, n_bands)]
+    if kind == "2d":
+        rest = (draw(st.sampled_from([4, 6, 7])),)
+    else:
+        rest = (4, draw(st.sampled_from([4, 6])))
+    shape = (n_rows, *rest)
+    return kind, shape, sweeps, cuts, draw(st.booleans()), draw(st.integers(0, 2**31))
+
+
+@settings(max_examples=40, deadline=None)
+@given(banded_case())
+def test_banded_kernels_equal_one_band_bit_for_bit(case):
+    kind, shape, sweeps, cuts, dirichlet, seed = case
+    rng = np.random.default_rng(seed)
+    active, level = make_level(shape, kind, dirichlet, rng)
+    spans = even_spans(shape[0], cuts)
+    if any(hi - lo < max(8, 2 * (2 * sweeps + 1) + 2) for lo, hi in spans):
+        pytest.skip("bands too thin for this pipeline")  # not drawn by the strategy
+    assert level._bands.possible
+    aggregate, n_agg = block_aggregate(active)
+    x0 = rng.normal(size=level.n) * active.reshape(-1)
+    b = rng.normal(size=level.n) * active.reshape(-1)
+    coarse_in = rng.normal(size=n_agg)
+    s = level.shape
+    banded = level._bands
+
+    for zero_start in (False, True):
+        one, many = x0.copy(), x0.copy()
+        c_one, c_many = np.full(n_agg, np.nan), np.full(n_agg, np.nan)
+        level.smooth_restrict(one, b, sweeps, aggregate, c_one, zero_start)
+        banded.smooth_restrict(many.reshape(s), b.reshape(s), sweeps, level._aggregate(aggregate),
+                               c_many, zero_start, spans)
+        assert np.array_equal(one, many) and np.array_equal(c_one, c_many)
+
+    one, many = x0.copy(), x0.copy()
+    level.prolong_smooth(one, b, sweeps, aggregate, coarse_in, 1.9)
+    banded.prolong_smooth(many.reshape(s), b.reshape(s), sweeps, level._aggregate(aggregate),
+                          coarse_in, 1.9, spans)
+    assert np.array_equal(one, many)
+
+    out_one, out_many = np.empty(level.n), np.empty(level.n)
+    d_one = level.matvec(x0, out_one)
+    d_many = banded.matvec(x0.reshape(s), out_many.reshape(s), spans)
+    assert np.array_equal(out_one, out_many) and d_one == d_many
+    level.residual(x0, b, out_one)
+    banded.residual(x0.reshape(s), b.reshape(s), out_many.reshape(s), spans)
+    assert np.array_equal(out_one, out_many)
+    c_one, c_many = np.empty(n_agg), np.empty(n_agg)
+    level.residual_restrict(x0, b, aggregate, c_one)
+    banded.residual_restrict(x0.reshape(s), b.reshape(s), level._aggregate(aggregate), c_many,
+                             spans)
+    assert np.array_equal(c_one, c_many)
+
+
+def test_an_aggregate_across_a_row_pair_keeps_the_restriction_on_one_band():
+    rng = np.random.default_rng(3)
+    active, level = make_level((24, 6), "2d", False, rng)
+    aggregate, n_agg = block_aggregate(active)
+    assert aggregates_in_row_pairs(aggregate)
+    straddling = aggregate.copy()
+    straddling[2, :] = straddling[1, :]  # row 2 joins the aggregates of rows 0-1
+    assert not aggregates_in_row_pairs(straddling)
+    spans = even_spans(24, [12])
+    assert level._bands.restrict_spans(straddling, spans) == [(0, 24)]
+    assert level._bands.restrict_spans(aggregate, spans) == spans
+    # and the result is still the one-band restriction
+    x, b = rng.normal(size=level.n), rng.normal(size=level.n)
+    c_one, c_many = np.empty(n_agg), np.empty(n_agg)
+    level.residual_restrict(x, b, straddling, c_one)
+    level._bands.residual_restrict(x.reshape(24, 6), b.reshape(24, 6), straddling, c_many, spans)
+    assert np.array_equal(c_one, c_many)
+
+
+def test_no_bands_where_the_colours_touch_or_rows_wrap():
+    rng = np.random.default_rng(5)
+    active = np.ones((64, 6), dtype=bool)
+    diag, excess, conds = level_on(active, (True, True), rng, 0.0, False)
+    assert not mg.GridLevel((64, 6), diag, excess, conds)._bands.possible  # wraps axis 0
+    diag, excess, conds = level_on(np.ones((64, 7), dtype=bool), (False, True), rng, 0.0, False)
+    assert not mg.GridLevel((64, 7), diag, excess, conds)._bands.possible  # odd periodic axis
+
+
+CASES = {
+    "2-D blocks": random_blocks(320, 0.2, block_size=(2, 10), seed=1,
+                                keep_free=[(0, 0), (319, 319)], margin=2),
+    "3-D blocks": random_blocks((48,) * 3, 0.15, block_size=(2, 5), seed=1,
+                                keep_free=[(0, 0, 0), (47,) * 3], margin=2),
+}
+
+
+@pytest.mark.parametrize("boundary", ["neumann", "dirichlet"])
+@pytest.mark.parametrize("name", CASES)
+def test_solve_gives_the_same_map_on_one_and_two_threads(name, boundary, threads):
+    blocked = CASES[name]
+    free = np.flatnonzero(~blocked.reshape(-1))
+    graph = GridGraph(blocked.shape)
+    maps = []
+    for n in (1, 2):
+        threads(n)
+        r = solve_activity(graph, free[0], free[-1], blocked.reshape(-1), rtol=1e-8,
+                           boundary=boundary)
+        maps.append(r)
+    assert maps[0].status == "converged"
+    assert np.array_equal(maps[0].activity, maps[1].activity)
+    assert maps[0].iterations == maps[1].iterations and maps[0].residual == maps[1].residual
+
+
+def test_the_two_thread_solve_runs_on_bands(threads, monkeypatch):
+    """The test above must not pass by never using bands."""
+    from planners import _grid_bands
+
+    calls = []
+    real = _grid_bands.run_bands
+    monkeypatch.setattr(_grid_bands, "run_bands",
+                        lambda k, a, spans: calls.append(len(spans)) or real(k, a, spans))
+    threads(2)
+    blocked = CASES["2-D blocks"]
+    free = np.flatnonzero(~blocked.reshape(-1))
+    solve_activity(GridGraph(blocked.shape), free[0], free[-1], blocked.reshape(-1))
+    assert calls and max(calls) == 2
+
+
+# --- the thread settings ----------------------------------------------------------------
+@pytest.mark.parametrize("bad", [0, -1, 1.5, "two", None])
+def test_set_num_threads_rejects_non_positive_integers(bad, threads):
+    with pytest.raises(ValueError, match="n must be a positive integer"):
+        threads(bad)
+
+
+def test_environment_variable_is_validated(monkeypatch):
+    monkeypatch.setenv(_threads.ENV, "zero")
+    with pytest.raises(ValueError, match="PLANNERS_NUM_THREADS must be a positive integer"):
+        _threads._default_threads()
+    monkeypatch.setenv(_threads.ENV, "3")
+    assert _threads._default_threads() == 3
+
+
+@given(n_rows=st.integers(1, 5000), row_cells=st.integers(1, 5000), threads_n=st.integers(1, 8),
+       min_rows=st.integers(1, 40))
+@settings(max_examples=200, deadline=None)
+def test_bands_cover_the_rows_with_even_edges(n_rows, row_cells, threads_n, min_rows):
+    before = _threads.get_num_threads()
+    _threads._state["threads"] = threads_n  # no pool change needed for bands()
+    try:
+        spans = _threads.bands(n_rows, row_cells, min_rows)
+    finally:
+        _threads._state["threads"] = before
+    assert spans[0][0] == 0 and spans[-1][1] == n_rows
+    assert all(a[1] == b[0] for a, b in zip(spans, spans[1:], strict=False))
+    assert len(spans) <= threads_n
+    if len(spans) > 1:
+        assert all(lo % 2 == 0 for lo, _ in spans)
+        assert all(hi - lo >= min_rows for lo, hi in spans)
+        assert all((hi - lo) * row_cells >= 1 << 15 for lo, hi in spans)
+
+
+def test_run_bands_waits_for_every_band_before_raising(threads):
+    threads(2)
+    done = []
+
+    def kernel(lo, hi):
+        if lo == 0:
+            raise RuntimeError("first band failed")
+        import time
+
+        time.sleep(0.05)
+        done.append(lo)
+
+    with pytest.raises(RuntimeError, match="first band failed"):
+        _threads.run_bands(kernel, (), [(0, 1), (1, 2)])
+    assert done == [1]
+
+
+def _banded_sum_in_child():
+    out = []
+    _threads.run_bands(lambda lo, hi: out.append(hi - lo), (), [(0, 3), (3, 10)])
+    return sorted(out)
+
+
+@pytest.mark.skipif(not hasattr(os, "fork"), reason="needs fork")
+def test_pool_works_in_a_forked_child(threads):
+    threads(2)
+    _threads.run_bands(lambda lo, hi: None, (), [(0, 1), (1, 2)])  # the parent's pool exists
+    with multiprocessing.get_context("fork").Pool(1) as pool:
+        assert pool.apply_async(_banded_sum_in_child).get(timeout=60) == [3, 7]
