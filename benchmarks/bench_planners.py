@@ -4,7 +4,8 @@ For each map (random blocks and a serpentine maze at 512² and 1024², random bl
 ``--quick``: 128², 256², 32³) the same problem (plant at one corner, goal at the opposite one,
 Neumann obstacles, relative residual 1e-8) is solved by
 
-* ``planners.solve_activity`` cold (``method="auto"``: the grid multigrid),
+* ``planners.solve_activity`` cold (``method="auto"``: the grid multigrid), on the threads of
+  ``--threads`` (default: ``planners.get_num_threads()``) and, for comparison, on one thread,
 * a warm re-plan after the plant moves by one cell: ``planners.OnlinePlanner.update`` (previous
   map as the start, solver set-up kept), and for reference ``solve_activity(initial=...)``,
 * pyamg (smoothed aggregation and Ruge-Stuben, each preconditioning CG; setup + solve, the
@@ -17,7 +18,10 @@ and the times are converted to sweep-equivalents: time divided by the time of on
 and a numba sweep measured here. Targets (issue 3): ≥ 25× faster than pyamg at 1024², within
 2× of Dijkstra, 128³ in ≤ 1 s, warm re-plan ≤ 1/10 of cold.
 
-Run: ``python benchmarks/bench_planners.py [--quick] [--repeat N] [--json FILE] [--streamline]``
+Every other column runs on ``--threads`` threads; pyamg, SuperLU and Dijkstra use one core.
+
+Run: ``python benchmarks/bench_planners.py [--quick] [--repeat N] [--threads N] [--json FILE]
+[--streamline]``
 (pyamg: ``pip install -e .[bench]``).
 """
 
@@ -33,8 +37,10 @@ from planners import (
     GridGraph,
     OnlinePlanner,
     descent_path,
+    get_num_threads,
     random_blocks,
     serpentine_maze,
+    set_num_threads,
     solve_activity,
 )
 from planners._baselines import free_adjacency
@@ -211,6 +217,13 @@ def run_case(name, blocked, *, repeat, rtol, with_direct, with_pyamg):
     s, t = graph.index(np.array(start_cell)), graph.index(np.array(goal_cell))
     flat = blocked.reshape(-1)
     cold_seconds, cold = best_of(repeat, lambda: solve_activity(graph, s, t, flat, rtol=rtol))
+    threads = get_num_threads()
+    set_num_threads(1)
+    one_thread_seconds, one_thread = best_of(
+        repeat, lambda: solve_activity(graph, s, t, flat, rtol=rtol))
+    set_num_threads(threads)
+    if not np.array_equal(one_thread.activity, cold.activity):
+        raise RuntimeError(f"{name}: the map on one thread differs from the map on {threads}")
     s2 = graph.index(np.array(moved(blocked, start_cell)))
     # Warm re-plan as on-line use does it: an OnlinePlanner keeps the map and the solver's
     # set-up (the obstacles do not change); each timed update follows a one-cell plant move
@@ -249,6 +262,8 @@ def run_case(name, blocked, *, repeat, rtol, with_direct, with_pyamg):
         "free": int((~flat).sum()),
         "method": cold.method,
         "cold_s": cold_seconds,
+        "threads": threads,
+        "cold_one_thread_s": one_thread_seconds,
         "cold_it": cold.iterations,
         "cold_residual": cold.residual,
         "warm_s": warm_seconds,
@@ -282,7 +297,7 @@ def _ratio(other, ours):
 
 
 def print_table(rows):
-    header = (f"{'case':<17} {'cells':>9} {'cold s':>8} {'it':>3} {'sweeps':>11} "
+    header = (f"{'case':<17} {'cells':>9} {'cold s':>8} {'1 thr s':>8} {'it':>3} {'sweeps':>11} "
               f"{'warm s':>8} {'it':>3} {'warm/cold':>9} {'pyamg s':>8} {'pyamg/us':>8} "
               f"{'direct s':>8} {'dir/us':>7} {'dijkstra':>8} {'us/dijk':>7}")
     print(header)
@@ -290,13 +305,15 @@ def print_table(rows):
     for r in rows:
         measured = r["cold_s"] / r["sweep_measured_s"]
         sweeps = f"{measured:4.0f}/{r['cold_s'] / r['sweep_nominal_s']:<5.0f}"
-        print(f"{r['case']:<17} {r['cells']:>9} {r['cold_s']:8.3f} {r['cold_it']:>3} {sweeps:>11} "
+        print(f"{r['case']:<17} {r['cells']:>9} {r['cold_s']:8.3f} {r['cold_one_thread_s']:8.3f} "
+              f"{r['cold_it']:>3} {sweeps:>11} "
               f"{r['warm_s']:8.3f} {r['warm_it']:>3} {r['warm_s'] / r['cold_s']:9.3f} "
               f"{_fmt(r['pyamg_s'])} {_ratio(r['pyamg_s'], r['cold_s']):>8} "
               f"{_fmt(r['direct_s'])} {_ratio(r['direct_s'], r['cold_s']):>7} "
               f"{r['dijkstra_s']:8.3f} {r['cold_s'] / r['dijkstra_s']:6.2f}×")
-    print("sweeps = cold time / one sweep, measured numba / nominal 1.7 Gcell/s; "
-          "pyamg = best of SA and RS with CG, setup + solve")
+    print(f"threads: {rows[0]['threads']} (1 thr s: the same cold solve on one thread, same map "
+          "bit for bit); sweeps = cold time / one single-thread sweep, measured numba / nominal "
+          "1.7 Gcell/s; pyamg = best of SA and RS with CG, setup + solve")
     for r in rows:
         print(f"  {r['case']}: solver {r['method']}, residual {r['cold_residual']:.1e} "
               f"(warm {r['warm_residual']:.1e}), pyamg {r['pyamg_note']}, one measured sweep "
@@ -332,10 +349,14 @@ def main(argv=None):
     parser.add_argument("--rtol", type=float, default=1e-8)
     parser.add_argument("--no-direct", action="store_true", help="skip the sparse direct solve")
     parser.add_argument("--no-pyamg", action="store_true", help="skip pyamg")
+    parser.add_argument("--threads", type=int, default=None,
+                        help="threads of the planners' kernels (default: the cores available)")
     parser.add_argument("--json", help="also write the rows as JSON")
     parser.add_argument("--streamline", action="store_true",
                         help="also time planners.streamline, Python loop vs compiled (own table)")
     args = parser.parse_args(argv)
+    if args.threads is not None:
+        set_num_threads(args.threads)
 
     # Compile the numba kernels outside the timings.
     warm_up = np.zeros((40, 40), dtype=bool)

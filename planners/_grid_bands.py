@@ -13,8 +13,8 @@ wrap neighbour of the first row, through a conductance that is zero whenever ban
 The restriction scatters each row into the aggregates of its 2 x 2 (x 2) blocks: with band
 edges at even rows no aggregate is shared by two bands (checked once per aggregate array).
 Matrix-vector products sum their dot product per row, then the rows in order, whatever the
-bands. Work below ``min_cells`` per band stays on one thread (the pool's hand-off costs
-~30 us).
+bands. Work below ``min_cells`` (32 768) cells per band stays on one thread: a hand-off to a
+worker costs microseconds to tens of microseconds (:mod:`planners._threads`).
 """
 
 import numpy as np

@@ -1,35 +1,52 @@
-"""Threads for the grid kernels: bands of rows (planes in 3-D) on a small thread pool.
+"""Threads for the grid kernels: bands of rows (planes in 3-D) on a few worker threads.
 
 The compiled kernels release the GIL (``nogil``), so Python threads run them in parallel on
 disjoint bands of the grid; the calling thread takes the first band itself. A red-black
-sweep's rows depend on their neighbours, which :mod:`planners._multigrid` resolves without
-locks (each band stops short of its edges; the seams are finished afterwards), so a solve
-gives the same map bit for bit with any number of threads.
+sweep's rows depend on their neighbours, which :mod:`planners._grid_bands` resolves without
+locks, so a solve gives the same map bit for bit with any number of threads.
+
+A cycle hands out work every 0.1-10 ms with serial coarse-level work in between. A worker
+that blocks on a condition variable between two hand-offs lets its core go idle, and on this
+project's VM waking it again took 0.1-3 ms (a no-op round trip through a
+``ThreadPoolExecutor``: median 30 us, max 3 ms), which ate most of the gain at 512^2. So a
+worker first spins on a flag for up to :data:`SPIN_SECONDS` (an atomic load and a ``pause``
+in compiled code, without the GIL) and only then sleeps: 1024^2 random blocks 0.418 ->
+0.362 s, 512^2 0.110 -> 0.098 s (A/B against the executor, min of 4).
 
 The default is the number of cores this process may use; ``PLANNERS_NUM_THREADS`` or
-:func:`set_num_threads` changes it (1: no threads at all).
+:func:`set_num_threads` changes it (1: no threads at all). Several Python threads may solve
+at once: while one of them holds the workers, the others run their bands themselves.
 """
 
 import os
+import platform
 import threading
-from concurrent.futures import ThreadPoolExecutor
+import time
 
-__all__ = ["get_num_threads", "set_num_threads", "run_bands", "bands"]
+import numpy as np
+from llvmlite import ir
+from numba.core import cgutils, types
+from numba.extending import intrinsic
+
+from ._jit import njit
+
+__all__ = ["bands", "get_num_threads", "run_bands", "set_num_threads"]
 
 ENV = "PLANNERS_NUM_THREADS"
+#: how long an idle worker spins before it sleeps
+SPIN_SECONDS = 0.005
 
 _lock = threading.Lock()
-_state = {"threads": None, "pool": None, "pid": None}
+_state = {"threads": None, "workers": None}
 
 
+# --- the thread count -------------------------------------------------------------------
 def _parse_threads(value, name):
     try:
         n = int(value)
     except (TypeError, ValueError):
         raise ValueError(f"{name} must be a positive integer, got {value!r}") from None
-    if isinstance(value, float) and value != n:
-        raise ValueError(f"{name} must be a positive integer, got {value!r}")
-    if n < 1:
+    if (isinstance(value, float) and value != n) or n < 1:
         raise ValueError(f"{name} must be a positive integer, got {value!r}")
     return n
 
@@ -56,36 +73,172 @@ def set_num_threads(n):
     n = _parse_threads(n, "n")
     with _lock:
         _state["threads"] = n
-        pool = _state["pool"]
-        _state["pool"] = None
-    if pool is not None:
-        pool.shutdown(wait=True)
+        workers, _state["workers"] = _state["workers"], None
+    if workers is not None:
+        workers.stop()
 
 
-def _pool():
-    """The worker pool (threads - 1 workers), made again after a fork or a thread change."""
+# --- spinning without the GIL -----------------------------------------------------------
+_MACHINE = platform.machine().lower()
+
+
+@intrinsic
+def _load_acquire(typingctx, flags, index):
+    """flags[index] as an atomic load (acquire): a plain load would be hoisted out of the
+    spin loop, since nothing in the loop writes it."""
+
+    def codegen(context, builder, signature, args):
+        array = context.make_array(signature.args[0])(context, builder, args[0])
+        pointer = builder.gep(array.data, [args[1]])
+        return builder.load_atomic(pointer, ordering="acquire", align=8)
+
+    return types.int64(flags, index), codegen
+
+
+@intrinsic
+def _cpu_relax(typingctx):
+    """The CPU's spin-wait hint (``pause`` on x86, ``yield`` on ARM), or nothing."""
+
+    def codegen(context, builder, signature, args):
+        module = builder.module
+        if _MACHINE in ("x86_64", "amd64"):
+            pause = cgutils.get_or_insert_function(
+                module, ir.FunctionType(ir.VoidType(), []), "llvm.x86.sse2.pause")
+            builder.call(pause, [])
+        elif _MACHINE in ("aarch64", "arm64"):
+            hint = cgutils.get_or_insert_function(
+                module, ir.FunctionType(ir.VoidType(), [ir.IntType(32)]), "llvm.aarch64.hint")
+            builder.call(hint, [ir.Constant(ir.IntType(32), 1)])  # YIELD
+        return context.get_dummy_value()
+
+    return types.void(), codegen
+
+
+@njit
+def _spin_while_equal(flags, index, value, spins):
+    """Spin until flags[index] != value, at most ``spins`` times; whether it changed."""
+    for _ in range(spins):
+        if _load_acquire(flags, index) != value:
+            return True
+        _cpu_relax()
+    return _load_acquire(flags, index) != value
+
+
+def _spins_for(seconds):
+    """How many spins of :func:`_spin_while_equal` take about ``seconds``."""
+    flag = np.zeros(1, dtype=np.int64)
+    _spin_while_equal(flag, 0, 0, 10)  # compile (or load from the cache) first
+    start = time.perf_counter()
+    _spin_while_equal(flag, 0, 0, 20_000)
+    per_spin = max((time.perf_counter() - start) / 20_000, 1e-9)
+    return max(int(seconds / per_spin), 1)
+
+
+class _Workers:
+    """``n`` worker threads, each with a job slot, a request counter ``go[k]`` and the
+    counter of the last request it finished, ``done[k]``."""
+
+    def __init__(self, n):
+        self.n = n
+        self.go = np.zeros(n, dtype=np.int64)
+        self.done = np.zeros(n, dtype=np.int64)
+        self.jobs = [None] * n
+        self.errors = [None] * n
+        self.busy = threading.Lock()  # one caller at a time owns the workers
+        self.wakeup = threading.Condition()
+        self.spins = _spins_for(SPIN_SECONDS)
+        self.pid = os.getpid()
+        self.threads = [threading.Thread(target=self._loop, args=(k,), daemon=True,
+                                         name=f"planners-{k + 1}") for k in range(n)]
+        for t in self.threads:
+            t.start()
+
+    def _loop(self, k):
+        seen = 0
+        while True:
+            if not _spin_while_equal(self.go, k, seen, self.spins):
+                with self.wakeup:
+                    while self.go[k] == seen:
+                        self.wakeup.wait()
+            seen = int(self.go[k])
+            if seen < 0:
+                return
+            kernel, args = self.jobs[k]
+            try:
+                kernel(*args)
+            except BaseException as error:  # handed to the caller by run()
+                self.errors[k] = error
+            self.jobs[k] = None
+            self.done[k] = seen
+
+    def run(self, kernel, args, spans):
+        """Bands 1.. on the workers, band 0 here; None if another caller holds them."""
+        if not self.busy.acquire(blocking=False):
+            return None
+        try:
+            for k, span in enumerate(spans[1:]):
+                self.jobs[k] = (kernel, (*args, *span))
+                self.errors[k] = None
+            with self.wakeup:
+                for k in range(len(spans) - 1):
+                    self.go[k] += 1
+                self.wakeup.notify_all()
+            try:
+                first = kernel(*args, *spans[0])
+            finally:
+                for k in range(len(spans) - 1):  # wait for every band, also on an error
+                    while not _spin_while_equal(self.done, k, self.go[k] - 1, self.spins):
+                        time.sleep(1e-4)
+            for error in self.errors[: len(spans) - 1]:
+                if error is not None:
+                    raise error
+            return [first] + [None] * (len(spans) - 1)
+        finally:
+            self.busy.release()
+
+    def stop(self):
+        with self.wakeup:
+            self.go[:] = -1
+            self.wakeup.notify_all()
+
+
+def _workers(n):
+    """At least ``n`` workers, made again after a fork (threads do not survive one)."""
     with _lock:
-        pool = _state["pool"]
-        if pool is None or _state["pid"] != os.getpid():
-            workers = max(get_num_threads() - 1, 1)
-            pool = ThreadPoolExecutor(max_workers=workers, thread_name_prefix="planners")
-            _state["pool"], _state["pid"] = pool, os.getpid()
-        return pool
+        workers = _state["workers"]
+        if workers is None or workers.pid != os.getpid() or workers.n < n:
+            if workers is not None and workers.pid == os.getpid():
+                workers.stop()
+            workers = _Workers(max(n, get_num_threads() - 1))
+            _state["workers"] = workers
+        return workers
 
 
+def _after_fork_in_child():
+    """A forked child has none of the parent's threads, and a lock another thread held may
+    stay held: start afresh."""
+    global _lock
+    _lock = threading.Lock()
+    _state["workers"] = None
+
+
+if hasattr(os, "register_at_fork"):
+    os.register_at_fork(after_in_child=_after_fork_in_child)
+
+
+# --- the public part ----------------------------------------------------------------------
 def run_bands(kernel, args, spans):
     """``kernel(*args, *span)`` for each ``span`` (e.g. ``(lo, hi)``) in ``spans``, in
-    parallel; returns their results in order. Every call has finished when this returns, also
-    on an error."""
-    if len(spans) == 1:
-        return [kernel(*args, *spans[0])]
-    pool = _pool()
-    futures = [pool.submit(kernel, *args, *span) for span in spans[1:]]
-    try:
-        first = kernel(*args, *spans[0])
-    finally:
-        rest = [f.result() for f in futures]  # wait for all before anything else runs
-    return [first, *rest]
+    parallel. Every call has finished when this returns, also on an error. Returns the
+    first band's result (the bands' own results, if any, are dropped)."""
+    if len(spans) > 1:
+        result = _workers(len(spans) - 1).run(kernel, args, spans)
+        if result is not None:
+            return result[0]
+    first = kernel(*args, *spans[0])  # one band, or the workers are someone else's
+    for span in spans[1:]:
+        kernel(*args, *span)
+    return first
 
 
 def bands(n_rows, cells_per_row, min_rows, min_cells=1 << 15):

@@ -253,3 +253,63 @@ def test_pool_works_in_a_forked_child(threads):
     _threads.run_bands(lambda lo, hi: None, (), [(0, 1), (1, 2)])  # the parent's pool exists
     with multiprocessing.get_context("fork").Pool(1) as pool:
         assert pool.apply_async(_banded_sum_in_child).get(timeout=60) == [3, 7]
+
+
+def test_an_error_in_a_worker_band_reaches_the_caller(threads):
+    threads(2)
+
+    def kernel(lo, hi):
+        if lo > 0:
+            raise ZeroDivisionError("band 1 failed")
+
+    with pytest.raises(ZeroDivisionError, match="band 1 failed"):
+        _threads.run_bands(kernel, (), [(0, 1), (1, 2)])
+    out = []
+    _threads.run_bands(lambda lo, hi: out.append(lo), (), [(0, 1), (1, 2)])  # still works
+    assert sorted(out) == [0, 1]
+
+
+def test_workers_wake_from_sleep_after_spinning(threads, monkeypatch):
+    monkeypatch.setattr(_threads, "SPIN_SECONDS", 1e-4)
+    threads(2)  # new workers, with the short spin
+    out = []
+    for _ in range(3):
+        _threads.run_bands(lambda lo, hi: out.append(lo), (), [(0, 1), (1, 2)])
+        import time
+
+        time.sleep(0.05)  # far longer than the spin: the worker is asleep on its condition
+    assert sorted(out) == [0, 0, 0, 1, 1, 1]
+
+
+def test_concurrent_callers_get_their_own_results(threads):
+    """Two Python threads solving at once: one owns the workers, the other runs its bands
+    itself; both maps equal the single-threaded one."""
+    import threading
+
+    threads(1)
+    blocked = CASES["2-D blocks"]
+    free = np.flatnonzero(~blocked.reshape(-1))
+    graph = GridGraph(blocked.shape)
+    expect = solve_activity(graph, free[0], free[-1], blocked.reshape(-1)).activity
+    threads(2)
+    results = [None, None]
+
+    def solve(k):
+        results[k] = solve_activity(graph, free[0], free[-1], blocked.reshape(-1)).activity
+
+    workers = [threading.Thread(target=solve, args=(k,)) for k in range(2)]
+    for t in workers:
+        t.start()
+    for t in workers:
+        t.join(timeout=120)
+    assert all(np.array_equal(r, expect) for r in results)
+
+
+def test_set_num_threads_stops_the_old_workers(threads):
+    threads(2)
+    _threads.run_bands(lambda lo, hi: None, (), [(0, 1), (1, 2)])
+    old = _threads._state["workers"].threads
+    threads(3)
+    for t in old:
+        t.join(timeout=10)
+    assert not any(t.is_alive() for t in old)
