@@ -47,6 +47,7 @@ import time
 
 import numpy as np
 
+from ._coarse_direct import DirectLevelModel, choose_direct_level, coarsest_solve, ground_nodes
 from ._jit import njit
 from ._solver_base import ActivitySolver
 
@@ -569,23 +570,24 @@ def grounded_inverse(a, ground):
 class DenseCoarsest:
     """Exact solve on the coarsest level; symmetric, so the cycle stays so.
 
-    A pure-Neumann component is singular (constants); one node per such component is grounded,
-    which solves every consistent right-hand side exactly (the answer differs from the
-    pseudo-inverse's by a constant per component, which CG never sees).
+    A pure-Neumann component is singular (constants); one node per such component is grounded
+    (:func:`~planners._coarse_direct.ground_nodes`), which solves every consistent right-hand
+    side exactly (the answer differs from the pseudo-inverse's by a constant per component,
+    which CG never sees).
     """
 
     def __init__(self, level):
-        from scipy.sparse import csgraph
-
         m = level.to_scipy()
-        n_comp, labels = csgraph.connected_components(m, directed=False)
-        ground = np.zeros(level.n, dtype=bool)
-        excess = np.bincount(labels, weights=np.abs(level.excess), minlength=n_comp)
-        scale = np.bincount(labels, weights=level.diagonal, minlength=n_comp)
-        for c in range(n_comp):
-            if excess[c] <= 1e-12 * max(scale[c], 1e-300):
-                ground[np.flatnonzero(labels == c)[0]] = True
+        ground = ground_nodes(level, m)
+        self.n = level.n
         self.inverse = grounded_inverse(np.ascontiguousarray(m.toarray()), ground)
+
+    def kernel_args(self, dtype=np.float64):
+        """The arrays :func:`~planners._coarse_direct.coarsest_solve` takes (the inverse in
+        ``dtype``, no factor)."""
+        empty_i = np.zeros(0, np.int64)
+        return (self.inverse.astype(dtype, copy=False), empty_i, empty_i, empty_i,
+                np.zeros(1, np.int64), np.zeros(0), np.zeros(0), np.zeros(0))
 
     def solve(self, b, out):
         out[:] = dense_matvec(self.inverse, b)
@@ -627,6 +629,14 @@ class AggregationHierarchy:
     coarsest_size = 200
     #: stop coarsening when a level shrinks by less than this factor
     min_coarsening = 1.3
+    #: let a sparse factorisation of a CSR level replace the cycle below it where the cost
+    #: model of :func:`~planners._coarse_direct.choose_direct_level` says it pays (W/V-cycle
+    #: only); False keeps the dense solve of the coarsest level
+    direct_coarse = True
+    #: None: the cost model picks the level; an int forces that level (tests, experiments)
+    direct_level = None
+    #: the cost model (its constants are class attributes)
+    direct_model = DirectLevelModel()
 
     def __init__(
         self,
@@ -696,7 +706,19 @@ class AggregationHierarchy:
             self.aggregates.append(aggregate)
             level = level.galerkin(aggregate, n_agg)
             self.levels.append(level)
-        self.coarsest = DenseCoarsest(level) if level.n <= 4000 else None
+        self.coarsest = None
+        self.direct = None  # what the choice of a sparse direct level found (see _coarse_direct)
+        if self.direct_coarse and cycle != "K":
+            self.direct = choose_direct_level(self)
+            k = self.direct["level"]
+            if k is not None:
+                # the factor replaces the W-cycle below level k
+                del self.levels[k + 1 :]
+                del self.aggregates[k:]
+                self.coarsest = self.direct.pop("solver")
+                level = self.levels[-1]
+        if self.coarsest is None:
+            self.coarsest = DenseCoarsest(level) if level.n <= 4000 else None
         if self.coarsest is None:
             raise RuntimeError("multigrid: coarsening stalled above 4000 nodes")
         # The cycle may run in single precision: it only has to approximate A^-1 (to ~1e-3),
@@ -750,7 +772,7 @@ class AggregationHierarchy:
             np.concatenate(aggs).astype(np.int64, copy=False) if aggs else np.zeros(0, np.int64),
             x_all,
             b_all,
-            self.coarsest.inverse.astype(dtype, copy=False),
+            self.coarsest.kernel_args(dtype),
         )
         for lev in range(first, len(self.levels)):
             lo, hi = offs[lev - first], offs[lev - first + 1]
@@ -889,7 +911,7 @@ def coarse_cycle(
     aggregate_all,
     x_all,
     b_all,
-    inverse,
+    coarsest,
     scale,
     w_cycle,
     pre,
@@ -899,17 +921,13 @@ def coarse_cycle(
 
     Same algorithm as :meth:`AggregationHierarchy._cycle`, compiled: level ``l`` occupies
     ``offs[l]:offs[l+1]`` of ``x_all``/``b_all``, its CSR arrays the ``ipo``/``io`` slices,
-    its aggregates (to level ``l+1``) the ``ao`` slice; ``inverse`` solves the coarsest.
+    its aggregates (to level ``l+1``) the ``ao`` slice; ``coarsest`` (the arrays of
+    :func:`~planners._coarse_direct.coarsest_solve`) solves the coarsest level exactly.
     """
     x = x_all[offs[lev] : offs[lev + 1]]
     b = b_all[offs[lev] : offs[lev + 1]]
     if lev == n_levels - 1:
-        n = x.size
-        for i in range(n):
-            s = 0.0
-            for j in range(n):
-                s += inverse[i, j] * b[j]
-            x[i] = s
+        coarsest_solve(coarsest, b, x)
         return 0
     ip = indptr_all[ipo[lev] : ipo[lev + 1]]
     idx = indices_all[io[lev] : io[lev + 1]]
@@ -940,7 +958,7 @@ def coarse_cycle(
             aggregate_all,
             x_all,
             b_all,
-            inverse,
+            coarsest,
             scale,
             w_cycle,
             pre,
