@@ -1,6 +1,31 @@
-"""Exact solves of a coarse level of the aggregation hierarchy: grounding, a sparse factor.
+"""Exact solves of a coarse level of the aggregation hierarchy: grounding, a sparse factor,
+and the cost model that picks the level whose factor replaces the W-cycle below it.
 
-Draft: the factor and its compiled solve (the cost model that picks the level comes next).
+Why: on a maze the CSR levels coarsen slowly (~2.4 per level on the 1024^2 serpentine of
+corridor 8, against ~3.7 on random blocks), so the W-cycle, which visits level k 2^k times,
+spent as much there (~20 ms per iteration) as on the finest grid. Those levels are
+quasi-one-dimensional: ordered by reverse Cuthill-McKee their bandwidth is 2-5, their
+envelope ~0.7-0.95 entries per operator entry, so an exact envelope factorisation of the
+first CSR level costs ~8 ms at set-up and a solve there costs less than one W-cycle visit
+of the level below it. On random blocks and 3-D boxes the envelope grows like n^1.5 or more
+(17x and 37x the operator at 15 039 and 4 134 nodes) and the model keeps the dense coarsest
+solve.
+
+The factor (:class:`SparseCoarsest`): ``P A P^T = L D L^T`` over the envelope, rows stored
+contiguously, solved by :func:`envelope_solve` inside the compiled ``coarse_cycle``; its
+size and work are known from the ordering before any arithmetic (:class:`EnvelopePlan`),
+which keeps the model exact and deterministic (it counts entries, it never times).
+SuperLU (scipy's ``splu``, symmetric mode, diagonal pivots) was tried first and measured on
+the same levels: MMD on A^T + A gave 248 059 entries in U at the serpentine's first CSR
+level (COLAMD 235 263) and took 31-48 ms, against 261 271 entries and 1.7 ms for the
+envelope factorisation (plus 6.5 ms for the ordering); on random blocks MMD had 4-14x less
+fill than the envelope, but did not pay either: at the 15 039-node level it saved ~3 ms per
+cycle (timed per W-cycle visit) for ~32 ms of set-up.
+
+Symmetry: the solve's forward pass (row dot products) and backward pass (the same rows'
+transposed updates) are each other's transposes, so ``u . S v = v . S u`` up to rounding,
+as with the dense inverse it replaces; the preconditioner stays symmetric positive definite
+on the range (the tests check it with the suite's rel 1e-10).
 """
 
 import numpy as np

@@ -33,7 +33,10 @@ Accuracy: products are evaluated in difference form (see the CSR kernels), and C
 from the true residual when its recurrence drifts, so the reported residual is the true one.
 The pure-Neumann operator is singular (constants per component); the right-hand side is
 consistent, CG never sees the null space in the residual, and the coarsest level is solved
-with the pseudo-inverse.
+exactly with one node per singular component grounded (equal to the pseudo-inverse up to a
+constant per component). Where the cost model of :mod:`planners._coarse_direct` says it
+pays (quasi-one-dimensional levels: mazes), a sparse envelope factorisation of a higher CSR
+level replaces the W-cycle below it (``AggregationHierarchy.direct_coarse``).
 
 Why not a sparse factorisation on graphs: SuperLU ("direct") is the better choice up to ~20k
 nodes and is what ``"auto"`` picks there (factor once, re-solve in milliseconds when only
@@ -630,8 +633,11 @@ class AggregationHierarchy:
     #: stop coarsening when a level shrinks by less than this factor
     min_coarsening = 1.3
     #: let a sparse factorisation of a CSR level replace the cycle below it where the cost
-    #: model of :func:`~planners._coarse_direct.choose_direct_level` says it pays (W/V-cycle
-    #: only); False keeps the dense solve of the coarsest level
+    #: model of :class:`~planners._coarse_direct.DirectLevelModel` says it pays (W/V-cycle
+    #: only; the K-cycle of AMGSolver keeps the dense coarsest solve); False keeps the dense
+    #: solve of the coarsest level. A/B on a cold 1024^2 serpentine (corridor 8, rtol 1e-8,
+    #: min of 10, one process): 0.335 -> 0.258 s, 7 iterations both; the model picks no
+    #: level on the benchmark's random blocks and 3-D boxes
     direct_coarse = True
     #: None: the cost model picks the level; an int forces that level (tests, experiments)
     direct_level = None
