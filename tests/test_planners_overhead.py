@@ -6,7 +6,15 @@ import math
 import numpy as np
 import pytest
 
-from planners import GridGraph, OnlinePlanner, random_blocks, solve_activity
+from planners import (
+    GridGraph,
+    OnlinePlanner,
+    _threads,
+    random_blocks,
+    set_num_threads,
+    solve_activity,
+)
+from planners import _cg_vectors as cv
 from planners import _graph_solver as gs
 from planners._solve import (
     SOLVERS,
@@ -18,7 +26,8 @@ from planners._solve import (
 )
 
 EPS = np.finfo(float).eps
-SIZES = [0, 1, 5, 63, 64, 65, 130, 1000, 4099]
+SEG = cv.SEGMENT
+SIZES = [0, 1, 5, 63, 64, 65, 130, 1000, 4099, SEG, SEG + 1, 2 * SEG + 65, 4 * SEG + 3]
 
 
 def vectors(n, k, rng):
@@ -35,18 +44,23 @@ def rounding_bound(terms):
 
 
 def lane_order_sum(terms):
-    """NumPy emulation of the kernels' documented order: lane k adds terms i = k (mod LANES)
-    in increasing i, then the lanes are added pairwise (k with k + w, w = LANES/2, ..., 1)."""
-    lanes = gs.LANES
-    acc = np.zeros(lanes)
-    for start in range(0, terms.size, lanes):
-        chunk = terms[start : start + lanes]
-        acc[: chunk.size] += chunk  # element-wise: one rounding per lane, in order
-    w = lanes
-    while w > 1:
-        w //= 2
-        acc[:w] += acc[w : 2 * w]
-    return acc[0]
+    """NumPy emulation of the kernels' documented order: within each segment of SEGMENT
+    terms, lane k adds terms i = k (mod LANES) in increasing i, then the lanes are added
+    pairwise (k with k + w, w = LANES/2, ..., 1); the segments' totals from the left."""
+    lanes = cv.LANES
+    total = 0.0
+    for first in range(0, max(terms.size, 1), cv.SEGMENT):
+        segment = terms[first : first + cv.SEGMENT]
+        acc = np.zeros(lanes)
+        for start in range(0, segment.size, lanes):
+            chunk = segment[start : start + lanes]
+            acc[: chunk.size] += chunk  # element-wise: one rounding per lane, in order
+        w = lanes
+        while w > 1:
+            w //= 2
+            acc[:w] += acc[w : 2 * w]
+        total += acc[0]
+    return total
 
 
 # ---------------------------------------------------------------------------------------
@@ -57,13 +71,13 @@ def test_dot_matches_exact_sum_within_rounding_and_follows_the_lane_order(n):
     rng = np.random.default_rng(n)
     x, y = vectors(n, 2, rng)
     terms = x * y
-    value = gs.dot(x, y)
+    value = cv.dot(x, y)
     # the exactly rounded sum of the products (math.fsum) is the twin; the kernel may differ
     # by the rounding of a sum of n terms
     assert abs(value - math.fsum(terms)) <= rounding_bound(terms)
     # deterministic: exactly the documented order, whatever the machine's SIMD width
     assert value == lane_order_sum(terms)
-    assert gs.dot(x, y) == value
+    assert cv.dot(x, y) == value
 
 
 def test_dot_of_single_precision_vectors_accumulates_in_double():
@@ -72,17 +86,17 @@ def test_dot_of_single_precision_vectors_accumulates_in_double():
     rng = np.random.default_rng(7)
     x, y = (v.astype(np.float32) for v in vectors(3000, 2, rng))
     terms = (x * y).astype(np.float64)  # the float32 products, exactly
-    assert gs.dot(x, y) == lane_order_sum(terms)
+    assert cv.dot(x, y) == lane_order_sum(terms)
     exact = math.fsum(x.astype(np.float64) * y.astype(np.float64))  # float32 products exact
     tol = np.finfo(np.float32).eps / 2 * np.abs(terms).sum() + rounding_bound(terms)
-    assert abs(gs.dot(x, y) - exact) <= tol
+    assert abs(cv.dot(x, y) - exact) <= tol
 
 
 @pytest.mark.parametrize("n", SIZES, ids=lambda n: f"n={n}")
 def test_dot2_equals_two_dots_bit_for_bit(n):
     rng = np.random.default_rng(100 + n)
     z, r, s = vectors(n, 3, rng)
-    assert gs.dot2(z, r, s) == (gs.dot(r, z), gs.dot(z, s))
+    assert cv.dot2(z, r, s) == (cv.dot(r, z), cv.dot(z, s))
 
 
 @pytest.mark.parametrize("keep", [False, True], ids=["residual_step", "residual_step_keep"])
@@ -94,25 +108,48 @@ def test_residual_step_matches_numpy(n, keep):
     r_new = r - alpha * q  # element-wise: the kernel must give these exact numbers
     r_k, r_old = r.copy(), np.full(n, np.nan)
     if keep:
-        rr = gs.residual_step_keep(r_k, q, alpha, r_old)
+        rr = cv.residual_step_keep(r_k, q, alpha, r_old)
         np.testing.assert_array_equal(r_old, r)
     else:
-        rr = gs.residual_step(r_k, q, alpha)
+        rr = cv.residual_step(r_k, q, alpha)
     np.testing.assert_array_equal(r_k, r_new)
     terms = r_new * r_new
     assert abs(rr - math.fsum(terms)) <= rounding_bound(terms)
-    assert rr == gs.dot(r_new, r_new)  # the same lanes as every other reduction
+    assert rr == cv.dot(r_new, r_new)  # the same lanes as every other reduction
 
 
-def test_cg_update_and_axpy_match_numpy():
+@pytest.mark.parametrize("n", [1001, cv.THREADED_SIZE + 77], ids=["short", "threaded"])
+def test_cg_update_and_axpy_match_numpy(n):
     rng = np.random.default_rng(3)
-    x, p, z = vectors(1001, 3, rng)
+    x, p, z = vectors(n, 3, rng)
     x_new, p_new = x + 0.4 * p, z + 0.8 * p
-    gs.cg_update(x, p, z, 0.4, 0.8)
+    cv.cg_update(x, p, z, 0.4, 0.8)
     np.testing.assert_array_equal(x, x_new)
     np.testing.assert_array_equal(p, p_new)
-    gs.axpy(x, p, -1.5)
+    cv.axpy(x, p, -1.5)
     np.testing.assert_array_equal(x, x_new + -1.5 * p_new)
+
+
+def test_vector_kernels_give_the_same_numbers_on_any_number_of_threads():
+    """Threads take whole segments, whose totals are added in the same order: bit for bit."""
+    before = _threads.get_num_threads()
+    rng = np.random.default_rng(11)
+    n = 5 * cv.SEGMENT + 17
+    assert n >= cv.THREADED_SIZE
+    z, r, s, q = vectors(n, 4, rng)
+    results = []
+    try:
+        for threads in (1, 2, 3):
+            set_num_threads(threads)
+            r1, r2, r_old = r.copy(), r.copy(), np.empty(n)
+            results.append((cv.dot(z, r), cv.dot2(z, r, s), cv.residual_step(r1, q, 0.3),
+                            cv.residual_step_keep(r2, q, 0.3, r_old), r1, r2, r_old))
+    finally:
+        set_num_threads(before)
+    for other in results[1:]:
+        assert other[:4] == results[0][:4]
+        assert all(np.array_equal(a, b) for a, b in zip(other[4:], results[0][4:], strict=True))
+    assert results[0][0] == lane_order_sum(z * r)
 
 
 # ---------------------------------------------------------------------------------------
