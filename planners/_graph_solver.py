@@ -50,6 +50,15 @@ import time
 
 import numpy as np
 
+from ._cg_vectors import (  # the CG vector kernels (threaded for long vectors)
+    all_zero,
+    axpy,
+    cg_update,
+    dot,
+    dot2,
+    residual_step,
+    residual_step_keep,
+)
 from ._coarse_direct import DirectLevelModel, choose_direct_level, coarsest_solve, ground_nodes
 from ._jit import njit
 from ._solver_base import ActivitySolver
@@ -63,6 +72,8 @@ __all__ = ["AggregationHierarchy", "AMGSolver", "pcg"]
 # difference form, (A x)_i = excess_i x_i + sum_j c_ij (x_i - x_j): neighbouring activities are
 # close, so their difference is exact in floating point and the residual keeps its accuracy
 # when the map itself is large (long mazes), where D x - W x would cancel catastrophically.
+# The entries are indexed as unsigned: numba wraps negative signed indices, and that check in
+# the inner loops cost 17 % of a Gauss-Seidel sweep and 40 % of a product (262 144 rows).
 # ---------------------------------------------------------------------------------------
 @njit
 def csr_matvec(indptr, indices, data, excess, x, out):
@@ -72,8 +83,8 @@ def csr_matvec(indptr, indices, data, excess, x, out):
     for i in range(n):
         xi = x[i]
         s = excess[i] * xi
-        for k in range(indptr[i], indptr[i + 1]):
-            s -= data[k] * (xi - x[indices[k]])
+        for k in range(np.uint64(indptr[i]), np.uint64(indptr[i + 1])):
+            s -= data[k] * (xi - x[np.uint64(indices[k])])
         out[i] = s
         acc += s * xi
     return acc
@@ -86,8 +97,8 @@ def csr_residual(indptr, indices, data, excess, x, b, out):
     for i in range(n):
         xi = x[i]
         s = b[i] - excess[i] * xi
-        for k in range(indptr[i], indptr[i + 1]):
-            s += data[k] * (xi - x[indices[k]])
+        for k in range(np.uint64(indptr[i]), np.uint64(indptr[i + 1])):
+            s += data[k] * (xi - x[np.uint64(indices[k])])
         out[i] = s
 
 
@@ -102,8 +113,8 @@ def csr_residual_restrict(indptr, indices, data, excess, x, b, aggregate, coarse
             continue
         xi = x[i]
         s = b[i] - excess[i] * xi
-        for k in range(indptr[i], indptr[i + 1]):
-            s += data[k] * (xi - x[indices[k]])
+        for k in range(np.uint64(indptr[i]), np.uint64(indptr[i + 1])):
+            s += data[k] * (xi - x[np.uint64(indices[k])])
         coarse[a] += s
 
 
@@ -114,8 +125,8 @@ def csr_gauss_seidel(indptr, indices, data, inv_diag, x, b, reverse):
     for ii in range(n):
         i = n - 1 - ii if reverse else ii
         s = b[i]
-        for k in range(indptr[i], indptr[i + 1]):
-            s -= data[k] * x[indices[k]]
+        for k in range(np.uint64(indptr[i]), np.uint64(indptr[i + 1])):
+            s -= data[k] * x[np.uint64(indices[k])]
         x[i] = s * inv_diag[i]
 
 
@@ -309,134 +320,6 @@ def csr_greedy_aggregate(indptr, indices, data):
             aggregate[i] = count
             count += 1
     return aggregate, count
-
-
-# ---------------------------------------------------------------------------------------
-# vector kernels of conjugate gradients
-#
-# Their reductions use LANES independent partial sums: lane k adds the terms i = k (mod LANES)
-# in increasing i, and the lanes are then added pairwise in a fixed order (lane_total). Without
-# fastmath (kept off: results must not depend on the compiler's whim) LLVM keeps the order of
-# a floating-point sum, so a single running sum is a chain of dependent adds that cannot use
-# SIMD; independent lanes make the inner loop element-wise, which the loop vectoriser turns
-# into SIMD code. Numba leaves LLVM's SLP vectoriser off, and a loop of 8 or 16 lanes is fully
-# unrolled into scalar code first: only from 64 lanes on did the kernels vectorise (measured,
-# numba 0.68: dot of 20k cached doubles 11.4 -> 3.9 us; on vectors that live in memory the
-# kernels are bandwidth-bound and gain less). The result is a function of the input alone
-# (no threads, no timing); its rounding error is at most ~(n / LANES + log2 LANES) eps
-# sum |x_i y_i|, below the n eps sum |x_i y_i| of one running sum.
-# ---------------------------------------------------------------------------------------
-LANES = 64
-
-
-@njit
-def lane_total(acc):
-    """Sum of the LANES partial sums, pairwise in a fixed order (``acc`` is overwritten)."""
-    w = acc.size
-    while w > 1:
-        w //= 2
-        for k in range(w):
-            acc[k] += acc[k + w]
-    return acc[0]
-
-
-@njit
-def dot(x, y):
-    """x . y in LANES partial sums (see the notes above)."""
-    n = x.size
-    acc = np.zeros(LANES)
-    m = n - n % LANES
-    for start in range(0, m, LANES):
-        for k in range(LANES):
-            acc[k] += x[start + k] * y[start + k]
-    for i in range(m, n):
-        acc[i - m] += x[i] * y[i]
-    return lane_total(acc)
-
-
-@njit
-def dot2(z, r, s):
-    """(z . r, z . s) in one pass over ``z``; each equal bit for bit to :func:`dot`."""
-    n = z.size
-    acc_r = np.zeros(LANES)
-    acc_s = np.zeros(LANES)
-    m = n - n % LANES
-    for start in range(0, m, LANES):
-        for k in range(LANES):
-            zi = z[start + k]
-            acc_r[k] += zi * r[start + k]
-            acc_s[k] += zi * s[start + k]
-    for i in range(m, n):
-        acc_r[i - m] += z[i] * r[i]
-        acc_s[i - m] += z[i] * s[i]
-    return lane_total(acc_r), lane_total(acc_s)
-
-
-@njit
-def residual_step(r, q, alpha):
-    """r -= alpha q; returns r.r (in LANES partial sums, as :func:`dot`).
-
-    The matching ``x += alpha p`` waits for :func:`cg_update`, which reads ``p`` anyway."""
-    n = r.size
-    acc = np.zeros(LANES)
-    m = n - n % LANES
-    for start in range(0, m, LANES):
-        for k in range(LANES):
-            ri = r[start + k] - alpha * q[start + k]
-            r[start + k] = ri
-            acc[k] += ri * ri
-    for i in range(m, n):
-        ri = r[i] - alpha * q[i]
-        r[i] = ri
-        acc[i - m] += ri * ri
-    return lane_total(acc)
-
-
-@njit
-def residual_step_keep(r, q, alpha, r_old):
-    """:func:`residual_step` that first copies ``r`` into ``r_old`` (flexible CG), one pass."""
-    n = r.size
-    acc = np.zeros(LANES)
-    m = n - n % LANES
-    for start in range(0, m, LANES):
-        for k in range(LANES):
-            ri = r[start + k]
-            r_old[start + k] = ri
-            ri = ri - alpha * q[start + k]
-            r[start + k] = ri
-            acc[k] += ri * ri
-    for i in range(m, n):
-        ri = r[i]
-        r_old[i] = ri
-        ri = ri - alpha * q[i]
-        r[i] = ri
-        acc[i - m] += ri * ri
-    return lane_total(acc)
-
-
-@njit
-def cg_update(x, p, z, alpha, beta):
-    """x += alpha p; then p = z + beta p (one pass over ``p`` for both)"""
-    for i in range(p.size):
-        pi = p[i]
-        x[i] += alpha * pi
-        p[i] = z[i] + beta * pi
-
-
-@njit
-def all_zero(x):
-    """Whether every entry of ``x`` is zero (stops at the first that is not)."""
-    for i in range(x.size):
-        if x[i] != 0.0:
-            return False
-    return True
-
-
-@njit
-def axpy(x, p, alpha):
-    """x += alpha p"""
-    for i in range(x.size):
-        x[i] += alpha * p[i]
 
 
 # ---------------------------------------------------------------------------------------
