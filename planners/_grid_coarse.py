@@ -67,12 +67,12 @@ def structured_coarse_level(fine, aggregate, n_aggregates, coords):
     n_grid = int(np.prod(blocks3))
     aggregate = np.asarray(aggregate).reshape(-1)
     block_of_piece = np.ravel_multi_index(tuple(coords.T), blocks3).astype(np.int64)
-    size = np.bincount(aggregate[aggregate >= 0], minlength=n_aggregates)
+    size = _piece_sizes(aggregate, n_aggregates)
     node_of_piece = np.empty(n_aggregates, dtype=np.int64)
     n_extra = _number_pieces(block_of_piece, size, n_grid, node_of_piece)
     if n_extra > MAX_EXTRA * (n_aggregates - n_extra):
         return None
-    parent = np.where(aggregate >= 0, node_of_piece[np.maximum(aggregate, 0)], -1)
+    parent = _node_of_cell(aggregate, node_of_piece)
     zero = np.zeros(shape3)
     c3 = (zero,) * (3 - len(fine.shape)) + tuple(c.reshape(shape3) for c in fine.c)
     face = np.zeros((3, *blocks3))
@@ -292,6 +292,27 @@ class PatchedGridLevel:
         excess[:n_grid_agg] = gal.excess
         np.add.at(excess, ae, self.extra_excess)
         return CSRLevel.from_scipy((matrix + lap).tocsr(), excess)
+
+
+@njit
+def _piece_sizes(aggregate, n_aggregates):
+    """Cells per piece (``np.bincount`` of the non-negative entries, in one pass: 14 -> ~2 ms
+    at 128^3)."""
+    size = np.zeros(n_aggregates, dtype=np.int64)
+    for a in aggregate:
+        if a >= 0:
+            size[a] += 1
+    return size
+
+
+@njit
+def _node_of_cell(aggregate, node_of_piece):
+    """The level node of every fine cell, -1 where the cell is in no piece."""
+    out = np.empty(aggregate.size, dtype=np.int64)
+    for k in range(aggregate.size):
+        a = aggregate[k]
+        out[k] = node_of_piece[a] if a >= 0 else -1
+    return out
 
 
 @njit

@@ -61,6 +61,7 @@ from ._grid import GridGraph
 from ._grid3_kernels import edge_conductances, edge_mask
 from ._grid_bands import BandedLevel
 from ._grid_coarse import coarsen_structured, structured_coarse_level
+from ._jit import njit
 from ._solver_base import ActivitySolver
 
 __all__ = ["GridMultigridSolver", "grid_conductances"]
@@ -89,6 +90,17 @@ def grid_conductances(graph, unknown):
     return out
 
 
+@njit
+def inverse_or_zero(diag):
+    """1 / d where d > 0, else 0 (one pass; the NumPy expression took 10 ms at 128^3)."""
+    out = np.empty_like(diag)
+    flat, res = diag.reshape(-1), out.reshape(-1)
+    for k in range(flat.size):
+        d = flat[k]
+        res[k] = 1.0 / d if d > 0 else 0.0
+    return out
+
+
 class GridLevel:
     """The structured finest level of a 2-D or 3-D grid (1-D grids run as (1, n)).
 
@@ -105,8 +117,7 @@ class GridLevel:
         self.n = int(np.prod(self.shape))
         self.diag = np.ascontiguousarray(diag.reshape(self.shape), dtype=float)
         self.excess = np.ascontiguousarray(excess.reshape(self.shape), dtype=float)
-        pos = self.diag > 0
-        self.inv_diag = np.where(pos, 1.0 / np.where(pos, self.diag, 1.0), 0.0)
+        self.inv_diag = inverse_or_zero(self.diag)
         self.three = len(self.shape) == 3
         if edges is not None:  # 3-D: (mask or counts, per-axis g) instead of float arrays
             if not self.three:
