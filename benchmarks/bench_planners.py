@@ -234,7 +234,7 @@ def run_case(name, blocked, *, repeat, rtol, with_direct, with_pyamg):
     online.set_source(s)
     online.update()
     warm_seconds, warm = np.inf, None
-    for k in range(max(repeat, 2)):
+    for k in range(max(repeat, 5)):  # the first updates also pay page faults of new arrays
         online.set_source(s2 if k % 2 == 0 else s)
         begin = time.perf_counter()
         result = online.update()
@@ -244,7 +244,7 @@ def run_case(name, blocked, *, repeat, rtol, with_direct, with_pyamg):
     # The on-line mode: a fixed budget of cycles per control tick after the move, each time
     # from a converged map (best of ``repeat``: a single sample caught host stalls).
     budget_seconds, budget = np.inf, None
-    for _ in range(max(repeat, 2)):
+    for _ in range(max(repeat, 5)):
         online.set_source(s2 if online.result.source[s] > 0 else s)
         begin = time.perf_counter()
         result = online.update(max_cycles=2)

@@ -21,13 +21,20 @@ the cycle's first half-sweep starts from zero by itself (red cells b / d). All o
 exactly the plain sweeps one after another (NumPy twins and symmetry checks of the
 preconditioner on every path in the tests).
 
-Where the time goes (one cold ``solve_activity(..., rtol=1e-8)`` with each level method
-timed, this 2-core machine, session 3): 1024^2 random blocks ~0.48 s, 9 iterations: finest
-level ~23 ms per iteration (sweeps and restriction ~11, prolongation and sweeps ~8, A p ~3),
-the block grid ~6 ms (two visits), the CSR levels below it ~11 ms (four visits), the CG
-vectors ~6 ms; set-up ~50-70 ms. The 1024^2 serpentine spends more below: CSR levels ~20 ms
-per iteration (they coarsen by only ~2.4 per level there). 128^3 0.72-0.85 s, 8 iterations:
-finest level ~45 ms per iteration, block grid ~9 ms, CSR levels ~7 ms; set-up 0.14-0.2 s.
+Threads: the structured levels' kernels and the CG vectors run on bands of rows, one per
+thread (:mod:`planners._grid_bands`, :mod:`planners._cg_vectors`, :mod:`planners._threads`),
+with the same result bit for bit on any number of threads; the CSR levels and the set-up stay
+on one thread.
+
+Where the time goes (one cold ``solve_activity(..., rtol=1e-8)``, cProfile, this 2-core
+machine on 2 threads, session 4): 1024^2 random blocks ~0.32 s, 9 iterations: set-up ~60 ms;
+per iteration the finest level's pipelined sweeps (with the block grid's) ~10 ms, its
+restriction ~2.4 ms and A p ~1.6 ms, the CSR levels ~8 ms (four visits, one thread), the CG
+vectors ~2 ms. 128^3 ~0.45 s, 8 iterations: set-up ~0.12 s, per iteration sweeps ~16 ms
+(and ~1.4 ms of seams between the bands), restriction ~4 ms, A p ~3 ms, CSR levels ~3.4 ms.
+The 1024^2 serpentine solves its first CSR level directly (:mod:`planners._coarse_direct`).
+On one thread (session 3): 1024^2 blocks ~0.48 s, finest level ~23 ms per iteration, the
+block grid ~6 ms, CSR levels ~11 ms, CG vectors ~6 ms.
 
 Tried and dropped (measured): a V-cycle below the first one or two coarse levels (1024^2
 blocks 9 -> 11-16 iterations; serpentine 7 -> 28-141: the maze needs the W-cycle all the way
