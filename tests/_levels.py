@@ -25,3 +25,17 @@ def level_on(active, periodic, rng, p_cut, dirichlet, per_edge=True):
     diag = sum(c + np.roll(c, 1, axis=a) for a, c in enumerate(conds))
     excess = np.where(active, rng.uniform(0, 1, shape), 0.0) if dirichlet else np.zeros(shape)
     return np.where(active, diag + excess, 0.0), excess, conds
+
+
+def counts_on(active, excess, conds, rng):
+    """A 3-D block-grid level's stencil from a level's per-axis conductances: 0-4 edges of
+    one conductance per axis across each face (uint16 counts, 3 bits per axis), as
+    :mod:`planners._grid_coarse` builds it. Returns (diag, conds, (packed counts, g))."""
+    shape = active.shape
+    g = tuple(float(c.max()) for c in conds)
+    counts = [np.where(c > 0, rng.integers(1, 5, shape), 0).astype(np.uint16) for c in conds]
+    conds = [ga * n for ga, n in zip(g, counts, strict=True)]
+    diag = sum(c + np.roll(c, 1, axis=a) for a, c in enumerate(conds))
+    diag = np.where(active, diag + excess, 0.0)
+    packed = counts[0] | (counts[1] << 3) | (counts[2] << 6)
+    return diag, conds, (packed, g)

@@ -6,7 +6,7 @@ import os
 
 import numpy as np
 import pytest
-from _levels import level_on
+from _levels import counts_on, level_on
 from hypothesis import given, settings
 from hypothesis import strategies as st
 
@@ -39,13 +39,8 @@ def make_level(shape, kind, dirichlet, rng):
     diag, excess, conds = level_on(active, periodic, rng, 0.1, dirichlet, per_edge=kind == "2d")
     if kind != "3d-counts":
         return active, mg.GridLevel(shape, diag, excess, conds)
-    g = tuple(float(c.max()) for c in conds)
-    counts = [np.where(c > 0, rng.integers(1, 5, shape), 0).astype(np.uint16) for c in conds]
-    conds = [ga * n for ga, n in zip(g, counts, strict=True)]
-    diag = sum(c + np.roll(c, 1, axis=a) for a, c in enumerate(conds))
-    diag = np.where(active, diag + excess, 0.0)
-    packed = counts[0] | (counts[1] << 3) | (counts[2] << 6)
-    return active, mg.GridLevel(shape, diag, excess, None, edges=(packed, g))
+    diag, _, edges = counts_on(active, excess, conds, rng)
+    return active, mg.GridLevel(shape, diag, excess, None, edges=edges)
 
 
 def even_spans(n_rows, cuts):

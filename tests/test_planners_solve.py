@@ -4,7 +4,7 @@ and every kernel against its NumPy twin."""
 import numpy as np
 import pytest
 import scipy.ndimage as ndi
-from _levels import level_on
+from _levels import counts_on, level_on
 from hypothesis import given, settings
 from hypothesis import strategies as st
 
@@ -424,13 +424,8 @@ def counts_level(shape, periodic, rng, dirichlet=False):
     """A 3-D block-grid level: 0-4 edges of one conductance per axis across each face
     (uint16 counts, 3 bits per axis), as :mod:`planners._grid_coarse` builds it."""
     active, _, excess, conds = random_level(shape, periodic, rng, dirichlet)
-    g = tuple(float(c.max()) for c in conds)
-    counts = [np.where(c > 0, rng.integers(1, 5, shape), 0).astype(np.uint16) for c in conds]
-    conds = [ga * n for ga, n in zip(g, counts, strict=True)]
-    diag = sum(c + np.roll(c, 1, axis=a) for a, c in enumerate(conds))
-    diag = np.where(active, diag + excess, 0.0)
-    packed = counts[0] | (counts[1] << 3) | (counts[2] << 6)
-    return active, diag, excess, conds, mg.GridLevel(shape, diag, excess, None, edges=(packed, g))
+    diag, conds, edges = counts_on(active, excess, conds, rng)
+    return active, diag, excess, conds, mg.GridLevel(shape, diag, excess, None, edges=edges)
 
 
 LEVEL_CASES = {
