@@ -13,7 +13,8 @@ worker first spins on a flag for up to :data:`SPIN_SECONDS` (an atomic load and 
 in compiled code, without the GIL) and only then sleeps: 1024^2 random blocks 0.418 ->
 0.362 s, 512^2 0.110 -> 0.098 s (A/B against the executor, min of 4).
 
-The default is the number of cores this process may use; ``PLANNERS_NUM_THREADS`` or
+The default is the number of cores this process may use (its CPU affinity, capped by a
+control group's CPU quota); ``PLANNERS_NUM_THREADS`` or
 :func:`set_num_threads` changes it (1: no threads at all). Several Python threads may solve
 at once: while one of them holds the workers, the others run their bands themselves.
 """
@@ -51,14 +52,43 @@ def _parse_threads(value, name):
     return n
 
 
+#: where Linux control groups state a CPU quota (v2; v1: quota and period apart)
+CGROUP_V2 = "/sys/fs/cgroup/cpu.max"
+CGROUP_V1 = ("/sys/fs/cgroup/cpu/cpu.cfs_quota_us", "/sys/fs/cgroup/cpu/cpu.cfs_period_us")
+
+
+def _read(path):
+    try:
+        with open(path, encoding="ascii") as file:
+            return file.read().split()
+    except OSError:
+        return None
+
+
+def cpu_quota(v2=CGROUP_V2, v1=CGROUP_V1):
+    """Cores the process's control group may use (``docker --cpus``), or None if unlimited
+    or unknown. Spinning workers on more threads than that would only take turns."""
+    fields = _read(v2)
+    if fields is None:
+        quota, period = _read(v1[0]), _read(v1[1])
+        fields = quota + period if quota and period else None
+    try:
+        quota, period = float(fields[0]), float(fields[1])  # "max" (v2) is no limit
+    except (TypeError, ValueError, IndexError):
+        return None
+    return quota / period if quota > 0 and period > 0 else None
+
+
 def _default_threads():
     env = os.environ.get(ENV)
     if env:
         return _parse_threads(env, f"the environment variable {ENV}")
     try:
-        return len(os.sched_getaffinity(0))
+        cores = len(os.sched_getaffinity(0))
     except AttributeError:  # not on Linux
-        return os.cpu_count() or 1
+        cores = os.cpu_count() or 1
+    quota = cpu_quota()
+    return max(1, min(cores, int(quota))) if quota is not None else cores
 
 
 def get_num_threads():

@@ -308,3 +308,30 @@ def test_set_num_threads_stops_the_old_workers(threads):
     for t in old:
         t.join(timeout=10)
     assert not any(t.is_alive() for t in old)
+
+
+@pytest.mark.parametrize("v2, v1, expect", [
+    ("max 100000\n", None, None),
+    ("150000 100000\n", None, 1.5),
+    (None, ("200000\n", "100000\n"), 2.0),
+    (None, ("-1\n", "100000\n"), None),  # v1: no quota
+    (None, None, None),  # no control group files
+    ("garbage\n", None, None),
+])
+def test_cpu_quota_from_control_group_files(tmp_path, v2, v1, expect):
+    def write(name, text):
+        path = tmp_path / name
+        if text is not None:
+            path.write_text(text)
+        return str(path)
+
+    v1_paths = (write("quota", v1 and v1[0]), write("period", v1 and v1[1]))
+    assert _threads.cpu_quota(write("cpu.max", v2), v1_paths) == expect
+
+
+def test_default_threads_follow_the_quota(monkeypatch):
+    monkeypatch.delenv(_threads.ENV, raising=False)
+    monkeypatch.setattr(_threads, "cpu_quota", lambda: 1.5)
+    assert _threads._default_threads() == 1  # two spinning threads on 1.5 cores take turns
+    monkeypatch.setattr(_threads, "cpu_quota", lambda: 64.0)
+    assert _threads._default_threads() == len(os.sched_getaffinity(0))
