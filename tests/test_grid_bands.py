@@ -334,4 +334,5 @@ def test_default_threads_follow_the_quota(monkeypatch):
     monkeypatch.setattr(_threads, "cpu_quota", lambda: 1.5)
     assert _threads._default_threads() == 1  # two spinning threads on 1.5 cores take turns
     monkeypatch.setattr(_threads, "cpu_quota", lambda: 64.0)
-    assert _threads._default_threads() == len(os.sched_getaffinity(0))
+    cores = len(os.sched_getaffinity(0)) if hasattr(os, "sched_getaffinity") else os.cpu_count()
+    assert _threads._default_threads() == cores
