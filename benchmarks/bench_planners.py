@@ -152,6 +152,27 @@ def moved(blocked, cell):
     raise ValueError("the plant has no free neighbour")
 
 
+def interior_cell(blocked):
+    """The free cell nearest 0.4 of the way along every axis (a plant away from the walls)."""
+    free = np.argwhere(~blocked)
+    return tuple(free[np.argmin(np.linalg.norm(free - 0.4 * np.array(blocked.shape), axis=1))])
+
+
+def time_moves(online, a, b, repeat):
+    """(best seconds, its result) of on-line updates after one-cell plant moves a <-> b."""
+    online.set_source(a)
+    online.update()
+    best, best_result = np.inf, None
+    for k in range(max(repeat, 5)):  # the first updates also pay page faults of new arrays
+        online.set_source(b if k % 2 == 0 else a)
+        begin = time.perf_counter()
+        result = online.update()
+        elapsed = time.perf_counter() - begin
+        if elapsed < best:
+            best, best_result = elapsed, result
+    return best, best_result
+
+
 # %% competitors ----------------------------------------------------------------------------
 def grounded_system(graph, blocked, s, t, reached):
     """The Neumann system on the plant-goal component, grounded at the goal (non-singular)."""
@@ -227,20 +248,17 @@ def run_case(name, blocked, *, repeat, rtol, with_direct, with_pyamg):
     s2 = graph.index(np.array(moved(blocked, start_cell)))
     # Warm re-plan as on-line use does it: an OnlinePlanner keeps the map and the solver's
     # set-up (the obstacles do not change); each timed update follows a one-cell plant move
-    # (back and forth between two neighbouring cells).
+    # (back and forth between two neighbouring cells). The plant starts in the map's corner,
+    # where the local first guess captures the change, and for comparison in the interior.
     online = OnlinePlanner(graph, rtol=rtol)
     online.set_blocked(flat)
     online.set_sink(t)
+    warm_seconds, warm = time_moves(online, s, s2, repeat)
+    mid_cell = interior_cell(blocked)
+    m1, m2 = graph.index(np.array(mid_cell)), graph.index(np.array(moved(blocked, mid_cell)))
+    mid_seconds, mid = time_moves(online, m1, m2, repeat)
     online.set_source(s)
     online.update()
-    warm_seconds, warm = np.inf, None
-    for k in range(max(repeat, 5)):  # the first updates also pay page faults of new arrays
-        online.set_source(s2 if k % 2 == 0 else s)
-        begin = time.perf_counter()
-        result = online.update()
-        elapsed = time.perf_counter() - begin
-        if elapsed < warm_seconds:
-            warm_seconds, warm = elapsed, result
     # The on-line mode: a fixed budget of cycles per control tick after the move, each time
     # from a converged map (best of ``repeat``: a single sample caught host stalls).
     budget_seconds, budget = np.inf, None
@@ -269,6 +287,11 @@ def run_case(name, blocked, *, repeat, rtol, with_direct, with_pyamg):
         "warm_s": warm_seconds,
         "warm_it": warm.iterations,
         "warm_residual": warm.residual,
+        "warm_local_cells": warm.info["local_cells"],
+        "mid_cell": [int(c) for c in mid_cell],
+        "mid_s": mid_seconds,
+        "mid_it": mid.iterations,
+        "mid_local_cells": mid.info["local_cells"],
         "budget2_s": budget_seconds,
         "budget2_residual": budget.residual,
         "budget2_descent_reaches_goal": bool(budget_path.reached),
@@ -298,7 +321,8 @@ def _ratio(other, ours):
 
 def print_table(rows):
     header = (f"{'case':<17} {'cells':>9} {'cold s':>8} {'1 thr s':>8} {'it':>3} {'sweeps':>11} "
-              f"{'warm s':>8} {'it':>3} {'warm/cold':>9} {'pyamg s':>8} {'pyamg/us':>8} "
+              f"{'warm s':>8} {'it':>3} {'warm/cold':>9} {'mid s':>7} {'it':>3} {'mid/cold':>8} "
+              f"{'pyamg s':>8} {'pyamg/us':>8} "
               f"{'direct s':>8} {'dir/us':>7} {'dijkstra':>8} {'us/dijk':>7}")
     print(header)
     print("-" * len(header))
@@ -308,15 +332,19 @@ def print_table(rows):
         print(f"{r['case']:<17} {r['cells']:>9} {r['cold_s']:8.3f} {r['cold_one_thread_s']:8.3f} "
               f"{r['cold_it']:>3} {sweeps:>11} "
               f"{r['warm_s']:8.3f} {r['warm_it']:>3} {r['warm_s'] / r['cold_s']:9.3f} "
+              f"{r['mid_s']:7.3f} {r['mid_it']:>3} {r['mid_s'] / r['cold_s']:8.3f} "
               f"{_fmt(r['pyamg_s'])} {_ratio(r['pyamg_s'], r['cold_s']):>8} "
               f"{_fmt(r['direct_s'])} {_ratio(r['direct_s'], r['cold_s']):>7} "
               f"{r['dijkstra_s']:8.3f} {r['cold_s'] / r['dijkstra_s']:6.2f}×")
     print(f"threads: {rows[0]['threads']} (1 thr s: the same cold solve on one thread, same map "
           "bit for bit); sweeps = cold time / one single-thread sweep, measured numba / nominal "
-          "1.7 Gcell/s; pyamg = best of SA and RS with CG, setup + solve")
+          "1.7 Gcell/s; warm: the plant moves by one cell in the map's corner, mid: in its "
+          "interior; pyamg = best of SA and RS with CG, setup + solve")
     for r in rows:
         print(f"  {r['case']}: solver {r['method']}, residual {r['cold_residual']:.1e} "
-              f"(warm {r['warm_residual']:.1e}), pyamg {r['pyamg_note']}, one measured sweep "
+              f"(warm {r['warm_residual']:.1e}; local first guess over {r['warm_local_cells']} "
+              f"cells, {r['mid_local_cells']} mid at {tuple(r['mid_cell'])}), "
+              f"pyamg {r['pyamg_note']}, one measured sweep "
               f"{1e3 * r['sweep_measured_s']:.2f} ms; solve_activity(initial=previous map) "
               f"without set-up reuse {r['initial_only_s']:.3f} s, {r['initial_only_it']} it; "
               f"on-line update with 2 cycles {1e3 * r['budget2_s']:.1f} ms, residual "
@@ -333,8 +361,10 @@ def print_targets(rows, quick):
                            f"{r['pyamg_s'] / r['cold_s']:.1f}×"))
         checks.append((f"{r['case']}: within 2× of Dijkstra", r["cold_s"] <= 2 * r["dijkstra_s"],
                        f"{r['cold_s'] / r['dijkstra_s']:.2f}×"))
-        checks.append((f"{r['case']}: warm ≤ 1/10 cold", r["warm_s"] <= 0.1 * r["cold_s"],
-                       f"{r['warm_s'] / r['cold_s']:.3f}"))
+        checks.append((f"{r['case']}: warm ≤ 1/10 cold (corner move)",
+                       r["warm_s"] <= 0.1 * r["cold_s"], f"{r['warm_s'] / r['cold_s']:.3f}"))
+        checks.append((f"{r['case']}: warm ≤ 1/10 cold (interior move)",
+                       r["mid_s"] <= 0.1 * r["cold_s"], f"{r['mid_s'] / r['cold_s']:.3f}"))
         if r["case"].endswith("³") and not quick:
             checks.append((f"{r['case']}: ≤ 1 s", r["cold_s"] <= 1.0, f"{r['cold_s']:.3f} s"))
     print("\ntargets:")

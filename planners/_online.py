@@ -14,6 +14,7 @@ import numpy as np
 
 from ._graph import check_blocked
 from ._grid import GridGraph
+from ._local_correction import local_correction as solve_local_change
 from ._solve import (
     BOUNDARIES,
     FreeSpace,
@@ -73,6 +74,12 @@ class OnlinePlanner:
     rtol : float, default 1e-8
         Target relative residual of each update.
     boundary : {"neumann", "dirichlet"}, default "neumann"
+    local_correction : bool, default True
+        On grids with Neumann walls, a plant or goal move first solves the map's change
+        exactly in a small box around the moved cells (:mod:`planners._local_correction`):
+        in corridors and corners, where that change dies out within a few dozen cells, the
+        warm solve then starts almost converged; in open space it saves nothing. The result
+        is the same either way (the solve still runs to ``rtol``).
 
     Attributes
     ----------
@@ -83,7 +90,8 @@ class OnlinePlanner:
         goal moves do not, with Neumann walls).
     """
 
-    def __init__(self, graph, *, method="auto", rtol=1e-8, boundary="neumann"):
+    def __init__(self, graph, *, method="auto", rtol=1e-8, boundary="neumann",
+                 local_correction=True):
         self.graph = check_graph(graph)
         if isinstance(method, str) and method == "auto" and not isinstance(graph, GridGraph):
             # re-plans reuse the set-up: a factorisation re-solves in milliseconds (measured
@@ -96,6 +104,8 @@ class OnlinePlanner:
             raise ValueError(f"boundary must be one of {BOUNDARIES}, got {boundary!r}")
         self.rtol = float(rtol)
         self.boundary = boundary
+        self.local_correction = bool(local_correction) and isinstance(graph, GridGraph)
+        self._rhs = None  # the last update's right-hand side, its support and solver key
         n = graph.n_nodes
         self._source = None
         self._sink = None
@@ -208,11 +218,30 @@ class OnlinePlanner:
             self._solver_key = key
             self.setups += 1
         x0 = None
+        support = np.union1d(self._source_idx, self._sink_idx)
+        local_cells = 0
         if self.result is not None and self.result.reachable:
             x0 = warm_start(
                 self.graph, self.result.activity, self.result.reached, problem.operator.unknown
             )
+            if self.local_correction and self.boundary == "neumann" and self._rhs is not None:
+                local_cells = self._correct_locally(problem, x0, key, support)
         result = run_solver(self._solver, problem, x0, self.rtol, max_cycles, time_budget, start)
         result.info["setups"] = self.setups
+        result.info["local_cells"] = local_cells
+        self._rhs = (problem.rhs, support, key)
         self.result = result
         return result
+
+    def _correct_locally(self, problem, x0, key, support):
+        """Add the local answer to the right-hand side's change since the last update (same
+        operator only: a plant or goal move); returns the cells solved."""
+        old_rhs, old_support, old_key = self._rhs
+        if old_key != key:
+            return 0
+        changed = np.union1d(old_support, support)
+        delta = problem.rhs[changed] - old_rhs[changed]
+        moved = delta != 0
+        if not moved.any():
+            return 0
+        return solve_local_change(self.graph, problem.operator, x0, changed[moved], delta[moved])

@@ -1,0 +1,139 @@
+"""A local first guess for a re-plan after the plant or the goal moved (Neumann grids).
+
+A move changes only the right-hand side, at a few cells: the map's change ``delta`` solves
+``A delta = b_new - b_old``. How far ``delta`` reaches depends on the geometry. In open space
+a moved source is a dipole and ``delta`` falls off like 1/r, so nothing local captures it;
+in a corridor the transverse modes die out exponentially along it, and in a corner the
+images of the source cancel its dipole. Measured on the 1024^2 serpentine (corridors of 8):
+|delta| 4e-2 at 4 cells, 2e-4 at 16, 5e-7 at 32, 2e-12 at 64 (a plant in a corridor moving
+across it); from the corner (0, 0) of the random-blocks map, 7e-8 at 16 cells. There the
+warm solve from the old map still needs 5 CG iterations, because the residual it starts from
+is as large as the right-hand side.
+
+:func:`local_correction` solves ``A delta = b_new - b_old`` exactly in a box of ``radius``
+cells around the changed cells, with ``delta = 0`` outside (a sparse LU of a few thousand
+cells), and adds it to the warm start. It is only a first guess: the solve that follows
+still runs to its tolerance, so where ``delta`` is not local (open space) it costs the
+small factorisation and saves nothing.
+"""
+
+import numpy as np
+
+__all__ = ["local_correction", "LOCAL_RADIUS", "LOCAL_MAX_CELLS"]
+
+#: half-width of the first box, in cells, by grid dimension; it doubles while the change
+#: it finds dies out quickly towards the box's sides (see :func:`local_correction`)
+LOCAL_RADIUS = {1: 32, 2: 16, 3: 4}
+#: larger boxes are not solved (the factorisation would cost more than it saves: a 129^2
+#: box ~15 ms, a 17^3 box ~20 ms) ...
+LOCAL_MAX_CELLS = 17_000
+#: ... nor boxes of more than 1/LOCAL_SHARE of the solved cells: the sparse LU costs ~1 us per
+#: box cell in 2-D (more in 3-D, where it fills in), one warm iteration ~25 ns per grid cell,
+#: so a box this large must save a few iterations to pay
+LOCAL_SHARE = {1: 8, 2: 8, 3: 32}
+#: the change counts as contained when it is this small on the box's open sides (relative
+#: to its largest value)
+CONTAINED = 1e-10
+
+
+def _box_system(graph, unknown, diagonal, lo, hi):
+    """(cells, A_box, on_open_side): the unknown cells of the box ``lo:hi`` (flat node
+    indices), the operator's rows and columns there with couplings to cells outside the box
+    dropped (their conductance stays in the diagonal: zero Dirichlet values outside), and
+    which of the cells lie on a side of the box that is not the grid's border."""
+    import scipy.sparse as sp
+
+    shape = tuple(graph.shape)
+    box = tuple(slice(a, b) for a, b in zip(lo, hi, strict=True))
+    grid_index = np.arange(graph.n_nodes).reshape(shape)[box]
+    inside = unknown.reshape(shape)[box]
+    local = np.full(inside.shape, -1, dtype=np.int64)
+    local[inside] = np.arange(int(inside.sum()))
+    rows, cols, vals = [], [], []
+    open_side = np.zeros(inside.shape, dtype=bool)
+    for axis, g in enumerate(graph.axis_conductance):
+        a = [slice(None)] * inside.ndim
+        b = [slice(None)] * inside.ndim
+        a[axis], b[axis] = slice(0, -1), slice(1, None)
+        pair = inside[tuple(a)] & inside[tuple(b)]  # both ends in the box (wrap edges dropped)
+        u, v = local[tuple(a)][pair], local[tuple(b)][pair]
+        rows += [u, v]
+        cols += [v, u]
+        vals += [np.full(u.size, -g)] * 2
+        side = [slice(None)] * inside.ndim
+        if lo[axis] > 0:
+            side[axis] = 0
+            open_side[tuple(side)] = True
+        if hi[axis] < shape[axis]:
+            side[axis] = -1
+            open_side[tuple(side)] = True
+    cells = grid_index[inside]
+    m = cells.size
+    rows.append(np.arange(m))
+    cols.append(np.arange(m))
+    vals.append(diagonal[cells])
+    matrix = sp.csc_matrix(
+        (np.concatenate(vals), (np.concatenate(rows), np.concatenate(cols))), shape=(m, m)
+    )
+    return cells, matrix, open_side[inside]
+
+
+def _solve_box(graph, operator, changed, delta_rhs, lo, hi):
+    """(cells, delta over them, largest |delta| on the open sides / largest |delta|), or
+    None where the box holds the whole solved region (a singular pure-Neumann problem)."""
+    from scipy.sparse.linalg import splu
+
+    cells, matrix, open_side = _box_system(graph, operator.unknown, operator.diagonal, lo, hi)
+    if cells.size == 0:
+        return None
+    # row sums: the conductance to cells outside the box (and to clamped ones)
+    leak = np.asarray(matrix.sum(axis=1)).ravel()
+    if not np.any(leak > 1e-12 * matrix.diagonal().max()):
+        return None
+    rhs = np.zeros(cells.size)
+    position = np.searchsorted(cells, changed)
+    found = (position < cells.size) & (cells[np.minimum(position, cells.size - 1)] == changed)
+    rhs[position[found]] = delta_rhs[found]
+    delta = splu(matrix).solve(rhs)
+    peak = np.abs(delta).max()
+    edge = np.abs(delta[open_side]).max() if open_side.any() else 0.0
+    return cells, delta, (edge / peak if peak > 0 else 0.0)
+
+
+def local_correction(graph, operator, x0, changed, delta_rhs, radius=None, max_cells=None):
+    """Add to ``x0`` (in place) the answer to the right-hand-side change ``delta_rhs`` at
+    node indices ``changed``, solved exactly in a box around them with zero outside.
+
+    The box starts ``radius`` cells wide around the changed cells (default
+    :data:`LOCAL_RADIUS`) and doubles while the change on its open sides falls by more than
+    ten times per doubling (exponential decay: a corridor, a corner) and is still above
+    :data:`CONTAINED`; it stops where it falls slower (1/r decay: open space, where no box
+    captures it) or at ``max_cells`` (default :data:`LOCAL_MAX_CELLS`, and at most
+    1/:data:`LOCAL_SHARE` of the solved cells). Returns the number of cells of the box used
+    (0: none).
+    """
+    shape = np.array(graph.shape)
+    radius = LOCAL_RADIUS.get(graph.dim, 4) if radius is None else int(radius)
+    if max_cells is None:
+        solved = int(np.count_nonzero(operator.unknown))
+        max_cells = min(LOCAL_MAX_CELLS, solved // LOCAL_SHARE.get(graph.dim, 32))
+    coords = np.array(np.unravel_index(changed, tuple(shape)))
+    best, previous = None, None
+    while True:
+        lo = np.maximum(coords.min(axis=1) - radius, 0)
+        hi = np.minimum(coords.max(axis=1) + radius + 1, shape)
+        if np.prod(hi - lo) > max_cells:
+            break
+        solved = _solve_box(graph, operator, changed, delta_rhs, lo, hi)
+        if solved is None:
+            break
+        best, ratio = solved[:2], solved[2]
+        whole_grid = np.all(lo == 0) and np.all(hi == shape)
+        if ratio <= CONTAINED or whole_grid or (previous is not None and ratio > 0.1 * previous):
+            break
+        previous, radius = ratio, 2 * radius
+    if best is None:
+        return 0
+    cells, delta = best
+    x0[cells] += delta
+    return int(cells.size)

@@ -1,0 +1,149 @@
+"""The local first guess of a re-plan after a plant or goal move (planners._local_correction):
+the box solve against the full Laplacian, the same maps with and without it, and the
+corridor physics that makes it pay."""
+
+import numpy as np
+import pytest
+import scipy.sparse.linalg as spla
+
+from planners import GridGraph, OnlinePlanner, random_blocks, serpentine_maze, solve_activity
+from planners import _local_correction as lc
+
+
+def planner_for(blocked, source, sink, local=True, rtol=1e-10, periodic=False):
+    graph = GridGraph(blocked.shape, periodic=periodic)
+    planner = OnlinePlanner(graph, method="multigrid", rtol=rtol, local_correction=local)
+    planner.set_blocked(blocked)
+    planner.set_source(graph.index(source))
+    planner.set_sink(graph.index(sink))
+    planner.update()
+    return graph, planner
+
+
+def corridor_case():
+    """A serpentine maze (corridors of 8 between walls of 2) and a plant mid-corridor."""
+    blocked = serpentine_maze(200, corridor=8, wall=2)
+    free = np.argwhere(~blocked)
+    plant = tuple(free[np.argmin(np.linalg.norm(free - [100, 60], axis=1))])
+    step = (plant[0] + 1, plant[1]) if not blocked[plant[0] + 1, plant[1]] else (plant[0] - 1,
+                                                                                 plant[1])
+    return blocked, plant, step, tuple(free[-1])
+
+
+@pytest.mark.parametrize("radius", [3, 8])
+def test_box_solve_equals_the_full_laplacian_restricted_to_the_box(radius):
+    rng = np.random.default_rng(1)
+    blocked = random_blocks(48, 0.2, block_size=(2, 5), seed=2, keep_free=[(0, 0), (47, 47)],
+                            margin=2)
+    graph, planner = planner_for(blocked, (0, 0), (47, 47))
+    problem_op = planner._solver.operator
+    free = np.flatnonzero(problem_op.unknown)
+    changed = np.sort(rng.choice(free, 2, replace=False))
+    delta = np.array([1.0, -1.0])
+    coords = np.array(np.unravel_index(changed, blocked.shape))
+    lo = np.maximum(coords.min(axis=1) - radius, 0)
+    hi = np.minimum(coords.max(axis=1) + radius + 1, blocked.shape)
+    cells, got, _ = lc._solve_box(graph, problem_op, changed, delta, lo, hi)
+    # the slow twin: the Neumann Laplacian of the free cells, rows and columns of the box's
+    # free cells (zero outside the box), the right-hand side at the changed cells
+    laplacian = graph.laplacian(~problem_op.unknown).tocsr()
+    box = np.zeros(blocked.shape, dtype=bool)
+    box[lo[0]:hi[0], lo[1]:hi[1]] = True
+    expect_cells = np.flatnonzero(box.reshape(-1) & problem_op.unknown)
+    rhs = np.zeros(graph.n_nodes)
+    rhs[changed] = delta
+    a = laplacian[expect_cells][:, expect_cells].tocsc()
+    expect = spla.spsolve(a, rhs[expect_cells])
+    np.testing.assert_array_equal(cells, expect_cells)
+    np.testing.assert_allclose(got, expect, rtol=1e-10, atol=1e-12 * np.abs(expect).max())
+
+
+@pytest.mark.parametrize("what", ["plant", "goal"])
+def test_a_corridor_move_is_captured_by_the_box(what):
+    """Along a corridor the map's change dies out exponentially (transverse modes), so the
+    box solve leaves almost nothing for the global solve: it must save at least two of the
+    warm solve's iterations, and the map must be the same."""
+    blocked, here, step, far = corridor_case()
+    # the mover (plant or goal) starts mid-corridor at ``here``; the other end is far away
+    source, sink = (here, far) if what == "plant" else (far, here)
+    runs = {}
+    for local in (False, True):
+        graph, planner = planner_for(blocked, source, sink, local=local)
+        if what == "plant":
+            planner.set_source(graph.index(step))
+        else:
+            planner.set_sink(graph.index(step))
+        runs[local] = planner.update()
+    assert runs[True].info["local_cells"] > 0 and runs[False].info["local_cells"] == 0
+    assert runs[True].iterations <= runs[False].iterations - 2
+    source, sink = (step, far) if what == "plant" else (far, step)
+    graph = GridGraph(blocked.shape)
+    fresh = solve_activity(graph, graph.index(source), graph.index(sink), blocked,
+                           method="direct")
+    for result in runs.values():
+        assert result.status == "converged"
+        assert np.abs(result.activity - fresh.activity).max() < 1e-6 * np.ptp(fresh.activity)
+
+
+def test_open_space_move_gives_the_same_map():
+    """In open space the change falls off like 1/r and no box captures it; the correction is
+    then a near-field guess, and the solve that follows still reaches the same map."""
+    blocked = np.zeros((120, 120), dtype=bool)
+    results = []
+    for local in (False, True):
+        graph, planner = planner_for(blocked, (60, 40), (100, 100), local=local)
+        planner.set_source(graph.index((61, 40)))
+        results.append(planner.update())
+    assert results[1].info["local_cells"] > 0
+    assert results[0].status == results[1].status == "converged"
+    scale = np.ptp(results[0].activity)
+    assert np.abs(results[0].activity - results[1].activity).max() < 1e-7 * scale
+
+
+def test_no_correction_after_an_obstacle_change_or_with_dirichlet_walls():
+    blocked, plant, step, goal = corridor_case()
+    graph, planner = planner_for(blocked, plant, goal)
+    moved = blocked.copy()
+    moved[tuple(np.argwhere(blocked)[0])] = False  # the operator changes: no local answer
+    planner.set_blocked(moved)
+    planner.set_source(graph.index(step))
+    assert planner.update().info["local_cells"] == 0
+    dirichlet = OnlinePlanner(graph, method="multigrid", boundary="dirichlet")
+    dirichlet.set_blocked(blocked)
+    dirichlet.set_source(graph.index(plant))
+    dirichlet.set_sink(graph.index(goal))
+    dirichlet.update()
+    dirichlet.set_source(graph.index(step))
+    assert dirichlet.update().info["local_cells"] == 0
+
+
+def test_a_box_holding_the_whole_region_is_not_solved():
+    """There the local problem is the whole pure-Neumann one: singular, so it is skipped."""
+    blocked = np.zeros((12, 12), dtype=bool)
+    graph, planner = planner_for(blocked, (5, 5), (11, 11))
+    planner.set_source(graph.index((6, 5)))
+    result = planner.update()
+    assert result.info["local_cells"] == 0 and result.status == "converged"
+
+
+def test_periodic_axes_and_3d_give_the_same_map():
+    """Edges that wrap around are left out of the box (a first guess only): the map is still
+    the cold solve's."""
+    rng = np.random.default_rng(5)
+    for shape, periodic in (((64, 64), (False, True)), ((24, 24, 24), False)):
+        blocked = rng.random(shape) < 0.15
+        free = np.argwhere(~blocked)
+        plant, goal = tuple(free[len(free) // 2]), tuple(free[-1])
+        graph, planner = planner_for(blocked, plant, goal, periodic=periodic)
+        step = list(plant)
+        step[1] = (step[1] + 1) % shape[1]
+        if blocked[tuple(step)]:
+            continue
+        planner.set_source(graph.index(tuple(step)))
+        result = planner.update()
+        fresh = solve_activity(graph, graph.index(tuple(step)), graph.index(goal), blocked,
+                               method="direct")
+        assert result.status == "converged"
+        reached = fresh.reached
+        diff = result.activity[reached] - fresh.activity[reached]
+        assert np.ptp(diff) < 1e-6 * np.ptp(fresh.activity[reached])
