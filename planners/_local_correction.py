@@ -24,9 +24,9 @@ __all__ = ["local_correction", "LOCAL_RADIUS", "LOCAL_MAX_CELLS"]
 #: half-width of the first box, in cells, by grid dimension; it doubles while the change
 #: it finds dies out quickly towards the box's sides (see :func:`local_correction`)
 LOCAL_RADIUS = {1: 32, 2: 16, 3: 4}
-#: larger boxes are not solved (the factorisation would cost more than it saves: a 129^2
-#: box ~15 ms, a 17^3 box ~20 ms) ...
-LOCAL_MAX_CELLS = 17_000
+#: larger boxes are not solved, by grid dimension (the factorisation would cost more than
+#: it saves: a 129^2 box ~15 ms, a 17^3 box ~20 ms, a 33^3 box far more: 3-D fills in) ...
+LOCAL_MAX_CELLS = {1: 17_000, 2: 17_000, 3: 6_000}
 #: ... nor boxes of more than 1/LOCAL_SHARE of the solved cells: the sparse LU costs ~1 us per
 #: box cell in 2-D (more in 3-D, where it fills in), one warm iteration ~25 ns per grid cell,
 #: so a box this large must save a few iterations to pay
@@ -94,31 +94,41 @@ def _solve_box(graph, operator, changed, delta_rhs, lo, hi):
     position = np.searchsorted(cells, changed)
     found = (position < cells.size) & (cells[np.minimum(position, cells.size - 1)] == changed)
     rhs[position[found]] = delta_rhs[found]
-    delta = splu(matrix).solve(rhs)
+    # symmetric positive definite: symmetric mode, no pivoting, minimum degree on A + A^T
+    # (1.5x faster than the default COLAMD with pivoting on 65^2 and 129^2 boxes)
+    factor = splu(matrix, permc_spec="MMD_AT_PLUS_A", diag_pivot_thresh=0.0,
+                  options={"SymmetricMode": True})
+    delta = factor.solve(rhs)
     peak = np.abs(delta).max()
     edge = np.abs(delta[open_side]).max() if open_side.any() else 0.0
     return cells, delta, (edge / peak if peak > 0 else 0.0)
 
 
-def local_correction(graph, operator, x0, changed, delta_rhs, radius=None, max_cells=None):
+def local_correction(graph, operator, x0, changed, delta_rhs, radius=None, max_cells=None,
+                     previous=None):
     """Add to ``x0`` (in place) the answer to the right-hand-side change ``delta_rhs`` at
     node indices ``changed``, solved exactly in a box around them with zero outside.
 
     The box starts ``radius`` cells wide around the changed cells (default
-    :data:`LOCAL_RADIUS`) and doubles while the change on its open sides falls by more than
-    ten times per doubling (exponential decay: a corridor, a corner) and is still above
-    :data:`CONTAINED`; it stops where it falls slower (1/r decay: open space, where no box
-    captures it) or at ``max_cells`` (default :data:`LOCAL_MAX_CELLS`, and at most
-    1/:data:`LOCAL_SHARE` of the solved cells). Returns the number of cells of the box used
-    (0: none).
+    :data:`LOCAL_RADIUS`; a re-planner passes the radius its last move ended with, since
+    the geometry around a moving plant changes slowly) and doubles while the change on its
+    open sides falls by more than ten times per doubling (exponential decay: a corridor, a
+    corner) and is still above :data:`CONTAINED`; it stops where it falls slower (1/r decay:
+    open space, where no box captures it) or at ``max_cells`` (default
+    :data:`LOCAL_MAX_CELLS`, and at most 1/:data:`LOCAL_SHARE` of the solved cells).
+    ``previous``: that ratio for the box half as wide, if known (from the last move).
+
+    Returns (cells of the box used, 0 if none; its radius; the ratio of the box half as
+    wide, None if the box used was the first).
     """
     shape = np.array(graph.shape)
     radius = LOCAL_RADIUS.get(graph.dim, 4) if radius is None else int(radius)
     if max_cells is None:
-        solved = int(np.count_nonzero(operator.unknown))
-        max_cells = min(LOCAL_MAX_CELLS, solved // LOCAL_SHARE.get(graph.dim, 32))
+        n_solved = int(np.count_nonzero(operator.unknown))
+        cap = LOCAL_MAX_CELLS.get(graph.dim, 6_000)
+        max_cells = min(cap, n_solved // LOCAL_SHARE.get(graph.dim, 32))
     coords = np.array(np.unravel_index(changed, tuple(shape)))
-    best, previous = None, None
+    best = None
     while True:
         lo = np.maximum(coords.min(axis=1) - radius, 0)
         hi = np.minimum(coords.max(axis=1) + radius + 1, shape)
@@ -127,13 +137,13 @@ def local_correction(graph, operator, x0, changed, delta_rhs, radius=None, max_c
         solved = _solve_box(graph, operator, changed, delta_rhs, lo, hi)
         if solved is None:
             break
-        best, ratio = solved[:2], solved[2]
+        best, ratio = (*solved[:2], radius, previous), solved[2]
         whole_grid = np.all(lo == 0) and np.all(hi == shape)
         if ratio <= CONTAINED or whole_grid or (previous is not None and ratio > 0.1 * previous):
             break
         previous, radius = ratio, 2 * radius
     if best is None:
-        return 0
-    cells, delta = best
+        return 0, radius, None
+    cells, delta, used, before = best
     x0[cells] += delta
-    return int(cells.size)
+    return int(cells.size), used, before

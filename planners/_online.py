@@ -106,6 +106,7 @@ class OnlinePlanner:
         self.boundary = boundary
         self.local_correction = bool(local_correction) and isinstance(graph, GridGraph)
         self._rhs = None  # the last update's right-hand side, its support and solver key
+        self._local_hint = (None, None)  # (radius, ratio) the last local first guess ended with
         n = graph.n_nodes
         self._source = None
         self._sink = None
@@ -244,4 +245,9 @@ class OnlinePlanner:
         moved = delta != 0
         if not moved.any():
             return 0
-        return solve_local_change(self.graph, problem.operator, x0, changed[moved], delta[moved])
+        radius, previous = self._local_hint
+        cells, radius, previous = solve_local_change(
+            self.graph, problem.operator, x0, changed[moved], delta[moved], radius=radius,
+            previous=previous)
+        self._local_hint = (radius, previous) if cells else (None, None)  # none: start afresh
+        return cells
