@@ -147,3 +147,25 @@ def test_periodic_axes_and_3d_give_the_same_map():
         reached = fresh.reached
         diff = result.activity[reached] - fresh.activity[reached]
         assert np.ptp(diff) < 1e-6 * np.ptp(fresh.activity[reached])
+
+
+def test_the_next_move_starts_from_the_box_the_last_one_ended_with(monkeypatch):
+    """The geometry around a moving plant changes slowly: after the first move has grown its
+    box, the next moves factor one box each (in a corridor and in open space alike)."""
+    calls = []
+    real = lc._solve_box
+    monkeypatch.setattr(lc, "_solve_box", lambda *a: calls.append(a[-1] - a[-2]) or real(*a))
+    cases = {"corridor": corridor_case(),
+             "open": (np.zeros((160, 160), bool), (80, 50), (81, 50), (150, 150))}
+    for name, (blocked, plant, step, goal) in cases.items():
+        graph, planner = planner_for(blocked, plant, goal)
+        for k in range(4):
+            calls.clear()
+            planner.set_source(graph.index(step if k % 2 == 0 else plant))
+            result = planner.update()
+            assert result.status == "converged" and result.info["local_cells"] > 0
+            first = len(calls)
+            if k > 0:
+                assert first == 1, f"move {k} factored {first} boxes"
+        if name == "corridor":
+            assert planner._local_hint[0] > lc.LOCAL_RADIUS[2]  # the box did grow on move 0
