@@ -20,11 +20,11 @@ def planner_for(blocked, source, sink, local=True, rtol=1e-10, periodic=False):
     return graph, planner
 
 
-def corridor_case():
+def corridor_case(n=200):
     """A serpentine maze (corridors of 8 between walls of 2) and a plant mid-corridor."""
-    blocked = serpentine_maze(200, corridor=8, wall=2)
+    blocked = serpentine_maze(n, corridor=8, wall=2)
     free = np.argwhere(~blocked)
-    plant = tuple(free[np.argmin(np.linalg.norm(free - [100, 60], axis=1))])
+    plant = tuple(free[np.argmin(np.linalg.norm(free - [n // 2, 60], axis=1))])
     step = (plant[0] + 1, plant[1]) if not blocked[plant[0] + 1, plant[1]] else (plant[0] - 1,
                                                                                  plant[1])
     return blocked, plant, step, tuple(free[-1])
@@ -155,7 +155,7 @@ def test_the_next_move_starts_from_the_box_the_last_one_ended_with(monkeypatch):
     calls = []
     real = lc._solve_box
     monkeypatch.setattr(lc, "_solve_box", lambda *a: calls.append(a[-1] - a[-2]) or real(*a))
-    cases = {"corridor": corridor_case(),
+    cases = {"corridor": corridor_case(320),  # large enough for a box to grow past 16 cells
              "open": (np.zeros((160, 160), bool), (80, 50), (81, 50), (150, 150))}
     for name, (blocked, plant, step, goal) in cases.items():
         graph, planner = planner_for(blocked, plant, goal)
