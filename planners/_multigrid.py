@@ -385,7 +385,8 @@ class GridMultigridSolver(ActivitySolver):
             b = np.ascontiguousarray(rhs, dtype=float)
             if not b.flags.writeable:  # a shared Dirichlet right-hand side: numba would
                 b = b.copy()  # compile a read-only variant of every kernel it reaches
-            x = np.zeros(b.size) if x0 is None else np.array(x0, dtype=float)
+            # x0 is the solver's own (ActivitySolver.solve copies a caller's array)
+            x = np.zeros(b.size) if x0 is None else np.ascontiguousarray(x0, dtype=float)
         else:
             b = np.ascontiguousarray(rhs[nodes])
             x = np.zeros(nodes.size) if x0 is None else np.ascontiguousarray(x0[nodes], dtype=float)

@@ -227,7 +227,8 @@ class OnlinePlanner:
             )
             if self.local_correction and self.boundary == "neumann" and self._rhs is not None:
                 local_cells = self._correct_locally(problem, x0, key, support)
-        result = run_solver(self._solver, problem, x0, self.rtol, max_cycles, time_budget, start)
+        result = run_solver(self._solver, problem, x0, self.rtol, max_cycles, time_budget, start,
+                            initial_ready=True)  # warm_start's array: fresh, zero outside
         result.info["setups"] = self.setups
         result.info["local_cells"] = local_cells
         self._rhs = (problem.rhs, support, key)

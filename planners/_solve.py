@@ -472,13 +472,18 @@ def unreachable_result(problem, method_name, seconds):
     )
 
 
-def run_solver(solver, problem, initial, rtol, max_iter, time_budget, start):
-    """Solve ``problem`` with a set-up ``solver`` and wrap the result."""
+def run_solver(solver, problem, initial, rtol, max_iter, time_budget, start,
+               initial_ready=False):
+    """Solve ``problem`` with a set-up ``solver`` and wrap the result. ``initial_ready``:
+    ``initial`` is float64, zero outside the unknowns and the caller's to give away (a warm
+    start made for this solve), so it is used as it is, without a copy."""
     deadline = None if time_budget is None else start + time_budget
     x0 = None
     if initial is not None and solver.warm_startable:
-        x0 = np.where(problem.operator.unknown, initial, 0.0)
-    x, iterations, status, residual, info = solver.solve(problem.rhs, x0, rtol, max_iter, deadline)
+        x0 = initial if initial_ready else np.where(problem.operator.unknown, initial, 0.0)
+    x, iterations, status, residual, info = solver.solve(
+        problem.rhs, x0, rtol, max_iter, deadline, overwrite_x0=True
+    )
     seconds = time.perf_counter() - start
     return ActivityResult(
         activity=problem.activity(x, overwrite=True),  # a solver hands its x over (see solve)

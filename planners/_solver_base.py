@@ -120,7 +120,11 @@ class ActivitySolver:
     def _solve_impl(self, rhs, x0, rtol, max_iter, deadline):  # pragma: no cover - abstract
         raise NotImplementedError
 
-    def solve(self, rhs, x0=None, rtol=1e-8, max_iter=None, deadline=None):
+    def solve(self, rhs, x0=None, rtol=1e-8, max_iter=None, deadline=None, overwrite_x0=False):
+        """Solve ``A x = rhs`` from ``x0``; ``x0`` is copied first unless ``overwrite_x0``
+        (then it must be float64 and may be used as the solver's own vector)."""
+        if x0 is not None and not overwrite_x0:
+            x0 = np.array(x0, dtype=float)
         x, iterations, status, residual, info = self._solve_impl(rhs, x0, rtol, max_iter, deadline)
         info = dict(info)
         info.setdefault("setup_seconds", self.setup_seconds)

@@ -325,6 +325,29 @@ def test_results_own_their_arrays_across_solves():
             assert not np.shares_memory(getattr(one, field), getattr(other, field)), field
 
 
+def test_a_callers_initial_guess_is_never_changed():
+    """solve_activity(initial=...) and ActivitySolver.solve copy the caller's start; only an
+    array handed over with overwrite_x0 becomes the solver's own vector."""
+    n = 48
+    g = GridGraph((n, n))
+    blocked = random_blocks(n, 0.2, block_size=(2, 6), seed=2, keep_free=[(0, 0), (n - 1, n - 1)])
+    first = solve_activity(g, 0, g.n_nodes - 1, blocked)
+    initial = first.activity.copy()
+    kept = initial.copy()
+    solve_activity(g, 1, g.n_nodes - 1, blocked, initial=initial)
+    np.testing.assert_array_equal(initial, kept)
+    problem = Problem(g, *check_inputs(g, 1, g.n_nodes - 1, blocked, "neumann")[1:], "neumann")
+    solver = SOLVERS["multigrid"](problem.operator)
+    x0 = np.where(problem.operator.unknown, kept, 0.0)
+    x0_kept = x0.copy()
+    x, *_ = solver.solve(problem.rhs, x0)
+    np.testing.assert_array_equal(x0, x0_kept)
+    assert not np.shares_memory(x, x0)
+    y, *_ = solver.solve(problem.rhs, x0, overwrite_x0=True)
+    assert np.shares_memory(y, x0)  # handed over: no copy
+    np.testing.assert_allclose(y, x, atol=1e-6 * np.ptp(x))
+
+
 # ---------------------------------------------------------------------------------------
 # pcg against a textbook twin
 # ---------------------------------------------------------------------------------------
