@@ -45,7 +45,8 @@ def _box_system(graph, unknown, diagonal, lo, hi):
 
     shape = tuple(graph.shape)
     box = tuple(slice(a, b) for a, b in zip(lo, hi, strict=True))
-    grid_index = np.arange(graph.n_nodes).reshape(shape)[box]
+    # the box's flat node indices (not an n-long arange cut down: 2 ms at 1024^2)
+    grid_index = np.ravel_multi_index(tuple(np.ogrid[box]), shape)
     inside = unknown.reshape(shape)[box]
     local = np.full(inside.shape, -1, dtype=np.int64)
     local[inside] = np.arange(int(inside.sum()))
