@@ -175,6 +175,7 @@ class _Workers:
         self.jobs = [None] * n
         self.errors = [None] * n
         self.busy = threading.Lock()  # one caller at a time owns the workers
+        self.stopped = False
         self.wakeup = threading.Condition()
         self.spins = _spins_for(SPIN_SECONDS)
         self.pid = os.getpid()
@@ -206,6 +207,8 @@ class _Workers:
         if not self.busy.acquire(blocking=False):
             return None
         try:
+            if self.stopped:  # replaced by set_num_threads while this caller held them
+                return None
             for k, span in enumerate(spans[1:]):
                 self.jobs[k] = (kernel, (*args, *span))
                 self.errors[k] = None
@@ -227,9 +230,12 @@ class _Workers:
             self.busy.release()
 
     def stop(self):
-        with self.wakeup:
-            self.go[:] = -1
-            self.wakeup.notify_all()
+        """End the threads, after the caller that holds them (if any) is done."""
+        with self.busy:
+            self.stopped = True
+            with self.wakeup:
+                self.go[:] = -1
+                self.wakeup.notify_all()
 
 
 def _workers(n):

@@ -336,3 +336,17 @@ def test_default_threads_follow_the_quota(monkeypatch):
     monkeypatch.setattr(_threads, "cpu_quota", lambda: 64.0)
     cores = len(os.sched_getaffinity(0)) if hasattr(os, "sched_getaffinity") else os.cpu_count()
     assert _threads._default_threads() == cores
+
+
+def test_stopped_workers_are_not_used(threads):
+    """A caller that still holds the old workers after set_num_threads runs its bands
+    itself instead of waiting for threads that have ended."""
+    threads(2)
+    _threads.run_bands(lambda lo, hi: None, (), [(0, 1), (1, 2)])
+    old = _threads._state["workers"]
+    old.stop()
+    out = []
+    assert old.run(lambda lo, hi: out.append(lo), (), [(0, 1), (1, 2)]) is None
+    _threads._state["workers"] = None  # the next caller makes new ones
+    _threads.run_bands(lambda lo, hi: out.append(lo), (), [(0, 1), (1, 2)])
+    assert sorted(out) == [0, 1]
