@@ -173,7 +173,9 @@ def _left_sum(values):
 
 
 # --- whole vectors: one compiled call below THREADED_SIZE, bands above ---------------------
+@njit
 def _count(n):
+    """Segments of a vector of ``n`` entries (at least one)."""
     return max(-(-n // SEGMENT), 1)
 
 
@@ -203,9 +205,6 @@ def _residual_step_keep_serial(r, q, alpha, r_old):
     partial = np.empty(_count(r.size))
     _residual_step_keep_segments(r, q, alpha, r_old, partial, 0, partial.size)
     return _left_sum(partial)
-
-
-_count = njit(_count)
 
 
 def _bands(n):
