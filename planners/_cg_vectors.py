@@ -19,6 +19,7 @@ segments: a result is a function of the input alone. Its rounding error is at mo
 
 import numpy as np
 
+from ._grid2_kernels import ordered_sum
 from ._jit import njit
 from ._threads import bands, run_bands
 
@@ -164,14 +165,6 @@ def _axpy_segments(x, p, alpha, lo, hi):
         xv[i] += alpha * pv[i]
 
 
-@njit
-def _left_sum(values):
-    acc = 0.0
-    for v in values:
-        acc += v
-    return acc
-
-
 # --- whole vectors: one compiled call below THREADED_SIZE, bands above ---------------------
 @njit
 def _count(n):
@@ -183,28 +176,28 @@ def _count(n):
 def _dot_serial(x, y):
     partial = np.empty(_count(x.size))
     _dot_segments(x, y, partial, 0, partial.size)
-    return _left_sum(partial)
+    return ordered_sum(partial)
 
 
 @njit
 def _dot2_serial(z, r, s):
     partial_r, partial_s = np.empty(_count(z.size)), np.empty(_count(z.size))
     _dot2_segments(z, r, s, partial_r, partial_s, 0, partial_r.size)
-    return _left_sum(partial_r), _left_sum(partial_s)
+    return ordered_sum(partial_r), ordered_sum(partial_s)
 
 
 @njit
 def _residual_step_serial(r, q, alpha):
     partial = np.empty(_count(r.size))
     _residual_step_segments(r, q, alpha, partial, 0, partial.size)
-    return _left_sum(partial)
+    return ordered_sum(partial)
 
 
 @njit
 def _residual_step_keep_serial(r, q, alpha, r_old):
     partial = np.empty(_count(r.size))
     _residual_step_keep_segments(r, q, alpha, r_old, partial, 0, partial.size)
-    return _left_sum(partial)
+    return ordered_sum(partial)
 
 
 def _bands(n):
@@ -222,7 +215,7 @@ def dot(x, y):
         return _dot_serial(x, y)
     partial = np.empty(_count(x.size))
     run_bands(_dot_segments, (x, y, partial), spans)
-    return _left_sum(partial)
+    return ordered_sum(partial)
 
 
 def dot2(z, r, s):
@@ -232,7 +225,7 @@ def dot2(z, r, s):
         return _dot2_serial(z, r, s)
     partial_r, partial_s = np.empty(_count(z.size)), np.empty(_count(z.size))
     run_bands(_dot2_segments, (z, r, s, partial_r, partial_s), spans)
-    return _left_sum(partial_r), _left_sum(partial_s)
+    return ordered_sum(partial_r), ordered_sum(partial_s)
 
 
 def residual_step(r, q, alpha):
@@ -244,7 +237,7 @@ def residual_step(r, q, alpha):
         return _residual_step_serial(r, q, alpha)
     partial = np.empty(_count(r.size))
     run_bands(_residual_step_segments, (r, q, float(alpha), partial), spans)
-    return _left_sum(partial)
+    return ordered_sum(partial)
 
 
 def residual_step_keep(r, q, alpha, r_old):
@@ -254,7 +247,7 @@ def residual_step_keep(r, q, alpha, r_old):
         return _residual_step_keep_serial(r, q, alpha, r_old)
     partial = np.empty(_count(r.size))
     run_bands(_residual_step_keep_segments, (r, q, float(alpha), r_old, partial), spans)
-    return _left_sum(partial)
+    return ordered_sum(partial)
 
 
 def cg_update(x, p, z, alpha, beta):
