@@ -19,7 +19,7 @@ small factorisation and saves nothing.
 
 import numpy as np
 
-__all__ = ["local_correction", "LOCAL_RADIUS", "LOCAL_MAX_CELLS"]
+__all__ = ["local_correction", "local_residual", "LOCAL_RADIUS", "LOCAL_MAX_CELLS"]
 
 #: half-width of the first box, in cells, by grid dimension; it doubles while the change
 #: it finds dies out quickly towards the box's sides (see :func:`local_correction`)
@@ -148,3 +148,21 @@ def local_correction(graph, operator, x0, changed, delta_rhs, radius=None, max_c
     cells, delta, used, before = best
     x0[cells] += delta
     return int(cells.size), used, before
+
+
+def local_residual(graph, operator, x, rhs, cells):
+    """``(rhs - A x)`` at the node indices ``cells`` of a grid (0 where a cell is not solved
+    for), from the cells and their neighbours only."""
+    from ._refresh import neighbour_index
+
+    cells = np.asarray(cells, dtype=np.int64)
+    shape = tuple(graph.shape)
+    unknown = operator.unknown
+    coords = np.array(np.unravel_index(cells, shape))
+    out = rhs[cells] - operator.diagonal[cells] * x[cells]
+    for axis, g in enumerate(graph.axis_conductance):
+        for step in (-1, 1):
+            nb, exists = neighbour_index(coords, axis, step, shape, graph.periodic)
+            edge = exists & unknown[nb] & (nb != cells)  # a 1-cell periodic axis: no edge
+            out += np.where(edge, g * x[nb], 0.0)
+    return np.where(unknown[cells], out, 0.0)

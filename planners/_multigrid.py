@@ -69,6 +69,7 @@ from ._grid3_kernels import edge_conductances, edge_mask
 from ._grid_bands import BandedLevel
 from ._grid_coarse import coarsen_structured, structured_coarse_level
 from ._jit import njit
+from ._refresh import changed_unknowns, dilate, refresh_aggregate, refresh_finest
 from ._solver_base import ActivitySolver
 
 __all__ = ["GridMultigridSolver", "grid_conductances"]
@@ -326,6 +327,12 @@ class GridMultigridSolver(ActivitySolver):
     coarse_grid_smooth = 1
     #: precision of the multigrid cycle (the outer CG is always float64)
     cycle_dtype = np.float64
+    #: :meth:`refresh` asks for a new set-up once more cells than this changed their solved
+    #: status since the last one. Measured on the 1024^2 maps, warm, no local guess, extra
+    #: iterations over a new set-up: a cell toggled +0; a 2 x 2 box moved by one cell eight
+    #: times (4 cells each) +1 every time; 4 x 4 moved twice (16 cells) +2 on random blocks,
+    #: +6 in the serpentine's corridor; 8 x 8 moved once (14-16 cells) +1, four times +6 / +13
+    refresh_max_cells = 12
 
     @classmethod
     def supports(cls, graph):
@@ -343,6 +350,7 @@ class GridMultigridSolver(ActivitySolver):
             "fine_smooth": self.fine_smooth if self.structured else None,
         }
         self.hierarchy = None
+        self._stale_cells = 0  # cells whose solved status changed since (see refresh)
         if self.structured:
             shape = tuple(graph.shape) if graph.dim > 1 else (1, graph.n_nodes)
             cond = grid_conductances(graph, op.unknown)
@@ -378,6 +386,42 @@ class GridMultigridSolver(ActivitySolver):
             self._finest = CSRLevel.from_scipy(op.csr(), op.excess()[op.nodes])
             cells = np.stack(np.unravel_index(nodes, graph.shape), axis=1).astype(np.int64)
             self.hierarchy = AggregationHierarchy(self._finest, keys=cells, rule="blocks", **opts)
+
+    def refresh(self, operator):
+        """Take a new ``operator`` on the same grid without a new set-up, where it differs
+        from the current one in a few cells joining or leaving the solved region (an
+        obstacle move): the finest level is patched in place, the coarse levels stay (see
+        :mod:`planners._refresh`). Solves then give the new operator's map, within the
+        tolerance, in about as many iterations.
+
+        Returns the flat indices of the cells whose solved status changed (empty if none),
+        or None, changing nothing, where a new set-up is needed: another graph or boundary
+        kind, a grid of one or more than three axes, a single-precision cycle, or more
+        changed cells since the last set-up than :attr:`refresh_max_cells`.
+        """
+        old = self.operator
+        graph = old.graph
+        if (
+            operator.graph is not graph
+            or operator.singular != old.singular
+            or not self.structured
+            or graph.dim not in (2, 3)
+            or self.hierarchy.dtype != np.float64
+        ):
+            return None
+        changed = changed_unknowns(old, operator)
+        if changed.size:
+            if self._stale_cells + changed.size > self.refresh_max_cells:
+                return None
+            finest = self._finest
+            if not refresh_finest(finest, graph, operator, dilate(graph, changed)):
+                return None
+            aggregate = self.hierarchy.aggregates[0]
+            cached = finest._agg_kernel if finest._agg_source is aggregate else None
+            refresh_aggregate(aggregate, cached, graph.shape, operator.unknown, changed)
+            self._stale_cells += changed.size
+        self.operator = operator
+        return changed
 
     def _solve_impl(self, rhs, x0, rtol, max_iter, deadline):
         nodes = self._nodes

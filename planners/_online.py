@@ -15,6 +15,8 @@ import numpy as np
 from ._graph import check_blocked
 from ._grid import GridGraph
 from ._local_correction import local_correction as solve_local_change
+from ._local_correction import local_residual
+from ._refresh import changed_unknowns, dilate, neighbour_index
 from ._solve import (
     BOUNDARIES,
     FreeSpace,
@@ -27,6 +29,10 @@ from ._solve import (
 from ._sources import node_weights
 
 __all__ = ["OnlinePlanner", "warm_start"]
+
+#: an obstacle move that changes more cells than this gets no local first guess (its box
+#: would be larger than the local solve's cap anyway)
+OBSTACLE_LOCAL_MAX_CHANGED = 4096
 
 #: largest general graph for which ``method="auto"`` re-plans with a reused factorisation
 ONLINE_DIRECT_MAX_NODES = 300_000
@@ -44,12 +50,34 @@ def warm_start(graph, previous, previous_reached, unknown):
     known = previous_reached & unknown
     x0 = np.where(known, previous, 0.0)
     new = unknown & ~known
-    if new.any():
+    if isinstance(graph, GridGraph):
+        # on a grid from the new cells' neighbours only (two n-long products cost ~25 ms at
+        # 1024^2, for the few cells an obstacle move frees)
+        cells = np.flatnonzero(new)
+        if cells.size:
+            x0[cells] = _neighbour_mean(graph, x0, known, cells)
+    elif new.any():
         weight = graph.adjacency_matvec(known.astype(float))
         total = graph.adjacency_matvec(x0)
         fill = np.divide(total, weight, out=np.zeros_like(total), where=weight > 0)
         x0 = np.where(new, fill, x0)
     return x0
+
+
+def _neighbour_mean(graph, x, known, cells):
+    """Conductance-weighted mean of ``x`` over the ``known`` grid neighbours of each of
+    ``cells`` (0 where there is none): ``adjacency_matvec`` at those cells only."""
+    shape = tuple(graph.shape)
+    coords = np.array(np.unravel_index(cells, shape))
+    total = np.zeros(cells.size)
+    weight = np.zeros(cells.size)
+    for axis, g in enumerate(graph.axis_conductance):
+        for step in (1, -1):
+            nb, exists = neighbour_index(coords, axis, step, shape, graph.periodic)
+            use = exists & known[nb] & (nb != cells)
+            total += np.where(use, g * x[nb], 0.0)
+            weight += np.where(use, g, 0.0)
+    return np.divide(total, weight, out=np.zeros_like(total), where=weight > 0)
 
 
 def _support(spec, weights):
@@ -79,19 +107,33 @@ class OnlinePlanner:
         exactly in a small box around the moved cells (:mod:`planners._local_correction`):
         in corridors and corners, where that change dies out within a few dozen cells, the
         warm solve then starts almost converged; in open space it saves nothing. The result
-        is the same either way (the solve still runs to ``rtol``).
+        is the same either way (the solve still runs to ``rtol``). After an obstacle move
+        that keeps the set-up (``reuse_setup``) the same is done for the change the move
+        makes: the warm start's residual around the cells that joined or left the solved
+        region is solved in a box there.
+    reuse_setup : bool, default True
+        On grids (2-D, 3-D multigrid), an obstacle move that changes a few cells keeps the
+        multigrid set-up: its finest level is patched to the new obstacles and its coarse
+        levels stay (:meth:`GridMultigridSolver.refresh`). The map is the same, within
+        ``rtol``; a new set-up is saved (~50 ms at 1024^2) for an iteration or so more. A new
+        one is made once more than ``GridMultigridSolver.refresh_max_cells`` cells changed
+        since the last, or after a reused set-up took more than one iteration more than
+        the last obstacle move with a new one (stale coarse levels cost iterations fast:
+        a 4 x 4 box moved twice by one cell in a corridor, 6 -> 12 iterations).
 
     Attributes
     ----------
     result : ActivityResult or None
         The last update's result.
     setups : int
-        How many times the solver was set up (obstacle changes force a new set-up; plant and
-        goal moves do not, with Neumann walls).
+        How many times the solver was set up (plant and goal moves need none with Neumann
+        walls; an obstacle move needs one unless the set-up is reused).
+    refreshes : int
+        How many obstacle moves reused the set-up instead (``reuse_setup``).
     """
 
     def __init__(self, graph, *, method="auto", rtol=1e-8, boundary="neumann",
-                 local_correction=True):
+                 local_correction=True, reuse_setup=True):
         self.graph = check_graph(graph)
         if isinstance(method, str) and method == "auto" and not isinstance(graph, GridGraph):
             # re-plans reuse the set-up: a factorisation re-solves in milliseconds (measured
@@ -105,6 +147,7 @@ class OnlinePlanner:
         self.rtol = float(rtol)
         self.boundary = boundary
         self.local_correction = bool(local_correction) and isinstance(graph, GridGraph)
+        self.reuse_setup = bool(reuse_setup)
         self._rhs = None  # the last update's right-hand side, its support and solver key
         self._local_hint = (None, None)  # (radius, ratio) the last local first guess ended with
         n = graph.n_nodes
@@ -124,6 +167,9 @@ class OnlinePlanner:
         self._solver_key = None
         self.result = None
         self.setups = 0
+        self.refreshes = 0
+        self._stale = False  # the reused set-up cost iterations: make a new one next time
+        self._fresh_iterations = None  # iterations of the last obstacle move with a new set-up
 
     # -- state ----------------------------------------------------------------------------
     def set_source(self, source):
@@ -214,10 +260,22 @@ class OnlinePlanner:
             return self.result
         # same mask and same setup_key <=> same operator (see Problem.setup_key)
         key = (self._space_version, problem.setup_key)
+        changed = None  # cells that joined or left the solved region (same grid)
+        refreshed = False
         if self._solver is None or key != self._solver_key:
-            self._solver = self._solver_cls(problem.operator)
+            old = None if self._solver is None else self._solver.operator
+            if self.reuse_setup and hasattr(self._solver, "refresh") and not self._stale:
+                changed = self._solver.refresh(problem.operator)
+                refreshed = changed is not None
+            if not refreshed:
+                if isinstance(self.graph, GridGraph) and old is not None:
+                    changed = changed_unknowns(old, problem.operator)
+                self._solver = self._solver_cls(problem.operator)
+                self.setups += 1
+                self._stale = False
+            else:
+                self.refreshes += 1
             self._solver_key = key
-            self.setups += 1
         x0 = None
         support = np.union1d(self._source_idx, self._sink_idx)
         local_cells = 0
@@ -225,11 +283,21 @@ class OnlinePlanner:
             x0 = warm_start(
                 self.graph, self.result.activity, self.result.reached, problem.operator.unknown
             )
-            if self.local_correction and self.boundary == "neumann" and self._rhs is not None:
-                local_cells = self._correct_locally(problem, x0, key, support)
+            if self.local_correction and self._rhs is not None:
+                if changed is not None and 0 < changed.size <= OBSTACLE_LOCAL_MAX_CHANGED:
+                    local_cells = self._correct_obstacle_move(problem, x0, changed)
+                elif changed is None and self.boundary == "neumann":
+                    local_cells = self._correct_locally(problem, x0, key, support)
         result = run_solver(self._solver, problem, x0, self.rtol, max_cycles, time_budget, start,
                             initial_ready=True)  # warm_start's array: fresh, zero outside
+        if result.status == "converged":  # (a budgeted update says nothing of the count)
+            if not refreshed and changed is not None:
+                self._fresh_iterations = result.iterations
+            elif refreshed and self._fresh_iterations is not None:
+                # a reused set-up that costs iterations is not reused again (see reuse_setup)
+                self._stale = result.iterations > self._fresh_iterations + 1
         result.info["setups"] = self.setups
+        result.info["refreshed"] = refreshed
         result.info["local_cells"] = local_cells
         self._rhs = (problem.rhs, support, key)
         self.result = result
@@ -252,3 +320,19 @@ class OnlinePlanner:
             previous=previous)
         self._local_hint = (radius, previous) if cells else (None, None)  # none: start afresh
         return cells
+
+    def _correct_obstacle_move(self, problem, x0, changed):
+        """Add the local answer to the warm start's residual after an obstacle move that kept
+        the set-up: it is non-zero only at and next to the cells that joined or left the
+        solved region (and where the plant or goal moved); returns the cells solved."""
+        old_rhs, old_support, _ = self._rhs
+        support = np.union1d(old_support, np.union1d(self._source_idx, self._sink_idx))
+        moved = support[problem.rhs[support] != old_rhs[support]]  # a plant or goal move too
+        cells = np.union1d(dilate(self.graph, changed), moved)
+        residual = local_residual(self.graph, problem.operator, x0, problem.rhs, cells)
+        nonzero = residual != 0.0
+        if not nonzero.any():
+            return 0
+        count, _, _ = solve_local_change(self.graph, problem.operator, x0, cells[nonzero],
+                                         residual[nonzero])
+        return count

@@ -146,9 +146,10 @@ def test_plant_and_goal_moves_reuse_the_hierarchy(what):
     assert warm.iterations <= cold.iterations
 
 
-def test_obstacle_change_forces_a_new_setup_and_unreachable_recovers():
+@pytest.mark.parametrize("reuse", [False, True], ids=["new-setup", "reused-setup"])
+def test_obstacle_change_and_unreachable_recovers(reuse):
     g = GridGraph((20, 20))
-    planner = OnlinePlanner(g, method="multigrid")
+    planner = OnlinePlanner(g, method="multigrid", reuse_setup=reuse)
     planner.set_source(g.index((2, 2)))
     planner.set_sink(g.index((2, 17)))
     assert planner.update().status == "converged"
@@ -160,7 +161,14 @@ def test_obstacle_change_forces_a_new_setup_and_unreachable_recovers():
     wall[19, 10] = False  # open a door
     planner.set_blocked(wall)
     r = planner.update()
-    assert r.status == "converged" and planner.setups == 2
+    assert r.status == "converged"
+    # 19 cells left the solved region: more than a reused set-up takes (refresh_max_cells)
+    assert (planner.setups, planner.refreshes) == (2, 0)
+    wall[18, 10] = False  # a wider door: two cells join, the set-up is kept if allowed
+    planner.set_blocked(wall)
+    r = planner.update()
+    assert r.status == "converged" and r.info["refreshed"] == reuse
+    assert (planner.setups, planner.refreshes) == ((2, 1) if reuse else (3, 0))
 
 
 def test_budgeted_updates_continue_where_they_stopped():
@@ -271,7 +279,10 @@ def test_reused_setup_gives_the_same_maps_and_counts_as_fresh_planners(boundary)
     steps = [(blocked, free[k], free[-1 - k]) for k in range(3)]
     steps += [(closed, free[3], free[-4]), (blocked, free[4], free[-5])]
     steps += [(blocked, free[5], free[6])]  # the goal moves into the plant's half
-    planner = OnlinePlanner(g, method="multigrid", boundary=boundary)
+    # the cached obstacle-dependent parts only: a set-up reused across an obstacle move and
+    # the local first guesses change the iterates (tests/test_refresh.py covers those)
+    planner = OnlinePlanner(g, method="multigrid", boundary=boundary, reuse_setup=False,
+                            local_correction=False)
     previous = None
     for mask, s, t in steps:
         planner.set_blocked(mask)

@@ -1,0 +1,211 @@
+"""Reusing a grid multigrid set-up after the obstacles moved a little.
+
+An obstacle move changes the operator only at the cells that joined or left the solved
+region and at their neighbours. A new set-up (block aggregation, Galerkin products, the
+coarse levels) costs ~50-60 ms at 1024^2 and ~0.1 s at 128^3, as much as half a cold solve.
+Instead, :meth:`GridMultigridSolver.refresh` patches the finest level in place over the box
+around those cells (conductances, 1/d, row sums, the aggregate map) and keeps the coarse
+levels as they were. The finest level, which is the operator CG iterates with, is then
+exactly the new one; the cycle built on the old coarse levels stays symmetric positive
+definite (the coarse correction ``s P A_c^-1 P^T`` is positive semi-definite for any SPD
+``A_c``, and the smoother is a Gauss-Seidel sweep of the new operator), so CG still converges
+to the new map, only the preconditioner is a little worse. Cells that left the solved
+region leave their aggregate; a cell that joined it enters the aggregate of a solved
+neighbour in its 2 x 2 (x 2) block, if any (else only the smoother sees it).
+
+The values written are computed the way a fresh set-up computes them (same sums in the
+same order), so a refreshed finest level equals a new one bit for bit; the tests check this.
+"""
+
+import numpy as np
+
+from ._jit import njit
+
+__all__ = [
+    "box_stencil",
+    "changed_unknowns",
+    "dilate",
+    "neighbour_index",
+    "refresh_aggregate",
+    "refresh_finest",
+]
+
+
+def changed_unknowns(old, new):
+    """Flat indices of the cells solved for in exactly one of two operators."""
+    return np.flatnonzero(old.unknown != new.unknown)
+
+
+def neighbour_index(coords, axis, step, shape, periodic):
+    """Flat index of each cell's neighbour ``step`` along ``axis`` and whether it exists."""
+    c = coords.copy()
+    c[axis] += step
+    if periodic[axis]:
+        c[axis] %= shape[axis]
+        valid = np.ones(c.shape[1], dtype=bool)
+    else:
+        valid = (c[axis] >= 0) & (c[axis] < shape[axis])
+        c[axis] = np.clip(c[axis], 0, shape[axis] - 1)
+    return np.ravel_multi_index(tuple(c), shape), valid
+
+
+def dilate(graph, cells):
+    """``cells`` (flat indices) and their grid neighbours (wrapping on periodic axes),
+    sorted, unique."""
+    cells = np.asarray(cells, dtype=np.int64)
+    shape = tuple(graph.shape)
+    coords = np.array(np.unravel_index(cells, shape))
+    out = [cells]
+    for axis in range(len(shape)):
+        for step in (-1, 1):
+            index, valid = neighbour_index(coords, axis, step, shape, graph.periodic)
+            out.append(index[valid])
+    return np.unique(np.concatenate(out))
+
+
+def _box(graph, cells):
+    """(lo, hi): the bounding box of ``cells`` (flat indices)."""
+    coords = np.array(np.unravel_index(cells, tuple(graph.shape)))
+    return coords.min(axis=1), coords.max(axis=1) + 1
+
+
+def _box_with_halo(graph, unknown, lo, hi):
+    """``unknown`` over the box ``lo:hi`` grown by one cell on every side (wrapped on periodic
+    axes, False beyond a border)."""
+    shape = tuple(graph.shape)
+    index, valid = [], []
+    for axis, n in enumerate(shape):
+        i = np.arange(lo[axis] - 1, hi[axis] + 1)
+        if graph.periodic[axis]:
+            valid.append(np.ones(i.size, dtype=bool))
+            i = i % n
+        else:
+            valid.append((i >= 0) & (i < n))
+            i = np.clip(i, 0, n - 1)
+        index.append(i)
+    u = unknown.reshape(shape)[np.ix_(*index)]
+    for axis, v in enumerate(valid):
+        view = [None] * len(shape)
+        view[axis] = slice(None)
+        u = u & v[tuple(view)]
+    return u
+
+
+def box_stencil(graph, operator, lo, hi):
+    """The finest level's arrays over the box ``lo:hi`` for ``operator``, computed as a
+    fresh set-up computes them: (per-axis conductances, row sums, 1/d), each of the box's
+    shape."""
+    from ._multigrid import inverse_or_zero
+
+    shape = tuple(graph.shape)
+    dim = len(shape)
+    u = _box_with_halo(graph, operator.unknown, lo, hi)
+    conductances, degree = [], np.zeros(tuple(hi - lo))
+    for axis in range(dim):
+        a = [slice(None)] * dim
+        b = [slice(None)] * dim
+        a[axis], b[axis] = slice(0, -1), slice(1, None)
+        # the edge (cell, cell + e_axis) over the halo (False beyond a border: no edge there)
+        forward = u[tuple(a)] & u[tuple(b)]
+        fwd = [slice(1, -1)] * dim
+        bwd = [slice(1, -1)] * dim
+        fwd[axis], bwd[axis] = slice(1, None), slice(0, -1)
+        fwd, bwd = forward[tuple(fwd)], forward[tuple(bwd)]
+        g = graph.axis_conductance[axis]
+        c = np.zeros(fwd.shape)  # grid_conductances' arithmetic: 0/1, then times g
+        c[...] = fwd
+        c *= g
+        conductances.append(c)
+        # GridGraph.degree's sum, term by term in its order (bit-identical row sums)
+        degree += g * fwd
+        degree += g * bwd
+    diag = np.ascontiguousarray(operator.diagonal.reshape(shape)[_slices(lo, hi)])
+    if operator.singular:
+        excess = np.zeros(diag.shape)
+    else:
+        excess = np.where(u[(slice(1, -1),) * dim], diag - degree, 0.0)
+    return conductances, excess, inverse_or_zero(diag)
+
+
+def _slices(lo, hi):
+    return tuple(slice(int(a), int(b)) for a, b in zip(lo, hi, strict=True))
+
+
+def _seam_edges(level, axis):
+    """Which cells of the last slice along a periodic ``axis`` have an edge across the seam."""
+    if level.three:
+        return (np.take(level.mask, -1, axis) & np.uint8(1 << axis)) != 0
+    return np.take(level._c[axis], -1, axis) != 0
+
+
+def refresh_finest(level, graph, operator, cells):
+    """Patch a structured finest ``GridLevel`` in place to ``operator`` over the box around
+    ``cells`` (the cells whose solved status changed, dilated by one). Returns False and
+    changes nothing where the level cannot follow: an axis of a 3-D level that had no edge
+    gains one (the level keeps one conductance per axis), or edges across a periodic seam
+    appear or all vanish (which colours touch, and whether rows wrap, would change)."""
+    from ._grid3_kernels import edge_mask
+
+    lo, hi = _box(graph, cells)
+    conductances, excess, inv_diag = box_stencil(graph, operator, lo, hi)
+    shape = tuple(graph.shape)
+    box = _slices(lo, hi)
+    for axis, c in enumerate(conductances):
+        if graph.periodic[axis] and hi[axis] == shape[axis]:
+            before = _seam_edges(level, axis)
+            after = before.copy()
+            after[box[:axis] + box[axis + 1 :]] = np.take(c, -1, axis) != 0
+            if before.any() != after.any():
+                return False
+    if level.three:
+        mask, _ = edge_mask(tuple(np.ascontiguousarray(c) for c in conductances))
+        if any(level.g[a] == 0.0 and np.any(mask & np.uint8(1 << a)) for a in range(3)):
+            return False
+        level.mask[box] = mask
+    else:
+        for axis, c in enumerate(conductances):
+            level._c[axis][box] = c
+    level.excess[box] = excess
+    level.inv_diag[box] = inv_diag
+    level.diag = np.ascontiguousarray(operator.diagonal.reshape(shape), dtype=float)
+    return True
+
+
+def refresh_aggregate(aggregate, cached, shape, unknown, cells):
+    """Fix the finest level's aggregate map after the cells ``cells`` changed their solved
+    status: a cell no longer solved leaves its aggregate (-1); a cell newly solved joins the
+    aggregate of a solved edge neighbour inside its 2 x 2 (x 2) block, if there is one.
+    ``cached``: the level's int32 copy of the map (or None), patched alike."""
+    _fix_aggregate(
+        aggregate,
+        np.zeros((1, 1), np.int32) if cached is None else cached.reshape(1, -1),
+        cached is not None,
+        np.array(shape, dtype=np.int64),
+        unknown,
+        np.asarray(cells, dtype=np.int64),
+    )
+
+
+@njit
+def _fix_aggregate(aggregate, cached, has_cached, shape, unknown, cells):
+    dim = shape.size
+    coord = np.zeros(dim, dtype=np.int64)
+    for c in cells:
+        value = -1
+        if unknown[c]:
+            rest = c
+            for a in range(dim - 1, -1, -1):
+                coord[a] = rest % shape[a]
+                rest //= shape[a]
+            stride = 1
+            for a in range(dim - 1, -1, -1):
+                # the neighbour along axis a inside the same block (blocks start at even cells)
+                step = 1 if coord[a] % 2 == 0 else -1
+                if 0 <= coord[a] + step < shape[a]:
+                    nb = c + step * stride
+                    if unknown[nb] and aggregate[nb] >= 0 and value < 0:
+                        value = aggregate[nb]
+                stride *= shape[a]
+        aggregate[c] = value
+        if has_cached:
+            cached[0, c] = value
