@@ -1,0 +1,301 @@
+"""Reusing a grid multigrid set-up after an obstacle move (planners._refresh,
+GridMultigridSolver.refresh) and the on-line planner's obstacle-move path: the patched
+finest level against a new one, the maps against the exact operator, the cases that must
+ask for a new set-up, and the local helpers against their slow twins."""
+
+import time
+
+import numpy as np
+import pytest
+from hypothesis import given, settings
+from hypothesis import strategies as st
+
+from planners import GridGraph, OnlinePlanner, serpentine_maze
+from planners._local_correction import local_residual
+from planners._multigrid import GridMultigridSolver
+from planners._online import warm_start
+from planners._refresh import dilate, refresh_aggregate
+from planners._solve import Problem, run_solver
+from planners._solver_base import relative_residual
+from planners._sources import node_weights
+
+GRIDS = {
+    "2d": ((40, 36), False),
+    "2d-periodic-odd": ((41, 36), (True, False)),
+    "3d": ((14, 12, 10), False),
+    "3d-periodic": ((15, 12, 10), (True, True, False)),
+}
+
+
+def problem(graph, blocked, boundary, source, sink):
+    n = graph.n_nodes
+    return Problem(graph, node_weights(source, n, "source"), node_weights(sink, n, "sink"),
+                   blocked, boundary)
+
+
+def random_world(shape, rng, density=0.15):
+    blocked = (rng.random(shape) < density).reshape(-1)
+    free = np.flatnonzero(~blocked)
+    return blocked, int(free[0]), int(free[-1])
+
+
+def toggled(blocked, rng, count, keep):
+    out = blocked.copy()
+    cells = rng.choice(out.size, count, replace=False)
+    out[cells] = ~out[cells]
+    out[keep] = False
+    return out
+
+
+def assert_same_finest(a, b):
+    np.testing.assert_array_equal(a.excess, b.excess)
+    np.testing.assert_array_equal(a.inv_diag, b.inv_diag)
+    np.testing.assert_array_equal(a.diag, b.diag)
+    if a.three:
+        np.testing.assert_array_equal(a.mask, b.mask)
+        assert a.g == b.g
+    else:
+        for ca, cb in zip(a._c, b._c, strict=True):
+            np.testing.assert_array_equal(ca, cb)
+    assert (a.independent_colours, a.wraps_axis0) == (b.independent_colours, b.wraps_axis0)
+
+
+@settings(max_examples=25, deadline=None)
+@given(grid=st.sampled_from(sorted(GRIDS)), boundary=st.sampled_from(["neumann", "dirichlet"]),
+       seed=st.integers(0, 10_000), count=st.integers(1, 4))
+def test_a_refreshed_finest_level_equals_a_new_one(grid, boundary, seed, count):
+    # the patch recomputes the box around the changed cells the way a set-up computes the
+    # whole grid (same sums in the same order): equal bit for bit, periodic seams included
+    shape, periodic = GRIDS[grid]
+    rng = np.random.default_rng(seed)
+    graph = GridGraph(shape, periodic=periodic)
+    blocked, s, t = random_world(shape, rng)
+    first = problem(graph, blocked, boundary, s, t)
+    solver = GridMultigridSolver(first.operator)
+    second = problem(graph, toggled(blocked, rng, count, [s, t]), boundary, s, t)
+    if not second.reachable:
+        return
+    changed = solver.refresh(second.operator)
+    if changed is None:  # refused (a seam's edges appeared or vanished): nothing changed
+        assert solver.operator is first.operator
+        return
+    np.testing.assert_array_equal(changed, np.flatnonzero(first.operator.unknown
+                                                          != second.operator.unknown))
+    assert_same_finest(solver._finest, GridMultigridSolver(second.operator)._finest)
+
+
+@pytest.mark.parametrize("grid", sorted(GRIDS))
+@pytest.mark.parametrize("boundary", ["neumann", "dirichlet"])
+def test_a_refreshed_solver_solves_the_new_operator(grid, boundary):
+    # CG iterates with the patched finest level, so its residual is the new operator's;
+    # the slow exact CSR residual checks it, and the map is the fresh solver's within what
+    # rtol allows (|dx| <= |r| / lambda_min; lambda_min of these small grids is > 1e-3)
+    shape, periodic = GRIDS[grid]
+    rng = np.random.default_rng(3)
+    graph = GridGraph(shape, periodic=periodic)
+    blocked, s, t = random_world(shape, rng)
+    solver = GridMultigridSolver(problem(graph, blocked, boundary, s, t).operator)
+    moved = problem(graph, toggled(blocked, rng, 3, [s, t]), boundary, s, t)
+    assert solver.refresh(moved.operator) is not None
+    start = time.perf_counter()
+    got = run_solver(solver, moved, None, 1e-10, None, None, start)
+    fresh = run_solver(GridMultigridSolver(moved.operator), moved, None, 1e-10, None, None, start)
+    assert got.status == "converged"
+    # (a Neumann map is shifted to a minimum of 0: a constant, in A's null space)
+    x = np.where(moved.operator.unknown, got.activity, 0.0)
+    assert relative_residual(moved.operator, x, moved.rhs) <= 1e-10 * 1.01
+    np.testing.assert_allclose(got.activity, fresh.activity, atol=1e-6 * np.ptp(fresh.activity))
+    # a few stale coarse nodes cost at most a few iterations on these grids
+    assert got.iterations <= fresh.iterations + 3
+
+
+def test_refresh_asks_for_a_new_setup_and_changes_nothing():
+    rng = np.random.default_rng(4)
+    graph = GridGraph((30, 30))
+    blocked, s, t = random_world((30, 30), rng)
+    base = problem(graph, blocked, "neumann", s, t)
+    solver = GridMultigridSolver(base.operator)
+    before = [a.copy() for a in (solver._finest.excess, solver._finest.inv_diag,
+                                 *solver._finest._c, solver.hierarchy.aggregates[0])]
+    line = GridGraph((900,), periodic=True)  # a ring: one blocked cell cuts nothing
+    freed = blocked.copy()  # freeing obstacle cells never cuts the plant from the goal
+    freed[np.flatnonzero(blocked)[: GridMultigridSolver.refresh_max_cells + 1]] = False
+    cases = {
+        "another graph": problem(GridGraph((30, 30)), blocked, "neumann", s, t).operator,
+        "another boundary": problem(graph, blocked, "dirichlet", s, t).operator,
+        "too many cells": problem(graph, freed, "neumann", s, t).operator,
+    }
+    for name, operator in cases.items():
+        assert solver.refresh(operator) is None, name
+        assert solver.operator is base.operator
+    after = [solver._finest.excess, solver._finest.inv_diag, *solver._finest._c,
+             solver.hierarchy.aggregates[0]]
+    for a, b in zip(before, after, strict=True):
+        np.testing.assert_array_equal(a, b)
+    one_d = GridMultigridSolver(problem(line, np.zeros(900, bool), "neumann", 0, 899).operator)
+    moved = problem(line, np.eye(1, 900, 400, dtype=bool).ravel(), "neumann", 0, 899)
+    assert one_d.refresh(moved.operator) is None  # (1, n) levels: a new set-up is cheap
+
+
+def test_refresh_counts_changes_until_its_limit():
+    graph = GridGraph((32, 32))
+    blocked = np.zeros(32 * 32, dtype=bool)
+    solver = GridMultigridSolver(problem(graph, blocked, "neumann", 0, 1023).operator)
+    cells = [graph.index((10, c)) for c in range(2, 32, 2)]
+    for k, cell in enumerate(cells):
+        blocked = blocked.copy()
+        blocked[cell] = True
+        changed = solver.refresh(problem(graph, blocked, "neumann", 0, 1023).operator)
+        if k < GridMultigridSolver.refresh_max_cells:
+            np.testing.assert_array_equal(changed, [cell])
+        else:
+            assert changed is None
+            break
+    else:
+        pytest.fail("the limit was never reached")
+
+
+def test_a_seam_that_loses_its_last_edge_asks_for_a_new_setup():
+    # an odd periodic axis: whether cells of one colour touch depends on the seam's edges;
+    # the level cannot change that in place
+    graph = GridGraph((9, 8), periodic=(True, False))
+    blocked = np.zeros((9, 8), dtype=bool)
+    blocked[0, 1:] = True  # the seam (row 8 -> row 0) keeps one edge, at column 0
+    s, t = graph.index((4, 0)), graph.index((4, 7))
+    solver = GridMultigridSolver(problem(graph, blocked.reshape(-1), "neumann", s, t).operator)
+    assert not solver._finest.independent_colours
+    closed = blocked.copy()
+    closed[8, 0] = True  # ... and loses it
+    moved = problem(graph, closed.reshape(-1), "neumann", s, t)
+    assert GridMultigridSolver(moved.operator)._finest.independent_colours
+    assert solver.refresh(moved.operator) is None
+
+
+def test_refresh_aggregate_moves_cells_in_and_out_of_their_blocks():
+    shape = (4, 4)
+    aggregate = np.array([[0, 0, 1, 1], [0, 0, 1, 1], [-1, -1, 2, -1], [-1, -1, 2, -1]])
+    aggregate = aggregate.reshape(-1)
+    cached = aggregate.astype(np.int32).reshape(shape)
+    unknown = np.ones(16, dtype=bool)
+    unknown[[0, 8, 9, 12, 13]] = False  # 0 leaves; block (1, 0) stays empty
+    changed = np.array([0, 11, 15])  # 11 and 15 join, beside 10 and 14 (aggregate 2)
+    unknown[[11, 15]] = True
+    refresh_aggregate(aggregate, cached, shape, unknown, changed)
+    expect = np.array([[-1, 0, 1, 1], [0, 0, 1, 1], [-1, -1, 2, 2], [-1, -1, 2, 2]])
+    np.testing.assert_array_equal(aggregate.reshape(shape), expect)
+    np.testing.assert_array_equal(cached, expect)
+    alone = np.full(16, -1)
+    refresh_aggregate(alone, None, shape, unknown, np.array([5]))
+    assert alone[5] == -1  # no solved neighbour with an aggregate in its block
+
+
+@pytest.mark.parametrize("grid", sorted(GRIDS))
+@pytest.mark.parametrize("boundary", ["neumann", "dirichlet"])
+def test_local_residual_equals_the_csr_residual(grid, boundary):
+    shape, periodic = GRIDS[grid]
+    rng = np.random.default_rng(6)
+    graph = GridGraph(shape, periodic=periodic)
+    blocked, s, t = random_world(shape, rng)
+    p = problem(graph, blocked, boundary, s, t)
+    x = np.where(p.operator.unknown, rng.random(graph.n_nodes), 0.0)
+    cells = np.sort(rng.choice(graph.n_nodes, 40, replace=False))
+    full = np.zeros(graph.n_nodes)
+    nodes = p.operator.nodes
+    full[nodes] = p.rhs[nodes] - p.operator.csr() @ x[nodes]
+    np.testing.assert_allclose(local_residual(graph, p.operator, x, p.rhs, cells), full[cells],
+                               rtol=1e-12, atol=1e-12)
+
+
+@pytest.mark.parametrize("grid", sorted(GRIDS))
+def test_dilate_and_warm_start_match_their_slow_twins(grid):
+    shape, periodic = GRIDS[grid]
+    rng = np.random.default_rng(7)
+    graph = GridGraph(shape, periodic=periodic)
+    cells = np.sort(rng.choice(graph.n_nodes, 10, replace=False))
+    expect = np.unique(np.concatenate([cells] + [graph.neighbors(int(c)) for c in cells]))
+    np.testing.assert_array_equal(dilate(graph, cells), expect)
+    # warm start: freed cells take the conductance-weighted mean of solved neighbours,
+    # computed here with n-long adjacency products
+    previous_reached = rng.random(graph.n_nodes) < 0.8
+    unknown = previous_reached.copy()
+    unknown[rng.choice(graph.n_nodes, 30, replace=False)] = True
+    unknown[rng.choice(graph.n_nodes, 10, replace=False)] = False
+    previous = rng.random(graph.n_nodes)
+    got = warm_start(graph, previous, previous_reached, unknown)
+    known = previous_reached & unknown
+    x0 = np.where(known, previous, 0.0)
+    weight = graph.adjacency_matvec(known.astype(float))
+    total = graph.adjacency_matvec(x0)
+    fill = np.divide(total, weight, out=np.zeros_like(total), where=weight > 0)
+    np.testing.assert_allclose(got, np.where(unknown & ~known, fill, x0), rtol=1e-13)
+
+
+def moving_box_planner(reuse, local, blocked, box, source, sink):
+    graph = GridGraph(blocked.shape)
+    planner = OnlinePlanner(graph, method="multigrid", rtol=1e-10, reuse_setup=reuse,
+                            local_correction=local)
+    planner.set_blocked(box(0))
+    planner.set_source(graph.index(source))
+    planner.set_sink(graph.index(sink))
+    planner.update()
+    return planner
+
+
+@pytest.mark.parametrize("reuse", [False, True], ids=["new-setup", "reused-setup"])
+def test_an_obstacle_moving_in_a_corridor_replans_to_the_same_map_faster(reuse):
+    # a 2 x 2 obstacle steps along a corridor of the serpentine: the warm start is wrong
+    # only around it and the change dies out along the corridor, so the local guess
+    # leaves fewer iterations; maps agree with a cold solve within the tolerance
+    blocked = serpentine_maze(120, corridor=8, wall=2)
+    free = np.argwhere(~blocked)
+    row, col = free[np.argmin(np.linalg.norm(free - [60, 40], axis=1))]
+
+    def box(k):
+        out = blocked.copy()
+        out[row:row + 2, col + k:col + k + 2] = True
+        return out
+
+    source, sink = tuple(free[0]), tuple(free[-1])
+    with_guess = moving_box_planner(reuse, True, blocked, box, source, sink)
+    without = moving_box_planner(reuse, False, blocked, box, source, sink)
+    for k in (1, 2, 1):
+        results = []
+        for planner in (with_guess, without):
+            planner.set_blocked(box(k))
+            results.append(planner.update())
+        fast, slow = results
+        assert fast.status == slow.status == "converged"
+        assert fast.info["local_cells"] > 0 and slow.info["local_cells"] == 0
+        assert fast.info["refreshed"] == reuse
+        assert fast.iterations < slow.iterations
+        cold = OnlinePlanner(GridGraph(blocked.shape), method="multigrid", rtol=1e-10)
+        cold.set_blocked(box(k))
+        cold.set_source(cold.graph.index(source))
+        cold.set_sink(cold.graph.index(sink))
+        np.testing.assert_allclose(fast.activity, cold.update().activity,
+                                   atol=1e-6 * np.ptp(fast.activity))
+    assert with_guess.refreshes == (3 if reuse else 0)
+
+
+def test_a_reused_setup_that_cost_iterations_is_not_reused_again():
+    blocked = serpentine_maze(80, corridor=8, wall=2)
+    free = np.argwhere(~blocked)
+    row, col = free[np.argmin(np.linalg.norm(free - [40, 30], axis=1))]
+
+    def box(k):
+        out = blocked.copy()
+        out[row, col + k] = True
+        return out
+
+    planner = moving_box_planner(True, True, blocked, box, tuple(free[0]), tuple(free[-1]))
+    planner.set_blocked(box(1))
+    planner.update()
+    assert (planner.setups, planner.refreshes) == (1, 1)
+    # pretend the last move with a new set-up had converged in no iterations: the refresh
+    # just made then counts as costly, and the next obstacle move makes a new set-up
+    planner._fresh_iterations = -2
+    planner.set_blocked(box(2))
+    assert planner.update().info["refreshed"]
+    planner.set_blocked(box(3))
+    r = planner.update()
+    assert not r.info["refreshed"] and planner.setups == 2
