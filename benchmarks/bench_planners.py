@@ -158,6 +158,45 @@ def interior_cell(blocked):
     return tuple(free[np.argmin(np.linalg.norm(free - 0.4 * np.array(blocked.shape), axis=1))])
 
 
+def obstacle_masks(blocked, avoid):
+    """Two obstacle masks: ``blocked`` plus a 2 x 2 (x 2) box of free cells near 0.4 of the
+    way along every axis, and the same box one cell further along the last axis."""
+    free = np.argwhere(~blocked)
+    order = np.argsort(np.linalg.norm(free - 0.4 * np.array(blocked.shape), axis=1))
+    for corner in free[order]:
+        span = tuple(slice(int(c), int(c) + 2 + (k == blocked.ndim - 1))
+                     for k, c in enumerate(corner))
+        region = blocked[span]
+        if region.shape == (2,) * (blocked.ndim - 1) + (3,) and not region.any() and not any(
+            all(span[k].start <= a[k] < span[k].stop for k in range(blocked.ndim)) for a in avoid
+        ):
+            masks = []
+            for shift in (0, 1):
+                box = span[:-1] + (slice(span[-1].start + shift, span[-1].start + shift + 2),)
+                mask = blocked.copy()
+                mask[box] = True
+                masks.append(mask.reshape(-1))
+            return tuple(int(c) for c in corner), masks
+    raise ValueError("no free 2 x 3 region for the moving obstacle")
+
+
+def time_obstacle_moves(online, masks, repeat):
+    """(mean and best seconds, last result, set-ups, reuses) of updates after the obstacle
+    moves back and forth by one cell; the mean includes the new set-ups the planner makes."""
+    for mask in (masks[0], masks[1], masks[0]):  # warm-up: the first calls load kernels
+        online.set_blocked(mask)
+        online.update()
+    setups, refreshes = online.setups, online.refreshes
+    times, result = [], None
+    for k in range(max(repeat, 8)):
+        online.set_blocked(masks[(k + 1) % 2])
+        begin = time.perf_counter()
+        result = online.update()
+        times.append(time.perf_counter() - begin)
+    return (float(np.mean(times)), min(times), result, online.setups - setups,
+            online.refreshes - refreshes)
+
+
 def time_moves(online, a, b, repeat):
     """(best seconds, its result) of on-line updates after one-cell plant moves a <-> b."""
     online.set_source(a)
@@ -259,6 +298,16 @@ def run_case(name, blocked, *, repeat, rtol, with_direct, with_pyamg):
     mid_seconds, mid = time_moves(online, m1, m2, repeat)
     online.set_source(s)
     online.update()
+    # An obstacle moving by one cell (a 2 x 2 box in free space, back and forth): the
+    # planner reuses its set-up for small changes; for comparison one that always makes a
+    # new set-up (both with the local first guess)
+    box_corner, masks = obstacle_masks(blocked, [start_cell, goal_cell])
+    obstacle = {}
+    for reuse in (True, False):
+        planner = OnlinePlanner(graph, rtol=rtol, reuse_setup=reuse)
+        planner.set_source(s)
+        planner.set_sink(t)
+        obstacle[reuse] = time_obstacle_moves(planner, masks, repeat)
     # The on-line mode: a fixed budget of cycles per control tick after the move, each time
     # from a converged map (best of ``repeat``: a single sample caught host stalls).
     budget_seconds, budget = np.inf, None
@@ -295,6 +344,14 @@ def run_case(name, blocked, *, repeat, rtol, with_direct, with_pyamg):
         "budget2_s": budget_seconds,
         "budget2_residual": budget.residual,
         "budget2_descent_reaches_goal": bool(budget_path.reached),
+        "obstacle_corner": list(box_corner),
+        "obstacle_s": obstacle[True][0],
+        "obstacle_best_s": obstacle[True][1],
+        "obstacle_it": obstacle[True][2].iterations,
+        "obstacle_setups": obstacle[True][3],
+        "obstacle_reuses": obstacle[True][4],
+        "obstacle_new_setup_s": obstacle[False][0],
+        "obstacle_new_setup_it": obstacle[False][2].iterations,
         "initial_only_s": warm_start_seconds,
         "initial_only_it": warm_start.iterations,
         "sweep_nominal_s": graph.n_nodes / NOMINAL_CELLS_PER_SECOND,
@@ -322,6 +379,7 @@ def _ratio(other, ours):
 def print_table(rows):
     header = (f"{'case':<17} {'cells':>9} {'cold s':>8} {'1 thr s':>8} {'it':>3} {'sweeps':>11} "
               f"{'warm s':>8} {'it':>3} {'warm/cold':>9} {'mid s':>7} {'it':>3} {'mid/cold':>8} "
+              f"{'obst s':>7} {'obst/cold':>9} {'no reuse':>8} "
               f"{'pyamg s':>8} {'pyamg/us':>8} "
               f"{'direct s':>8} {'dir/us':>7} {'dijkstra':>8} {'us/dijk':>7}")
     print(header)
@@ -333,13 +391,17 @@ def print_table(rows):
               f"{r['cold_it']:>3} {sweeps:>11} "
               f"{r['warm_s']:8.3f} {r['warm_it']:>3} {r['warm_s'] / r['cold_s']:9.3f} "
               f"{r['mid_s']:7.3f} {r['mid_it']:>3} {r['mid_s'] / r['cold_s']:8.3f} "
+              f"{r['obstacle_s']:7.3f} {r['obstacle_s'] / r['cold_s']:9.3f} "
+              f"{r['obstacle_new_setup_s']:8.3f} "
               f"{_fmt(r['pyamg_s'])} {_ratio(r['pyamg_s'], r['cold_s']):>8} "
               f"{_fmt(r['direct_s'])} {_ratio(r['direct_s'], r['cold_s']):>7} "
               f"{r['dijkstra_s']:8.3f} {r['cold_s'] / r['dijkstra_s']:6.2f}×")
     print(f"threads: {rows[0]['threads']} (1 thr s: the same cold solve on one thread, same map "
           "bit for bit); sweeps = cold time / one single-thread sweep, measured numba / nominal "
           "1.7 Gcell/s; warm: the plant moves by one cell in the map's corner, mid: in its "
-          "interior; pyamg = best of SA and RS with CG, setup + solve")
+          "interior; obst: a 2 x 2 (x 2) obstacle moves by one cell, mean of the updates (with "
+          "the new set-ups the planner makes), no reuse: always a new set-up; pyamg = best of "
+          "SA and RS with CG, setup + solve")
     for r in rows:
         print(f"  {r['case']}: solver {r['method']}, residual {r['cold_residual']:.1e} "
               f"(warm {r['warm_residual']:.1e}; local first guess over {r['warm_local_cells']} "
@@ -349,7 +411,10 @@ def print_table(rows):
               f"without set-up reuse {r['initial_only_s']:.3f} s, {r['initial_only_it']} it; "
               f"on-line update with 2 cycles {1e3 * r['budget2_s']:.1f} ms, residual "
               f"{r['budget2_residual']:.1e}, descent "
-              f"{'reaches' if r['budget2_descent_reaches_goal'] else 'MISSES'} the goal")
+              f"{'reaches' if r['budget2_descent_reaches_goal'] else 'MISSES'} the goal; "
+              f"obstacle at {tuple(r['obstacle_corner'])}: best {1e3 * r['obstacle_best_s']:.1f}"
+              f" ms, {r['obstacle_setups']} new set-ups and {r['obstacle_reuses']} reused, last "
+              f"{r['obstacle_it']} it (always a new set-up: {r['obstacle_new_setup_it']} it)")
 
 
 def print_targets(rows, quick):
@@ -365,6 +430,9 @@ def print_targets(rows, quick):
                        r["warm_s"] <= 0.1 * r["cold_s"], f"{r['warm_s'] / r['cold_s']:.3f}"))
         checks.append((f"{r['case']}: warm ≤ 1/10 cold (interior move)",
                        r["mid_s"] <= 0.1 * r["cold_s"], f"{r['mid_s'] / r['cold_s']:.3f}"))
+        checks.append((f"{r['case']}: warm ≤ 1/10 cold (obstacle move)",
+                       r["obstacle_s"] <= 0.1 * r["cold_s"],
+                       f"{r['obstacle_s'] / r['cold_s']:.3f}"))
         if r["case"].endswith("³") and not quick:
             checks.append((f"{r['case']}: ≤ 1 s", r["cold_s"] <= 1.0, f"{r['cold_s']:.3f} s"))
     print("\ntargets:")

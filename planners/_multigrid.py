@@ -53,7 +53,11 @@ deeper structured levels in 2-D (a block grid of the block grid, up to 9 levels,
 sweeps below the first): within +-3 % (min of 6), 1024^2 blocks 9 -> 10 iterations with one
 sweep; a colour-split storage of the rows (each half-sweep a unit-stride loop over its own
 colour): a prototype of two sweeps at 1024^2 7.1 -> 6.3 ms, too little for rewriting every
-kernel.
+kernel. Session 5: the K-cycle on the grid hierarchy (1024^2 blocks and serpentine: the same
+9 and 7 iterations with correction scale 1.9, 13 without, and slower).
+
+After an obstacle move :meth:`GridMultigridSolver.refresh` patches the finest level instead
+of a new set-up (:mod:`planners._refresh`).
 """
 
 import time
