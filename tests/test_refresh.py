@@ -7,7 +7,7 @@ import time
 
 import numpy as np
 import pytest
-from hypothesis import given, settings
+from hypothesis import assume, given, settings
 from hypothesis import strategies as st
 
 from planners import GridGraph, OnlinePlanner, serpentine_maze
@@ -39,6 +39,14 @@ def random_world(shape, rng, density=0.15):
     return blocked, int(free[0]), int(free[-1])
 
 
+def grid_world(grid, seed):
+    """(graph, blocked, plant, goal, rng) on one of :data:`GRIDS`."""
+    shape, periodic = GRIDS[grid]
+    rng = np.random.default_rng(seed)
+    graph = GridGraph(shape, periodic=periodic)
+    return (graph, *random_world(shape, rng), rng)
+
+
 def toggled(blocked, rng, count, keep):
     out = blocked.copy()
     cells = rng.choice(out.size, count, replace=False)
@@ -66,15 +74,12 @@ def assert_same_finest(a, b):
 def test_a_refreshed_finest_level_equals_a_new_one(grid, boundary, seed, count):
     # the patch recomputes the box around the changed cells the way a set-up computes the
     # whole grid (same sums in the same order): equal bit for bit, periodic seams included
-    shape, periodic = GRIDS[grid]
-    rng = np.random.default_rng(seed)
-    graph = GridGraph(shape, periodic=periodic)
-    blocked, s, t = random_world(shape, rng)
+    graph, blocked, s, t, rng = grid_world(grid, seed)
     first = problem(graph, blocked, boundary, s, t)
+    assume(first.reachable)
     solver = GridMultigridSolver(first.operator)
     second = problem(graph, toggled(blocked, rng, count, [s, t]), boundary, s, t)
-    if not second.reachable:
-        return
+    assume(second.reachable)
     changed = solver.refresh(second.operator)
     if changed is None:  # refused (a seam's edges appeared or vanished): nothing changed
         assert solver.operator is first.operator
@@ -89,11 +94,9 @@ def test_a_refreshed_finest_level_equals_a_new_one(grid, boundary, seed, count):
 def test_a_refreshed_solver_solves_the_new_operator(grid, boundary):
     # CG iterates with the patched finest level, so its residual is the new operator's;
     # the slow exact CSR residual checks it, and the map is the fresh solver's within what
-    # rtol allows (|dx| <= |r| / lambda_min; lambda_min of these small grids is > 1e-3)
-    shape, periodic = GRIDS[grid]
-    rng = np.random.default_rng(3)
-    graph = GridGraph(shape, periodic=periodic)
-    blocked, s, t = random_world(shape, rng)
+    # rtol allows (|dx| <= |r| / lambda_min; the smallest non-zero eigenvalue of these
+    # operators is 3.6e-3 to 0.58)
+    graph, blocked, s, t, rng = grid_world(grid, 3)
     solver = GridMultigridSolver(problem(graph, blocked, boundary, s, t).operator)
     moved = problem(graph, toggled(blocked, rng, 3, [s, t]), boundary, s, t)
     assert solver.refresh(moved.operator) is not None
@@ -192,10 +195,7 @@ def test_refresh_aggregate_moves_cells_in_and_out_of_their_blocks():
 @pytest.mark.parametrize("grid", sorted(GRIDS))
 @pytest.mark.parametrize("boundary", ["neumann", "dirichlet"])
 def test_local_residual_equals_the_csr_residual(grid, boundary):
-    shape, periodic = GRIDS[grid]
-    rng = np.random.default_rng(6)
-    graph = GridGraph(shape, periodic=periodic)
-    blocked, s, t = random_world(shape, rng)
+    graph, blocked, s, t, rng = grid_world(grid, 6)
     p = problem(graph, blocked, boundary, s, t)
     x = np.where(p.operator.unknown, rng.random(graph.n_nodes), 0.0)
     cells = np.sort(rng.choice(graph.n_nodes, 40, replace=False))
