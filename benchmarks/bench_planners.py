@@ -299,8 +299,8 @@ def run_case(name, blocked, *, repeat, rtol, with_direct, with_pyamg):
     online.set_source(s)
     online.update()
     # An obstacle moving by one cell (a 2 x 2 box in free space, back and forth): the
-    # planner reuses its set-up for small changes; for comparison one that always makes a
-    # new set-up (both with the local first guess)
+    # default planner (a new set-up per move) and one that reuses its set-up for small
+    # changes (reuse_setup=True), both with the local first guess
     box_corner, masks = obstacle_masks(blocked, [start_cell, goal_cell])
     obstacle = {}
     for reuse in (True, False):
@@ -345,13 +345,14 @@ def run_case(name, blocked, *, repeat, rtol, with_direct, with_pyamg):
         "budget2_residual": budget.residual,
         "budget2_descent_reaches_goal": bool(budget_path.reached),
         "obstacle_corner": list(box_corner),
-        "obstacle_s": obstacle[True][0],
-        "obstacle_best_s": obstacle[True][1],
-        "obstacle_it": obstacle[True][2].iterations,
-        "obstacle_setups": obstacle[True][3],
+        "obstacle_s": obstacle[False][0],
+        "obstacle_best_s": obstacle[False][1],
+        "obstacle_it": obstacle[False][2].iterations,
+        "obstacle_reuse_s": obstacle[True][0],
+        "obstacle_reuse_best_s": obstacle[True][1],
+        "obstacle_reuse_it": obstacle[True][2].iterations,
+        "obstacle_reuse_setups": obstacle[True][3],
         "obstacle_reuses": obstacle[True][4],
-        "obstacle_new_setup_s": obstacle[False][0],
-        "obstacle_new_setup_it": obstacle[False][2].iterations,
         "initial_only_s": warm_start_seconds,
         "initial_only_it": warm_start.iterations,
         "sweep_nominal_s": graph.n_nodes / NOMINAL_CELLS_PER_SECOND,
@@ -379,7 +380,7 @@ def _ratio(other, ours):
 def print_table(rows):
     header = (f"{'case':<17} {'cells':>9} {'cold s':>8} {'1 thr s':>8} {'it':>3} {'sweeps':>11} "
               f"{'warm s':>8} {'it':>3} {'warm/cold':>9} {'mid s':>7} {'it':>3} {'mid/cold':>8} "
-              f"{'obst s':>7} {'obst/cold':>9} {'no reuse':>8} "
+              f"{'obst s':>7} {'obst/cold':>9} {'reuse s':>8} "
               f"{'pyamg s':>8} {'pyamg/us':>8} "
               f"{'direct s':>8} {'dir/us':>7} {'dijkstra':>8} {'us/dijk':>7}")
     print(header)
@@ -392,16 +393,16 @@ def print_table(rows):
               f"{r['warm_s']:8.3f} {r['warm_it']:>3} {r['warm_s'] / r['cold_s']:9.3f} "
               f"{r['mid_s']:7.3f} {r['mid_it']:>3} {r['mid_s'] / r['cold_s']:8.3f} "
               f"{r['obstacle_s']:7.3f} {r['obstacle_s'] / r['cold_s']:9.3f} "
-              f"{r['obstacle_new_setup_s']:8.3f} "
+              f"{r['obstacle_reuse_s']:8.3f} "
               f"{_fmt(r['pyamg_s'])} {_ratio(r['pyamg_s'], r['cold_s']):>8} "
               f"{_fmt(r['direct_s'])} {_ratio(r['direct_s'], r['cold_s']):>7} "
               f"{r['dijkstra_s']:8.3f} {r['cold_s'] / r['dijkstra_s']:6.2f}×")
     print(f"threads: {rows[0]['threads']} (1 thr s: the same cold solve on one thread, same map "
           "bit for bit); sweeps = cold time / one single-thread sweep, measured numba / nominal "
           "1.7 Gcell/s; warm: the plant moves by one cell in the map's corner, mid: in its "
-          "interior; obst: a 2 x 2 (x 2) obstacle moves by one cell, mean of the updates (with "
-          "the new set-ups the planner makes), no reuse: always a new set-up; pyamg = best of "
-          "SA and RS with CG, setup + solve")
+          "interior; obst: a 2 x 2 (x 2) obstacle moves by one cell, mean of 8 updates (a new "
+          "set-up each), reuse: with reuse_setup=True (including the new set-ups it makes); "
+          "pyamg = best of SA and RS with CG, setup + solve")
     for r in rows:
         print(f"  {r['case']}: solver {r['method']}, residual {r['cold_residual']:.1e} "
               f"(warm {r['warm_residual']:.1e}; local first guess over {r['warm_local_cells']} "
@@ -413,8 +414,9 @@ def print_table(rows):
               f"{r['budget2_residual']:.1e}, descent "
               f"{'reaches' if r['budget2_descent_reaches_goal'] else 'MISSES'} the goal; "
               f"obstacle at {tuple(r['obstacle_corner'])}: best {1e3 * r['obstacle_best_s']:.1f}"
-              f" ms, {r['obstacle_setups']} new set-ups and {r['obstacle_reuses']} reused, last "
-              f"{r['obstacle_it']} it (always a new set-up: {r['obstacle_new_setup_it']} it)")
+              f" ms, last {r['obstacle_it']} it; reusing the set-up best "
+              f"{1e3 * r['obstacle_reuse_best_s']:.1f} ms, {r['obstacle_reuse_setups']} new "
+              f"set-ups and {r['obstacle_reuses']} reused, last {r['obstacle_reuse_it']} it")
 
 
 def print_targets(rows, quick):

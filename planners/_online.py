@@ -111,16 +111,18 @@ class OnlinePlanner:
         that keeps the set-up (``reuse_setup``) the same is done for the change the move
         makes: the warm start's residual around the cells that joined or left the solved
         region is solved in a box there.
-    reuse_setup : bool, default True
+    reuse_setup : bool, default False
         On grids (2-D, 3-D multigrid), an obstacle move that changes a few cells keeps the
         multigrid set-up: its finest level is patched to the new obstacles and its coarse
-        levels stay (:meth:`GridMultigridSolver.refresh`). The map is the same, within
+        levels stay (:meth:`GridMultigridSolver.refresh`). A converged map is the same, within
         ``rtol``; a new set-up is saved (~50 ms at 1024^2) for an iteration or so more. A new
         one is made once more than ``GridMultigridSolver.refresh_max_cells`` cells changed
         since the last, or after a reused set-up took more than one iteration more than
-        the last obstacle move with a new one (stale coarse levels cost iterations fast:
-        a 4 x 4 box moved twice by one cell in a corridor, 6 -> 12 iterations).
-
+        the last obstacle move with a new one. Off by default: stale coarse levels can be a
+        poor preconditioner where a few cells change the topology (a gate closing one of two
+        corridors: in ``demos/replanning_animation.py`` the residual after 2 cycles per tick
+        reached 1.1e-1 with it, 3.7e-3 without; a 4 x 4 box moved twice in a corridor took 6
+        -> 12 iterations), and budgeted updates never converge, so the guard cannot see it.
     Attributes
     ----------
     result : ActivityResult or None
@@ -133,7 +135,7 @@ class OnlinePlanner:
     """
 
     def __init__(self, graph, *, method="auto", rtol=1e-8, boundary="neumann",
-                 local_correction=True, reuse_setup=True):
+                 local_correction=True, reuse_setup=False):
         self.graph = check_graph(graph)
         if isinstance(method, str) and method == "auto" and not isinstance(graph, GridGraph):
             # re-plans reuse the set-up: a factorisation re-solves in milliseconds (measured
