@@ -108,9 +108,8 @@ class OnlinePlanner:
         in corridors and corners, where that change dies out within a few dozen cells, the
         warm solve then starts almost converged; in open space it saves nothing. The result
         is the same either way (the solve still runs to ``rtol``). After an obstacle move
-        that keeps the set-up (``reuse_setup``) the same is done for the change the move
-        makes: the warm start's residual around the cells that joined or left the solved
-        region is solved in a box there.
+        on a grid the same is done for the change the move makes: the warm start's residual
+        around the cells that joined or left the solved region is solved in a box there.
     reuse_setup : bool, default False
         On grids (2-D, 3-D multigrid), an obstacle move that changes a few cells keeps the
         multigrid set-up: its finest level is patched to the new obstacles and its coarse
@@ -123,6 +122,7 @@ class OnlinePlanner:
         corridors: in ``demos/replanning_animation.py`` the residual after 2 cycles per tick
         reached 1.1e-1 with it, 3.7e-3 without; a 4 x 4 box moved twice in a corridor took 6
         -> 12 iterations), and budgeted updates never converge, so the guard cannot see it.
+
     Attributes
     ----------
     result : ActivityResult or None
