@@ -269,6 +269,17 @@ def _stage_row(x, b, inv_diag, c0, c1, first, colour_offset, aggregate, coarse, 
         _rb_row(x, b, inv_diag, c0, c1, i, (s + colour_offset) % 2, backward, tmp)
 
 
+@njit(inline="always")
+def pipeline_row(t, s, lo, hi, cut_lo, cut_hi, n0, backward):
+    """The row (plane) that stage ``s`` of a pipeline over ``lo:hi`` works on at step ``t``,
+    or -1: none yet, none left, or one within s + 1 of a ``cut`` edge (see
+    :func:`grid2_pipeline`)."""
+    r = t - s
+    if r < lo + (s + 1) * cut_lo or r >= hi - (s + 1) * cut_hi:
+        return -1
+    return n0 - 1 - r if backward else r
+
+
 @njit
 def grid2_pipeline(x, b, inv_diag, c0, c1, stages, first, colour_offset, aggregate, coarse,
                    scale, backward, lo, hi, cut_lo, cut_hi):
@@ -284,10 +295,9 @@ def grid2_pipeline(x, b, inv_diag, c0, c1, stages, first, colour_offset, aggrega
     n0 = x.shape[0]
     for t in range(lo, hi + stages - 1):
         for s in range(stages):
-            r = t - s
-            if r < lo + (s + 1) * cut_lo or r >= hi - (s + 1) * cut_hi:
+            i = pipeline_row(t, s, lo, hi, cut_lo, cut_hi, n0, backward)
+            if i < 0:
                 continue
-            i = n0 - 1 - r if backward else r
             _stage_row(x, b, inv_diag, c0, c1, first, colour_offset, aggregate, coarse, scale,
                        s, i, backward, tmp)
 

@@ -32,7 +32,7 @@ from numba import types
 from numba.core.errors import NumbaIRAssumptionWarning
 from numba.extending import overload
 
-from ._grid2_kernels import line_dot, ordered_sum, scatter_line
+from ._grid2_kernels import line_dot, ordered_sum, pipeline_row, scatter_line
 from ._jit import njit
 
 __all__ = [
@@ -322,10 +322,9 @@ def grid3_pipeline(x, b, inv_diag, m, g0, g1, g2, stages, from_zero, colour_offs
     n0 = x.shape[0]
     for t in range(lo, hi + stages - 1):
         for s in range(stages):
-            r = t - s
-            if r < lo + (s + 1) * cut_lo or r >= hi - (s + 1) * cut_hi:
+            i = pipeline_row(t, s, lo, hi, cut_lo, cut_hi, n0, backward)
+            if i < 0:
                 continue
-            i = n0 - 1 - r if backward else r
             _stage_plane(x, b, inv_diag, m, g0, g1, g2, from_zero, colour_offset, s, i,
                          backward, tmp)
 
