@@ -36,6 +36,7 @@ import numpy as np
 from planners import (
     GridGraph,
     OnlinePlanner,
+    avoid_hugepage_stalls,
     descent_path,
     get_num_threads,
     random_blocks,
@@ -457,6 +458,10 @@ def main(argv=None):
     args = parser.parse_args(argv)
     if args.threads is not None:
         set_num_threads(args.threads)
+    # As the README asks of scripts (and pda-net does): where huge-page faults compact
+    # memory synchronously, NumPy's huge-page advice stalls every fresh set-up (all the
+    # solvers here, the baselines too, run in this one process)
+    hugepage_advice_off = avoid_hugepage_stalls()
 
     # Compile the numba kernels outside the timings.
     warm_up = np.zeros((40, 40), dtype=bool)
@@ -468,6 +473,8 @@ def main(argv=None):
                              with_direct=not args.no_direct, with_pyamg=not args.no_pyamg))
         print(f"done: {name}", flush=True)
     print()
+    print(f"NumPy huge-page advice turned off: {hugepage_advice_off} "
+          "(planners.avoid_hugepage_stalls)")
     print_table(rows)
     print_targets(rows, args.quick)
     if args.json:
