@@ -73,7 +73,13 @@ from ._grid3_kernels import edge_conductances, edge_mask
 from ._grid_bands import BandedLevel
 from ._grid_coarse import coarsen_structured, structured_coarse_level
 from ._jit import njit
-from ._refresh import changed_unknowns, dilate, refresh_aggregate, refresh_finest
+from ._refresh import (
+    block_topology_kept,
+    changed_unknowns,
+    dilate,
+    refresh_aggregate,
+    refresh_finest,
+)
 from ._solver_base import ActivitySolver
 
 __all__ = ["GridMultigridSolver", "grid_conductances"]
@@ -335,7 +341,8 @@ class GridMultigridSolver(ActivitySolver):
     #: status since the last one. Measured on the 1024^2 maps, warm, no local guess, extra
     #: iterations over a new set-up: a cell toggled +0; a 2 x 2 box moved by one cell eight
     #: times (4 cells each) +1 every time; 4 x 4 moved twice (16 cells) +2 on random blocks,
-    #: +6 in the serpentine's corridor; 8 x 8 moved once (14-16 cells) +1, four times +6 / +13
+    #: +6 in the serpentine's corridor; 8 x 8 moved once (14-16 cells) +1, four times +6 / +13.
+    #: (Those moves change the blocks' topology, which refresh now refuses on its own.)
     refresh_max_cells = 12
 
     @classmethod
@@ -400,8 +407,10 @@ class GridMultigridSolver(ActivitySolver):
 
         Returns the flat indices of the cells whose solved status changed (empty if none),
         or None, changing nothing, where a new set-up is needed: another graph or boundary
-        kind, a grid of one or more than three axes, a single-precision cycle, or more
-        changed cells since the last set-up than :attr:`refresh_max_cells`.
+        kind, a grid of one or more than three axes, a single-precision cycle, more changed
+        cells since the last set-up than :attr:`refresh_max_cells`, or a change of which
+        2 x 2 (x 2) blocks hold free space, in how many pieces, and which of their faces an
+        edge crosses (:func:`~planners._refresh.block_topology_kept`).
         """
         old = self.operator
         graph = old.graph
@@ -416,6 +425,8 @@ class GridMultigridSolver(ActivitySolver):
         changed = changed_unknowns(old, operator)
         if changed.size:
             if self._stale_cells + changed.size > self.refresh_max_cells:
+                return None
+            if not block_topology_kept(graph, old.unknown, operator.unknown, changed):
                 return None
             finest = self._finest
             if not refresh_finest(finest, graph, operator, dilate(graph, changed)):

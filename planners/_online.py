@@ -114,14 +114,16 @@ class OnlinePlanner:
         On grids (2-D, 3-D multigrid), an obstacle move that changes a few cells keeps the
         multigrid set-up: its finest level is patched to the new obstacles and its coarse
         levels stay (:meth:`GridMultigridSolver.refresh`). A converged map is the same, within
-        ``rtol``; a new set-up is saved (~50 ms at 1024^2) for an iteration or so more. A new
-        one is made once more than ``GridMultigridSolver.refresh_max_cells`` cells changed
-        since the last, or after a reused set-up took more than one iteration more than
-        the last obstacle move with a new one. Off by default: stale coarse levels can be a
-        poor preconditioner where a few cells change the topology (a gate closing one of two
-        corridors: in ``demos/replanning_animation.py`` the residual after 2 cycles per tick
-        reached 1.1e-1 with it, 3.7e-3 without; a 4 x 4 box moved twice in a corridor took 6
-        -> 12 iterations), and budgeted updates never converge, so the guard cannot see it.
+        ``rtol``; a new set-up is saved (~50 ms at 1024^2). A new one is still made when the
+        2 x 2 (x 2) blocks around the change lose or gain cells entirely, split, or open or
+        close a face to a neighbour block (the coarse levels would be wrong in which nodes
+        touch), when more than ``GridMultigridSolver.refresh_max_cells`` cells changed since
+        the last, or after a reused set-up took more than one iteration more than the last
+        obstacle move with a new one. Off by default: even then the stale coarse levels
+        precondition a little worse (``demos/replanning_animation.py``, 2 cycles per tick:
+        worst residual per tick 7.9e-3 with it, 3.7e-3 without; without the block check it
+        was 1.1e-1, a gate closing a corridor), and most moves of a box larger than a cell
+        change the blocks' topology, so they make a new set-up anyway.
 
     Attributes
     ----------

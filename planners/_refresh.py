@@ -13,6 +13,14 @@ to the new map, only the preconditioner is a little worse. Cells that left the s
 region leave their aggregate; a cell that joined it enters the aggregate of a solved
 neighbour in its 2 x 2 (x 2) block, if any (else only the smoother sees it).
 
+Stale coarse levels can be a poor preconditioner, though, where the change alters what they
+are built from: a gate closing a corridor leaves coarse couplings through it, and the cycle
+keeps pushing corrections across (the re-planning demo's worst residual after 2 cycles per
+tick went from 3.7e-3 to 1.1e-1). :func:`block_topology_kept` refuses those changes: every
+block around the change must stay solved in one piece or not at all, with the same faces to
+its neighbour blocks crossed by an edge. Then the coarse operators are off only in the
+size of a few couplings (worst residual 7.9e-3).
+
 The values written are computed the way a fresh set-up computes them (same sums in the
 same order), so a refreshed finest level equals a new one bit for bit; the tests check this.
 """
@@ -22,6 +30,7 @@ import numpy as np
 from ._jit import njit
 
 __all__ = [
+    "block_topology_kept",
     "box_stencil",
     "changed_unknowns",
     "dilate",
@@ -61,6 +70,47 @@ def dilate(graph, cells):
             index, valid = neighbour_index(coords, axis, step, shape, graph.periodic)
             out.append(index[valid])
     return np.unique(np.concatenate(out))
+
+
+def block_topology_kept(graph, old_unknown, new_unknown, changed):
+    """Whether the 2 x 2 (x 2) blocks that hold ``changed`` cells keep what the coarse levels
+    are built from: each block solved in one piece (or not at all) before and after, and
+    the same faces to its neighbour blocks crossed by at least one edge. Then the coarse
+    operators are off only in the size of a few couplings, never in which nodes exist or
+    touch (a gate closing a corridor changes which blocks touch: stale coarse levels then
+    keep pushing corrections through it)."""
+    from scipy.ndimage import label
+
+    shape = np.array(graph.shape)
+    dim = shape.size
+    old = old_unknown.reshape(tuple(shape))
+    new = new_unknown.reshape(tuple(shape))
+    blocks = np.unique(np.array(np.unravel_index(changed, tuple(shape))).T // 2, axis=0)
+    for block in blocks:
+        lo = 2 * block
+        hi = np.minimum(lo + 2, shape)
+        inside = tuple(slice(int(a), int(b)) for a, b in zip(lo, hi, strict=True))
+        for grid in (old, new):
+            if label(grid[inside])[1] > 1:
+                return False  # a block of two pieces: the aggregation would differ
+        if old[inside].any() != new[inside].any():
+            return False
+        for axis in range(dim):
+            for side in (0, 1):
+                # this block's cells on that face and the neighbour block's across it
+                index = hi[axis] if side else lo[axis] - 1
+                if not graph.periodic[axis] and not 0 <= index < shape[axis]:
+                    continue
+                index %= shape[axis]
+                layer = hi[axis] - 1 if side else lo[axis]
+                mine = list(inside)
+                theirs = list(inside)
+                mine[axis], theirs[axis] = layer, index
+                if (old[tuple(mine)] & old[tuple(theirs)]).any() != (
+                    new[tuple(mine)] & new[tuple(theirs)]
+                ).any():
+                    return False
+    return True
 
 
 def _box(graph, cells):

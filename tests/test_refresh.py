@@ -10,11 +10,11 @@ import pytest
 from hypothesis import assume, given, settings
 from hypothesis import strategies as st
 
-from planners import GridGraph, OnlinePlanner, serpentine_maze
+from planners import GridGraph, OnlinePlanner, _multigrid, serpentine_maze
 from planners._local_correction import local_residual
 from planners._multigrid import GridMultigridSolver
 from planners._online import warm_start
-from planners._refresh import dilate, refresh_aggregate
+from planners._refresh import block_topology_kept, dilate, refresh_aggregate
 from planners._solve import Problem, run_solver
 from planners._solver_base import relative_residual
 from planners._sources import node_weights
@@ -91,11 +91,13 @@ def test_a_refreshed_finest_level_equals_a_new_one(grid, boundary, seed, count):
 
 @pytest.mark.parametrize("grid", sorted(GRIDS))
 @pytest.mark.parametrize("boundary", ["neumann", "dirichlet"])
-def test_a_refreshed_solver_solves_the_new_operator(grid, boundary):
+def test_a_refreshed_solver_solves_the_new_operator(grid, boundary, monkeypatch):
     # CG iterates with the patched finest level, so its residual is the new operator's;
     # the slow exact CSR residual checks it, and the map is the fresh solver's within what
     # rtol allows (|dx| <= |r| / lambda_min; the smallest non-zero eigenvalue of these
-    # operators is 3.6e-3 to 0.58)
+    # operators is 3.6e-3 to 0.58). The map is right whatever the coarse levels hold, so
+    # the topology guard (which only protects the iteration count) is bypassed here.
+    monkeypatch.setattr(_multigrid, "block_topology_kept", lambda *args: True)
     graph, blocked, s, t, rng = grid_world(grid, 3)
     solver = GridMultigridSolver(problem(graph, blocked, boundary, s, t).operator)
     moved = problem(graph, toggled(blocked, rng, 3, [s, t]), boundary, s, t)
@@ -174,6 +176,38 @@ def test_a_seam_that_loses_its_last_edge_asks_for_a_new_setup():
     assert solver.refresh(moved.operator) is None
 
 
+@pytest.mark.parametrize(
+    "change, kept",
+    [
+        ("one cell of an open block", True),
+        ("a block emptied", False),
+        ("a block cut into two pieces", False),
+        ("the last edges across a face", False),
+        ("a cell outside the solved region", True),
+    ],
+)
+def test_block_topology_guard(change, kept):
+    # what decides whether stale coarse levels are only off in the size of couplings
+    # (kept) or in which nodes exist and touch (a new set-up is needed)
+    graph = GridGraph((8, 8))
+    old = np.ones((8, 8), dtype=bool)
+    old[0, :] = False  # an unsolved row, to change "outside"
+    old[4:6, 4] = False  # block (2, 2) is solved only in its right column
+    new = old.copy()
+    if change == "one cell of an open block":
+        new[2, 2] = False
+    elif change == "a block emptied":
+        new[2:4, 2:4] = False
+    elif change == "a block cut into two pieces":
+        new[6, 6] = new[7, 7] = False  # the two cells left are diagonal
+    elif change == "the last edges across a face":
+        new[4:6, 6] = False  # block (2, 3) keeps its right column: no edge between the two
+    else:
+        new[0, 3] = True
+    changed = np.flatnonzero(old.reshape(-1) != new.reshape(-1))
+    assert block_topology_kept(graph, old.reshape(-1), new.reshape(-1), changed) == kept
+
+
 def test_refresh_aggregate_moves_cells_in_and_out_of_their_blocks():
     shape = (4, 4)
     aggregate = np.array([[0, 0, 1, 1], [0, 0, 1, 1], [-1, -1, 2, -1], [-1, -1, 2, -1]])
@@ -243,16 +277,17 @@ def moving_box_planner(reuse, local, blocked, box, source, sink):
 
 @pytest.mark.parametrize("reuse", [False, True], ids=["new-setup", "reused-setup"])
 def test_an_obstacle_moving_in_a_corridor_replans_to_the_same_map_faster(reuse):
-    # a 2 x 2 obstacle steps along a corridor of the serpentine: the warm start is wrong
+    # a one-cell obstacle steps along a corridor of the serpentine: the warm start is wrong
     # only around it and the change dies out along the corridor, so the local guess
-    # leaves fewer iterations; maps agree with a cold solve within the tolerance
+    # leaves fewer iterations; maps agree with a cold solve within the tolerance (a cell
+    # leaves the blocks it crosses in one piece and their faces open: the set-up is kept)
     blocked = serpentine_maze(120, corridor=8, wall=2)
     free = np.argwhere(~blocked)
     row, col = free[np.argmin(np.linalg.norm(free - [60, 40], axis=1))]
 
     def box(k):
         out = blocked.copy()
-        out[row:row + 2, col + k:col + k + 2] = True
+        out[row, col + k] = True
         return out
 
     source, sink = tuple(free[0]), tuple(free[-1])
