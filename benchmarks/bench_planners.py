@@ -160,25 +160,27 @@ def interior_cell(blocked):
 
 
 def obstacle_masks(blocked, avoid):
-    """Two obstacle masks: ``blocked`` plus a 2 x 2 (x 2) box of free cells near 0.4 of the
-    way along every axis, and the same box one cell further along the last axis."""
+    """Two obstacle masks: ``blocked`` plus one obstacle cell in free space near 0.4 of the
+    way along every axis, and the same cell moved one further along the last axis (the
+    obstacle's one-cell move; both cells free before, neither the plant's nor the goal's)."""
     free = np.argwhere(~blocked)
     order = np.argsort(np.linalg.norm(free - 0.4 * np.array(blocked.shape), axis=1))
-    for corner in free[order]:
-        span = tuple(slice(int(c), int(c) + 2 + (k == blocked.ndim - 1))
-                     for k, c in enumerate(corner))
-        region = blocked[span]
-        if region.shape == (2,) * (blocked.ndim - 1) + (3,) and not region.any() and not any(
-            all(span[k].start <= a[k] < span[k].stop for k in range(blocked.ndim)) for a in avoid
+    last = blocked.ndim - 1
+    for cell in free[order]:
+        step = cell.copy()
+        step[last] += 1
+        cells = [tuple(int(c) for c in cell), tuple(int(c) for c in step)]
+        if step[last] >= blocked.shape[last] or blocked[cells[1]] or any(
+            tuple(a) in cells for a in avoid
         ):
-            masks = []
-            for shift in (0, 1):
-                box = span[:-1] + (slice(span[-1].start + shift, span[-1].start + shift + 2),)
-                mask = blocked.copy()
-                mask[box] = True
-                masks.append(mask.reshape(-1))
-            return tuple(int(c) for c in corner), masks
-    raise ValueError("no free 2 x 3 region for the moving obstacle")
+            continue
+        masks = []
+        for where in cells:
+            mask = blocked.copy()
+            mask[where] = True
+            masks.append(mask.reshape(-1))
+        return cells[0], masks
+    raise ValueError("no two free neighbouring cells for the moving obstacle")
 
 
 def time_obstacle_moves(online, masks, repeat):
@@ -299,7 +301,7 @@ def run_case(name, blocked, *, repeat, rtol, with_direct, with_pyamg):
     mid_seconds, mid = time_moves(online, m1, m2, repeat)
     online.set_source(s)
     online.update()
-    # An obstacle moving by one cell (a 2 x 2 box in free space, back and forth): the
+    # An obstacle moving by one cell (one cell in free space, back and forth): the
     # default planner (a new set-up per move) and one that reuses its set-up for small
     # changes (reuse_setup=True), both with the local first guess
     box_corner, masks = obstacle_masks(blocked, [start_cell, goal_cell])
@@ -401,7 +403,7 @@ def print_table(rows):
     print(f"threads: {rows[0]['threads']} (1 thr s: the same cold solve on one thread, same map "
           "bit for bit); sweeps = cold time / one single-thread sweep, measured numba / nominal "
           "1.7 Gcell/s; warm: the plant moves by one cell in the map's corner, mid: in its "
-          "interior; obst: a 2 x 2 (x 2) obstacle moves by one cell, mean of 8 updates (a new "
+          "interior; obst: a one-cell obstacle moves by one cell, mean of 8 updates (a new "
           "set-up each), reuse: with reuse_setup=True (including the new set-ups it makes); "
           "pyamg = best of SA and RS with CG, setup + solve")
     for r in rows:
