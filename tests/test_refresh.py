@@ -275,21 +275,28 @@ def moving_box_planner(reuse, local, blocked, box, source, sink):
     return planner
 
 
-@pytest.mark.parametrize("reuse", [False, True], ids=["new-setup", "reused-setup"])
-def test_an_obstacle_moving_in_a_corridor_replans_to_the_same_map_faster(reuse):
-    # a one-cell obstacle steps along a corridor of the serpentine: the warm start is wrong
-    # only around it and the change dies out along the corridor, so the local guess
-    # leaves fewer iterations; maps agree with a cold solve within the tolerance (a cell
-    # leaves the blocks it crosses in one piece and their faces open: the set-up is kept)
-    blocked = serpentine_maze(120, corridor=8, wall=2)
+def corridor_obstacle(n, near):
+    """A serpentine maze, its free cells, and masks with one obstacle cell k cells along the
+    corridor from the free cell nearest ``near``."""
+    blocked = serpentine_maze(n, corridor=8, wall=2)
     free = np.argwhere(~blocked)
-    row, col = free[np.argmin(np.linalg.norm(free - [60, 40], axis=1))]
+    row, col = free[np.argmin(np.linalg.norm(free - near, axis=1))]
 
     def box(k):
         out = blocked.copy()
         out[row, col + k] = True
         return out
 
+    return blocked, free, box
+
+
+@pytest.mark.parametrize("reuse", [False, True], ids=["new-setup", "reused-setup"])
+def test_an_obstacle_moving_in_a_corridor_replans_to_the_same_map_faster(reuse):
+    # a one-cell obstacle steps along a corridor of the serpentine: the warm start is wrong
+    # only around it and the change dies out along the corridor, so the local guess
+    # leaves fewer iterations; maps agree with a cold solve within the tolerance (a cell
+    # leaves the blocks it crosses in one piece and their faces open: the set-up is kept)
+    blocked, free, box = corridor_obstacle(120, [60, 40])
     source, sink = tuple(free[0]), tuple(free[-1])
     with_guess = moving_box_planner(reuse, True, blocked, box, source, sink)
     without = moving_box_planner(reuse, False, blocked, box, source, sink)
@@ -313,15 +320,7 @@ def test_an_obstacle_moving_in_a_corridor_replans_to_the_same_map_faster(reuse):
 
 
 def test_a_reused_setup_that_cost_iterations_is_not_reused_again():
-    blocked = serpentine_maze(80, corridor=8, wall=2)
-    free = np.argwhere(~blocked)
-    row, col = free[np.argmin(np.linalg.norm(free - [40, 30], axis=1))]
-
-    def box(k):
-        out = blocked.copy()
-        out[row, col + k] = True
-        return out
-
+    blocked, free, box = corridor_obstacle(80, [40, 30])
     planner = moving_box_planner(True, True, blocked, box, tuple(free[0]), tuple(free[-1]))
     planner.set_blocked(box(1))
     planner.update()
