@@ -15,8 +15,12 @@ import scipy.sparse as sp
 from scipy.sparse import csgraph
 
 from ._graph import Graph, _check_node, check_blocked
+from ._incremental import degree_after_change
 
 __all__ = ["GridGraph", "available_memory_bytes"]
+
+#: :meth:`GridGraph.degree` patches its cached degree where at most this many cells changed
+DEGREE_PATCH_MAX_CELLS = 4096
 
 
 def available_memory_bytes():
@@ -216,13 +220,25 @@ class GridGraph(Graph):
         """Weighted degree per cell (see :meth:`Graph.degree`), computed axis by axis.
 
         The last result is cached (read-only) with its mask: on-line re-planning asks for the
-        same obstacles at every control tick.
+        same obstacles at every control tick, and after an obstacle move that changed a few
+        cells the cached degree is patched there (the same values bit for bit).
         """
         mask = check_blocked(blocked, self.n_nodes, shape=self._shape)
         key = mask.tobytes()
         cached = getattr(self, "_degree_cache", None)
         if cached is not None and cached[0] == key:
             return cached[1]
+        out = None
+        if cached is not None:
+            old_mask = np.frombuffer(cached[0], dtype=bool)
+            out = degree_after_change(self, old_mask, cached[1], mask, DEGREE_PATCH_MAX_CELLS)
+        if out is None:
+            out = self._full_degree(mask)
+        out.setflags(write=False)
+        self._degree_cache = (key, out)
+        return out
+
+    def _full_degree(self, mask):
         free = ~mask.reshape(self._shape)
         out = np.zeros(self._shape)
         for k in range(self.dim):
@@ -234,10 +250,7 @@ class GridGraph(Graph):
             c = self._axis_conductance[k]
             out += c * fwd
             out += c * np.roll(fwd, 1, axis=k)
-        out = out.reshape(-1)
-        out.setflags(write=False)
-        self._degree_cache = (key, out)
-        return out
+        return out.reshape(-1)
 
     def adjacency_matvec(self, values, blocked=None):
         out = np.zeros(self._shape)

@@ -14,6 +14,7 @@ import numpy as np
 
 from ._graph import check_blocked
 from ._grid import GridGraph
+from ._incremental import components_after_change
 from ._local_correction import local_correction as solve_local_change
 from ._local_correction import local_residual
 from ._refresh import changed_unknowns, dilate, neighbour_index
@@ -243,7 +244,11 @@ class OnlinePlanner:
             if inside.size:
                 raise ValueError(f"{name} node {int(inside[0])} is blocked (inside an obstacle)")
         if not self._space_valid:
-            self._space = FreeSpace(self.graph, blocked)
+            components, old = None, self._space
+            if old is not None and isinstance(self.graph, GridGraph):  # labels patched
+                components = components_after_change(
+                    self.graph, old.blocked, (old.n_comp, old.labels), blocked)
+            self._space = FreeSpace(self.graph, blocked, components)
             self._space_valid = True
             self._versions += 1
             self._space_version = self._versions
