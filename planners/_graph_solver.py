@@ -569,6 +569,25 @@ class AggregationHierarchy:
                 level = level.galerkin(aggregate, n_agg)
                 self.first_csr = 2
             self.levels.append(level)
+        self.dtype = np.dtype(dtype)
+        self._coarsen(level, coords, rule, 0)
+
+    def rebuild_below_grid(self, aggregate, n_aggregates, keys):
+        """Make the levels below a structured first coarse level again, from its new
+        aggregation (``coarsen_structured`` of its updated grid): what a new hierarchy over
+        the same two top levels builds, for an exact set-up update after an obstacle move."""
+        if self.first_csr != 2:
+            raise ValueError("rebuild_below_grid needs a structured first coarse level")
+        del self.levels[2:]
+        del self.aggregates[1:]
+        self.aggregates.append(aggregate)
+        level = self.levels[1].galerkin(aggregate, n_aggregates)
+        self.levels.append(level)
+        self._coarsen(level, keys, "blocks", 2)
+
+    def _coarsen(self, level, coords, rule, keep_work):
+        """Aggregate ``level`` (the last of :attr:`levels`) down to the coarsest and set up
+        the cycle's state; the work vectors of the first ``keep_work`` levels stay."""
         while level.n > self.coarsest_size:
             if rule == "blocks":
                 for _ in range(4):  # halve the cells until the level shrinks enough
@@ -597,7 +616,7 @@ class AggregationHierarchy:
             self.levels.append(level)
         self.coarsest = None
         self.direct = None  # what the choice of a sparse direct level found (see _coarse_direct)
-        if self.direct_coarse and cycle != "K":
+        if self.direct_coarse and self.cycle != "K":
             self.direct = choose_direct_level(self)
             k = self.direct["level"]
             if k is not None:
@@ -613,16 +632,18 @@ class AggregationHierarchy:
         # The cycle may run in single precision: it only has to approximate A^-1 (to ~1e-3),
         # and its kernels are memory-bound, so float32 halves their cost; the outer CG stays
         # in double precision and keeps the accuracy (flexible CG absorbs the rounding).
-        self.dtype = np.dtype(dtype)
         if self.dtype == np.float64:
             self.cycle_levels = self.levels
         else:
             self.cycle_levels = [lv.astype(self.dtype) for lv in self.levels]
-        # work vectors per level: x, b, and for the K-cycle c1, c2, v1, v2, r~
-        self.work = [(np.zeros(lv.n, self.dtype), np.zeros(lv.n, self.dtype)) for lv in self.levels]
+        # work vectors per level: x, b, and for the K-cycle only c1, c2, v1, v2, r~ (five
+        # vectors per inner level: 10 MB of zeros at 1024^2 that a W-cycle never reads)
+        self.work = self.work[:keep_work] if keep_work else []
+        self.work += [(np.zeros(lv.n, self.dtype), np.zeros(lv.n, self.dtype))
+                      for lv in self.levels[keep_work:]]
         self.kwork = [
             tuple(np.zeros(lv.n, self.dtype) for _ in range(5))
-            if 0 < i < len(self.levels) - 1
+            if self.cycle == "K" and 0 < i < len(self.levels) - 1
             else None
             for i, lv in enumerate(self.levels)
         ]

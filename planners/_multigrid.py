@@ -73,6 +73,7 @@ from ._grid3_kernels import edge_conductances, edge_mask
 from ._grid_bands import BandedLevel
 from ._grid_coarse import coarsen_structured, structured_coarse_level
 from ._jit import njit
+from ._rebuild import rebuild_structured
 from ._refresh import (
     block_topology_kept,
     changed_unknowns,
@@ -362,6 +363,7 @@ class GridMultigridSolver(ActivitySolver):
         }
         self.hierarchy = None
         self._stale_cells = 0  # cells whose solved status changed since (see refresh)
+        self._block_active = None
         if self.structured:
             shape = tuple(graph.shape) if graph.dim > 1 else (1, graph.n_nodes)
             cond = grid_conductances(graph, op.unknown)
@@ -377,6 +379,7 @@ class GridMultigridSolver(ActivitySolver):
                 built = structured_coarse_level(self._finest, aggregate, n_agg, coords)
                 if built is not None:
                     level, aggregate, block_active = built
+                    self._block_active = block_active  # blocks with a grid node (rebuild)
                     n_agg, coords = level.n, None
                     coarse_grid = (level, *coarsen_structured(level, block_active))
             self.hierarchy = AggregationHierarchy(
@@ -435,6 +438,33 @@ class GridMultigridSolver(ActivitySolver):
             cached = finest._agg_kernel if finest._agg_source is aggregate else None
             refresh_aggregate(aggregate, cached, graph.shape, operator.unknown, changed)
             self._stale_cells += changed.size
+        self.operator = operator
+        return changed
+
+    def rebuild(self, operator):
+        """Take a new ``operator`` on the same grid by updating the set-up exactly: the same
+        hierarchy, bit for bit, as a new set-up (:mod:`planners._rebuild`), for a fraction
+        of its cost where a few cells joined or left the solved region.
+
+        Returns the flat indices of those cells, or None, changing nothing, where a new
+        set-up is needed: another graph or boundary kind, no structured block grid, a
+        single-precision cycle, coarse levels left stale by :meth:`refresh`, more than
+        ``REBUILD_MAX_CELLS`` changed cells, a block around them cut into pieces or next to
+        a block that is, or a change :func:`~planners._refresh.refresh_finest` cannot follow.
+        """
+        old = self.operator
+        if (
+            operator.graph is not old.graph
+            or operator.singular != old.singular
+            or not self.structured
+            or old.graph.dim not in (2, 3)
+            or self.hierarchy.dtype != np.float64
+            or self._stale_cells
+        ):
+            return None
+        changed = changed_unknowns(old, operator)
+        if changed.size and not rebuild_structured(self, operator, changed):
+            return None
         self.operator = operator
         return changed
 

@@ -111,6 +111,14 @@ class OnlinePlanner:
         is the same either way (the solve still runs to ``rtol``). After an obstacle move
         on a grid the same is done for the change the move makes: the warm start's residual
         around the cells that joined or left the solved region is solved in a box there.
+    rebuild_setup : bool, default True
+        On grids (2-D, 3-D multigrid), an obstacle move that changes a few cells updates the
+        multigrid set-up instead of making a new one: the finest level and the block grid
+        are patched around the change and the smaller levels below are built again
+        (:meth:`GridMultigridSolver.rebuild`). The set-up, and so every map, is the same bit
+        for bit as a new one; at 1024^2 it costs ~15 ms instead of ~50 ms. A new one is made
+        where a 2 x 2 (x 2) block around the change is cut into pieces (or lies next to one
+        that is) and where more than a few hundred cells changed.
     reuse_setup : bool, default False
         On grids (2-D, 3-D multigrid), an obstacle move that changes a few cells keeps the
         multigrid set-up: its finest level is patched to the new obstacles and its coarse
@@ -131,14 +139,16 @@ class OnlinePlanner:
     result : ActivityResult or None
         The last update's result.
     setups : int
-        How many times the solver was set up (plant and goal moves need none with Neumann
-        walls; an obstacle move needs one unless the set-up is reused).
+        How many times the solver was set up anew (plant and goal moves need none with
+        Neumann walls; an obstacle move needs one unless the set-up is updated or reused).
     refreshes : int
         How many obstacle moves reused the set-up instead (``reuse_setup``).
+    rebuilds : int
+        How many obstacle moves updated the set-up exactly instead (``rebuild_setup``).
     """
 
     def __init__(self, graph, *, method="auto", rtol=1e-8, boundary="neumann",
-                 local_correction=True, reuse_setup=False):
+                 local_correction=True, rebuild_setup=True, reuse_setup=False):
         self.graph = check_graph(graph)
         if isinstance(method, str) and method == "auto" and not isinstance(graph, GridGraph):
             # re-plans reuse the set-up: a factorisation re-solves in milliseconds (measured
@@ -152,6 +162,7 @@ class OnlinePlanner:
         self.rtol = float(rtol)
         self.boundary = boundary
         self.local_correction = bool(local_correction) and isinstance(graph, GridGraph)
+        self.rebuild_setup = bool(rebuild_setup)
         self.reuse_setup = bool(reuse_setup)
         self._rhs = None  # the last update's right-hand side, its support and solver key
         self._local_hint = (None, None)  # (radius, ratio) the last local first guess ended with
@@ -173,6 +184,7 @@ class OnlinePlanner:
         self.result = None
         self.setups = 0
         self.refreshes = 0
+        self.rebuilds = 0
         self._stale = False  # the reused set-up cost iterations: make a new one next time
         self._fresh_iterations = None  # iterations of the last obstacle move with a new set-up
 
@@ -271,19 +283,25 @@ class OnlinePlanner:
         key = (self._space_version, problem.setup_key)
         changed = None  # cells that joined or left the solved region (same grid)
         refreshed = False
+        rebuilt = False
         if self._solver is None or key != self._solver_key:
             old = None if self._solver is None else self._solver.operator
             if self.reuse_setup and hasattr(self._solver, "refresh") and not self._stale:
                 changed = self._solver.refresh(problem.operator)
                 refreshed = changed is not None
-            if not refreshed:
+            if not refreshed and self.rebuild_setup and hasattr(self._solver, "rebuild"):
+                changed = self._solver.rebuild(problem.operator)
+                rebuilt = changed is not None
+            if refreshed:
+                self.refreshes += 1
+            elif rebuilt:
+                self.rebuilds += 1
+            else:
                 if isinstance(self.graph, GridGraph) and old is not None:
                     changed = changed_unknowns(old, problem.operator)
                 self._solver = self._solver_cls(problem.operator)
                 self.setups += 1
                 self._stale = False
-            else:
-                self.refreshes += 1
             self._solver_key = key
         x0 = None
         support = np.union1d(self._source_idx, self._sink_idx)
@@ -307,6 +325,7 @@ class OnlinePlanner:
                 self._stale = result.iterations > self._fresh_iterations + 1
         result.info["setups"] = self.setups
         result.info["refreshed"] = refreshed
+        result.info["rebuilt"] = rebuilt
         result.info["local_cells"] = local_cells
         self._rhs = (problem.rhs, support, key)
         self.result = result

@@ -146,10 +146,16 @@ def test_plant_and_goal_moves_reuse_the_hierarchy(what):
     assert warm.iterations <= cold.iterations
 
 
-@pytest.mark.parametrize("reuse", [False, True], ids=["new-setup", "reused-setup"])
-def test_obstacle_change_and_unreachable_recovers(reuse):
+@pytest.mark.parametrize(
+    "reuse, rebuild, after_door, after_wider",
+    [(False, False, (2, 0, 0), (3, 0, 0)),
+     (True, False, (2, 0, 0), (2, 1, 0)),
+     (False, True, (1, 0, 1), (1, 0, 2)),
+     (True, True, (1, 0, 1), (1, 1, 1))],
+    ids=["new-setup", "reused-setup", "rebuilt-setup", "reused-or-rebuilt"])
+def test_obstacle_change_and_unreachable_recovers(reuse, rebuild, after_door, after_wider):
     g = GridGraph((20, 20))
-    planner = OnlinePlanner(g, method="multigrid", reuse_setup=reuse)
+    planner = OnlinePlanner(g, method="multigrid", reuse_setup=reuse, rebuild_setup=rebuild)
     planner.set_source(g.index((2, 2)))
     planner.set_sink(g.index((2, 17)))
     assert planner.update().status == "converged"
@@ -162,13 +168,15 @@ def test_obstacle_change_and_unreachable_recovers(reuse):
     planner.set_blocked(wall)
     r = planner.update()
     assert r.status == "converged"
-    # 19 cells left the solved region: more than a reused set-up takes (refresh_max_cells)
-    assert (planner.setups, planner.refreshes) == (2, 0)
+    # 19 cells left the solved region: more than a reused set-up takes (refresh_max_cells),
+    # few enough for an exact update (every block around them stays in one piece)
+    assert (planner.setups, planner.refreshes, planner.rebuilds) == after_door
+    assert r.info["rebuilt"] == rebuild
     wall[18, 10] = False  # a wider door: two cells join, the set-up is kept if allowed
     planner.set_blocked(wall)
     r = planner.update()
     assert r.status == "converged" and r.info["refreshed"] == reuse
-    assert (planner.setups, planner.refreshes) == ((2, 1) if reuse else (3, 0))
+    assert (planner.setups, planner.refreshes, planner.rebuilds) == after_wider
 
 
 def test_budgeted_updates_continue_where_they_stopped():

@@ -1,0 +1,203 @@
+"""The exact set-up update after an obstacle move (planners._rebuild,
+GridMultigridSolver.rebuild): the updated hierarchy against a new set-up array by array and
+the maps bit for bit, the refusals, and the on-line planner taking it by default."""
+
+import time
+
+import numpy as np
+import pytest
+from hypothesis import assume, given, settings
+from hypothesis import strategies as st
+
+from planners import GridGraph, OnlinePlanner
+from planners._graph_solver import CSRLevel
+from planners._grid_coarse import PatchedGridLevel
+from planners._multigrid import GridLevel, GridMultigridSolver
+from planners._solve import Problem, run_solver
+from planners._sources import node_weights
+
+GRIDS = {
+    "2d": ((40, 36), False),
+    "2d-odd-periodic": ((41, 35), (True, True)),
+    "3d": ((14, 12, 10), False),
+    "3d-odd-periodic": ((15, 12, 11), (True, False, True)),
+}
+
+
+def problem(graph, blocked, boundary, source, sink):
+    n = graph.n_nodes
+    return Problem(graph, node_weights(source, n, "source"), node_weights(sink, n, "sink"),
+                   blocked, boundary)
+
+
+def nearby_toggle(graph, blocked, rng, count, keep):
+    """``blocked`` with ``count`` cells toggled within two cells of a random cell."""
+    shape = np.array(graph.shape)
+    centre = rng.integers(0, shape)
+    cells = np.clip(centre + rng.integers(-2, 3, size=(count, shape.size)), 0, shape - 1)
+    flat = np.ravel_multi_index(tuple(cells.T), graph.shape)
+    out = blocked.copy()
+    out[flat] = ~out[flat]
+    out[keep] = False
+    return out
+
+
+def assert_same_grid_level(a, b):
+    for name in ("diag", "excess", "inv_diag"):
+        np.testing.assert_array_equal(getattr(a, name), getattr(b, name), err_msg=name)
+    if a.three:
+        np.testing.assert_array_equal(a.mask, b.mask)
+        assert a.g == b.g
+    else:
+        for ca, cb in zip(a._c, b._c, strict=True):
+            np.testing.assert_array_equal(ca, cb)
+    assert (a.independent_colours, a.wraps_axis0) == (b.independent_colours, b.wraps_axis0)
+    assert a._bands.possible == b._bands.possible
+
+
+def assert_same_level(a, b):
+    assert type(a) is type(b)
+    if isinstance(a, GridLevel):
+        assert_same_grid_level(a, b)
+    elif isinstance(a, PatchedGridLevel):
+        assert_same_grid_level(a.grid, b.grid)
+        for name in ("grid_excess", "positions", "cols", "vals", "indptr", "extra_excess",
+                     "g_node", "g_extra", "g_c"):
+            np.testing.assert_array_equal(getattr(a, name), getattr(b, name), err_msg=name)
+    else:
+        assert isinstance(a, CSRLevel)
+        for name in ("indptr", "indices", "data", "inv_diag", "excess"):
+            np.testing.assert_array_equal(getattr(a, name), getattr(b, name), err_msg=name)
+
+
+def assert_same_hierarchy(a, b):
+    assert len(a.levels) == len(b.levels) and a.first_csr == b.first_csr
+    for la, lb in zip(a.levels, b.levels, strict=True):
+        assert_same_level(la, lb)
+    assert len(a.aggregates) == len(b.aggregates)
+    for ga, gb in zip(a.aggregates, b.aggregates, strict=True):
+        np.testing.assert_array_equal(ga, gb)
+    assert type(a.coarsest) is type(b.coarsest)
+
+
+def world(grid, seed, density=0.15):
+    shape, periodic = GRIDS[grid]
+    rng = np.random.default_rng(seed)
+    # uneven spacing: conductances that are not integers, so sums in another order round
+    # differently
+    graph = GridGraph(shape, spacing=rng.uniform(0.6, 1.7, len(shape)), periodic=periodic)
+    blocked = rng.random(graph.n_nodes) < density
+    free = np.flatnonzero(~blocked)
+    return graph, blocked, int(free[0]), int(free[-1]), rng
+
+
+@settings(max_examples=40, deadline=None)
+@given(grid=st.sampled_from(sorted(GRIDS)), boundary=st.sampled_from(["neumann", "dirichlet"]),
+       seed=st.integers(0, 10_000), count=st.integers(1, 4), density=st.sampled_from([0.0, 0.15]))
+def test_a_rebuilt_setup_equals_a_new_one(grid, boundary, seed, count, density):
+    graph, blocked, s, t, rng = world(grid, seed, density)
+    first = problem(graph, blocked, boundary, s, t)
+    assume(first.reachable)
+    solver = GridMultigridSolver(first.operator)
+    start = time.perf_counter()
+    run_solver(solver, first, None, 1e-6, None, None, start)  # fills the kernels' caches
+    second = problem(graph, nearby_toggle(graph, blocked, rng, count, [s, t]), boundary, s, t)
+    assume(second.reachable)
+    changed = solver.rebuild(second.operator)
+    if changed is None:  # refused: nothing changed
+        assert solver.operator is first.operator
+        assert_same_hierarchy(solver.hierarchy, GridMultigridSolver(first.operator).hierarchy)
+        return
+    np.testing.assert_array_equal(
+        changed, np.flatnonzero(first.operator.unknown != second.operator.unknown))
+    fresh = GridMultigridSolver(second.operator)
+    assert_same_hierarchy(solver.hierarchy, fresh.hierarchy)
+    got = run_solver(solver, second, None, 1e-9, None, None, start)
+    want = run_solver(fresh, second, None, 1e-9, None, None, start)
+    np.testing.assert_array_equal(got.activity, want.activity)
+    assert got.iterations == want.iterations
+
+
+def box_masks(shape, corner, size, steps):
+    """Masks of a ``size`` box moving one cell along the last axis ``steps`` times."""
+    for k in range(steps):
+        mask = np.zeros(shape, dtype=bool)
+        lo = np.array(corner)
+        lo[-1] += k
+        mask[tuple(slice(a, a + size) for a in lo)] = True
+        yield mask.reshape(-1)
+
+
+@pytest.mark.parametrize("shape, size", [((64, 64), 1), ((64, 64), 2), ((20, 18, 16), 2)],
+                         ids=["one cell", "2x2 box", "2x2x2 box"])
+def test_rebuild_takes_moving_obstacles_and_chains(shape, size):
+    # the common case must take the fast path, also several times in a row; a box of two
+    # cells a side empties and refills whole blocks as it moves
+    graph = GridGraph(shape, spacing=np.linspace(0.8, 1.3, len(shape)))
+    corner = [n // 2 - 1 for n in shape]
+    solver = None
+    for k, mask in enumerate(box_masks(shape, corner, size, 6)):
+        op = problem(graph, mask, "dirichlet", 0, graph.n_nodes - 1).operator
+        if solver is None:
+            solver = GridMultigridSolver(op)
+            continue
+        assert solver.rebuild(op) is not None, k
+        assert_same_hierarchy(solver.hierarchy, GridMultigridSolver(op).hierarchy)
+        np.testing.assert_array_equal(solver._block_active,
+                                      GridMultigridSolver(op)._block_active)
+
+
+def test_rebuild_refuses_and_changes_nothing():
+    graph = GridGraph((32, 32))
+    blocked = np.zeros(graph.n_nodes, dtype=bool)
+    base = problem(graph, blocked, "neumann", 0, graph.n_nodes - 1)
+    split = blocked.copy()  # a 2 x 2 block with its two diagonal cells blocked: two pieces
+    split[graph.index(np.array([[10, 10], [11, 11]]))] = True
+    many = blocked.copy().reshape(32, 32)
+    many[4:28, 4:28] = True  # 576 cells, more than REBUILD_MAX_CELLS
+    many = many.reshape(-1)
+    cases = {
+        "another graph": problem(GridGraph((32, 32)), blocked, "neumann", 0, 1023).operator,
+        "another boundary": problem(graph, blocked, "dirichlet", 0, 1023).operator,
+        "a block in two pieces": problem(graph, split, "neumann", 0, 1023).operator,
+        "too many cells": problem(graph, many, "neumann", 0, 1023).operator,
+    }
+    for name, operator in cases.items():
+        solver = GridMultigridSolver(base.operator)
+        assert solver.rebuild(operator) is None, name
+        assert solver.operator is base.operator
+        assert_same_hierarchy(solver.hierarchy, GridMultigridSolver(base.operator).hierarchy)
+
+
+def test_rebuild_refuses_after_a_stale_refresh():
+    graph = GridGraph((32, 32))
+    blocked = np.zeros(graph.n_nodes, dtype=bool)
+    solver = GridMultigridSolver(problem(graph, blocked, "neumann", 0, 1023).operator)
+    one, two = blocked.copy(), blocked.copy()
+    one[graph.index(np.array([10, 10]))] = True
+    two[graph.index(np.array([10, 11]))] = True
+    assert solver.refresh(problem(graph, one, "neumann", 0, 1023).operator) is not None
+    assert solver.rebuild(problem(graph, two, "neumann", 0, 1023).operator) is None
+
+
+@pytest.mark.parametrize("boundary", ["neumann", "dirichlet"])
+def test_online_obstacle_moves_rebuild_by_default(boundary):
+    graph = GridGraph((48, 48))
+    blocked = np.zeros(graph.n_nodes, dtype=bool)
+    planner = OnlinePlanner(graph, boundary=boundary)
+    planner.set_source(graph.index(np.array([3, 3])))
+    planner.set_sink(graph.index(np.array([44, 44])))
+    for column in range(18, 24):
+        mask = blocked.copy()
+        mask[graph.index(np.array([24, column]))] = True
+        planner.set_blocked(mask)
+        result = planner.update()
+        cold = run_solver(
+            GridMultigridSolver(problem(graph, mask, boundary, planner._source_idx,
+                                        planner._sink_idx).operator),
+            problem(graph, mask, boundary, planner._source_idx, planner._sink_idx),
+            None, planner.rtol, None, None, time.perf_counter())
+        np.testing.assert_allclose(result.activity, cold.activity,
+                                   atol=1e-6 * np.ptp(cold.activity))
+    assert planner.setups == 1 and planner.rebuilds == 5
+    assert result.info["rebuilt"]
