@@ -184,20 +184,22 @@ def obstacle_masks(blocked, avoid):
 
 
 def time_obstacle_moves(online, masks, repeat):
-    """(mean and best seconds, last result, set-ups, reuses) of updates after the obstacle
-    moves back and forth by one cell; the mean includes the new set-ups the planner makes."""
+    """(mean and best seconds, last result, new set-ups, reused set-ups, updated set-ups) of
+    updates after the obstacle moves back and forth by one cell; the mean includes the new
+    set-ups the planner makes."""
     for mask in (masks[0], masks[1], masks[0]):  # warm-up: the first calls load kernels
         online.set_blocked(mask)
         online.update()
-    setups, refreshes = online.setups, online.refreshes
+    counts = (online.setups, online.refreshes, online.rebuilds)
     times, result = [], None
     for k in range(max(repeat, 8)):
         online.set_blocked(masks[(k + 1) % 2])
         begin = time.perf_counter()
         result = online.update()
         times.append(time.perf_counter() - begin)
-    return (float(np.mean(times)), min(times), result, online.setups - setups,
-            online.refreshes - refreshes)
+    after = (online.setups, online.refreshes, online.rebuilds)
+    return (float(np.mean(times)), min(times), result,
+            *(b - a for a, b in zip(counts, after, strict=True)))
 
 
 def time_moves(online, a, b, repeat):
@@ -301,16 +303,18 @@ def run_case(name, blocked, *, repeat, rtol, with_direct, with_pyamg):
     mid_seconds, mid = time_moves(online, m1, m2, repeat)
     online.set_source(s)
     online.update()
-    # An obstacle moving by one cell (one cell in free space, back and forth): the
-    # default planner (a new set-up per move) and one that reuses its set-up for small
-    # changes (reuse_setup=True), both with the local first guess
+    # An obstacle moving by one cell (one cell in free space, back and forth), all with the
+    # local first guess: the default planner (the set-up updated exactly), the baseline of
+    # a new set-up per move (rebuild_setup=False), and reuse_setup=True (the coarse levels
+    # kept as they were)
     box_corner, masks = obstacle_masks(blocked, [start_cell, goal_cell])
     obstacle = {}
-    for reuse in (True, False):
-        planner = OnlinePlanner(graph, rtol=rtol, reuse_setup=reuse)
+    modes = {"new": {"rebuild_setup": False}, "default": {}, "reuse": {"reuse_setup": True}}
+    for mode, options in modes.items():
+        planner = OnlinePlanner(graph, rtol=rtol, **options)
         planner.set_source(s)
         planner.set_sink(t)
-        obstacle[reuse] = time_obstacle_moves(planner, masks, repeat)
+        obstacle[mode] = time_obstacle_moves(planner, masks, repeat)
     # The on-line mode: a fixed budget of cycles per control tick after the move, each time
     # from a converged map (best of ``repeat``: a single sample caught host stalls).
     budget_seconds, budget = np.inf, None
@@ -348,14 +352,10 @@ def run_case(name, blocked, *, repeat, rtol, with_direct, with_pyamg):
         "budget2_residual": budget.residual,
         "budget2_descent_reaches_goal": bool(budget_path.reached),
         "obstacle_corner": list(box_corner),
-        "obstacle_s": obstacle[False][0],
-        "obstacle_best_s": obstacle[False][1],
-        "obstacle_it": obstacle[False][2].iterations,
-        "obstacle_reuse_s": obstacle[True][0],
-        "obstacle_reuse_best_s": obstacle[True][1],
-        "obstacle_reuse_it": obstacle[True][2].iterations,
-        "obstacle_reuse_setups": obstacle[True][3],
-        "obstacle_reuses": obstacle[True][4],
+        **{f"obstacle_{mode}_{key}": value
+           for mode, (mean, best, last, setups, reuses, updates) in obstacle.items()
+           for key, value in (("s", mean), ("best_s", best), ("it", last.iterations),
+                              ("setups", setups), ("reuses", reuses), ("updates", updates))},
         "initial_only_s": warm_start_seconds,
         "initial_only_it": warm_start.iterations,
         "sweep_nominal_s": graph.n_nodes / NOMINAL_CELLS_PER_SECOND,
@@ -383,7 +383,7 @@ def _ratio(other, ours):
 def print_table(rows):
     header = (f"{'case':<17} {'cells':>9} {'cold s':>8} {'1 thr s':>8} {'it':>3} {'sweeps':>11} "
               f"{'warm s':>8} {'it':>3} {'warm/cold':>9} {'mid s':>7} {'it':>3} {'mid/cold':>8} "
-              f"{'obst s':>7} {'obst/cold':>9} {'reuse s':>8} "
+              f"{'obst s':>7} {'obst/cold':>9} {'new-setup s':>11} {'reuse s':>8} "
               f"{'pyamg s':>8} {'pyamg/us':>8} "
               f"{'direct s':>8} {'dir/us':>7} {'dijkstra':>8} {'us/dijk':>7}")
     print(header)
@@ -395,17 +395,18 @@ def print_table(rows):
               f"{r['cold_it']:>3} {sweeps:>11} "
               f"{r['warm_s']:8.3f} {r['warm_it']:>3} {r['warm_s'] / r['cold_s']:9.3f} "
               f"{r['mid_s']:7.3f} {r['mid_it']:>3} {r['mid_s'] / r['cold_s']:8.3f} "
-              f"{r['obstacle_s']:7.3f} {r['obstacle_s'] / r['cold_s']:9.3f} "
-              f"{r['obstacle_reuse_s']:8.3f} "
+              f"{r['obstacle_default_s']:7.3f} {r['obstacle_default_s'] / r['cold_s']:9.3f} "
+              f"{r['obstacle_new_s']:11.3f} {r['obstacle_reuse_s']:8.3f} "
               f"{_fmt(r['pyamg_s'])} {_ratio(r['pyamg_s'], r['cold_s']):>8} "
               f"{_fmt(r['direct_s'])} {_ratio(r['direct_s'], r['cold_s']):>7} "
               f"{r['dijkstra_s']:8.3f} {r['cold_s'] / r['dijkstra_s']:6.2f}×")
     print(f"threads: {rows[0]['threads']} (1 thr s: the same cold solve on one thread, same map "
           "bit for bit); sweeps = cold time / one single-thread sweep, measured numba / nominal "
           "1.7 Gcell/s; warm: the plant moves by one cell in the map's corner, mid: in its "
-          "interior; obst: a one-cell obstacle moves by one cell, mean of 8 updates (a new "
-          "set-up each), reuse: with reuse_setup=True (including the new set-ups it makes); "
-          "pyamg = best of SA and RS with CG, setup + solve")
+          "interior; obst: a one-cell obstacle moves by one cell, mean of 8 updates (the "
+          "set-up updated exactly, the default), new-setup: a new set-up each "
+          "(rebuild_setup=False), reuse: with reuse_setup=True (including the new set-ups "
+          "it makes); pyamg = best of SA and RS with CG, setup + solve")
     for r in rows:
         print(f"  {r['case']}: solver {r['method']}, residual {r['cold_residual']:.1e} "
               f"(warm {r['warm_residual']:.1e}; local first guess over {r['warm_local_cells']} "
@@ -416,10 +417,13 @@ def print_table(rows):
               f"on-line update with 2 cycles {1e3 * r['budget2_s']:.1f} ms, residual "
               f"{r['budget2_residual']:.1e}, descent "
               f"{'reaches' if r['budget2_descent_reaches_goal'] else 'MISSES'} the goal; "
-              f"obstacle at {tuple(r['obstacle_corner'])}: best {1e3 * r['obstacle_best_s']:.1f}"
-              f" ms, last {r['obstacle_it']} it; reusing the set-up best "
-              f"{1e3 * r['obstacle_reuse_best_s']:.1f} ms, {r['obstacle_reuse_setups']} new "
-              f"set-ups and {r['obstacle_reuses']} reused, last {r['obstacle_reuse_it']} it")
+              f"obstacle at {tuple(r['obstacle_corner'])}: "
+              + "; ".join(
+                  f"{mode} best {1e3 * r[f'obstacle_{mode}_best_s']:.1f} ms, last "
+                  f"{r[f'obstacle_{mode}_it']} it, set-ups {r[f'obstacle_{mode}_setups']} new "
+                  f"/ {r[f'obstacle_{mode}_updates']} updated / "
+                  f"{r[f'obstacle_{mode}_reuses']} reused"
+                  for mode in ("default", "new", "reuse")))
 
 
 def print_targets(rows, quick):
@@ -436,8 +440,8 @@ def print_targets(rows, quick):
         checks.append((f"{r['case']}: warm ≤ 1/10 cold (interior move)",
                        r["mid_s"] <= 0.1 * r["cold_s"], f"{r['mid_s'] / r['cold_s']:.3f}"))
         checks.append((f"{r['case']}: warm ≤ 1/10 cold (obstacle move)",
-                       r["obstacle_s"] <= 0.1 * r["cold_s"],
-                       f"{r['obstacle_s'] / r['cold_s']:.3f}"))
+                       r["obstacle_default_s"] <= 0.1 * r["cold_s"],
+                       f"{r['obstacle_default_s'] / r['cold_s']:.3f}"))
         if r["case"].endswith("³") and not quick:
             checks.append((f"{r['case']}: ≤ 1 s", r["cold_s"] <= 1.0, f"{r['cold_s']:.3f} s"))
     print("\ntargets:")

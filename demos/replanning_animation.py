@@ -111,8 +111,9 @@ print(f"  warm residual per tick: median {np.median(log_array[:, 2]):.1e}, "
 warm_ms, cold_ms = 1e3 * np.median(log_array[:, 4]), 1e3 * np.median(log_array[:, 5])
 print(f"  cold solve of the same state: median {np.median(log_array[:, 3]):.0f} cycles, "
       f"{cold_ms:.1f} ms; warm update {warm_ms:.1f} ms")
-print(f"  obstacle changes: {online.setups - 1 + online.refreshes}, of which {online.refreshes} "
-      f"kept the solver's set-up and {online.setups - 1} made a new one")
+changes = online.setups - 1 + online.refreshes + online.rebuilds
+print(f"  obstacle changes: {changes}, of which {online.rebuilds} updated the solver's set-up, "
+      f"{online.refreshes} kept it and {online.setups - 1} made a new one")
 print(f"  descent from the plant reached the goal on {sum(r[6] == 'reached' for r in log)} "
       f"of {len(log)} ticks; final distance to goal "
       f"{np.linalg.norm(plant - graph.positions[goal]):.2f} cells")
