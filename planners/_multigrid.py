@@ -56,8 +56,9 @@ colour): a prototype of two sweeps at 1024^2 7.1 -> 6.3 ms, too little for rewri
 kernel. Session 5: the K-cycle on the grid hierarchy (1024^2 blocks and serpentine: the same
 9 and 7 iterations with correction scale 1.9, 13 without, and slower).
 
-After an obstacle move :meth:`GridMultigridSolver.refresh` patches the finest level instead
-of a new set-up (:mod:`planners._refresh`).
+After an obstacle move :meth:`GridMultigridSolver.rebuild` updates the set-up exactly
+(:mod:`planners._rebuild`), and :meth:`GridMultigridSolver.refresh` patches only the
+finest level (:mod:`planners._refresh`), instead of a new set-up.
 """
 
 import time

@@ -116,14 +116,17 @@ class OnlinePlanner:
         multigrid set-up instead of making a new one: the finest level and the block grid
         are patched around the change and the smaller levels below are built again
         (:meth:`GridMultigridSolver.rebuild`). The set-up, and so every map, is the same bit
-        for bit as a new one; at 1024^2 it costs ~15 ms instead of ~50 ms. A new one is made
-        where a 2 x 2 (x 2) block around the change is cut into pieces (or lies next to one
-        that is) and where more than a few hundred cells changed.
+        for bit as a new one, for 13-25 ms instead of ~50 ms at 1024^2 and ~21 instead of
+        ~90 ms at 128^3 (the benchmark's maps). A new one is made where a 2 x 2 (x 2) block
+        around the change is cut into pieces (or lies next to one that is) and where more
+        than a few hundred cells changed.
     reuse_setup : bool, default False
         On grids (2-D, 3-D multigrid), an obstacle move that changes a few cells keeps the
         multigrid set-up: its finest level is patched to the new obstacles and its coarse
         levels stay (:meth:`GridMultigridSolver.refresh`). A converged map is the same, within
-        ``rtol``; a new set-up is saved (~50 ms at 1024^2). A new one is still made when the
+        ``rtol``; it saves even the exact update's rebuilding of the levels below the block
+        grid (5-25 ms at 1024^2), at the price of a staler preconditioner. A new one (or an
+        exact update) is still made when the
         2 x 2 (x 2) blocks around the change lose or gain cells entirely, split, or open or
         close a face to a neighbour block (the coarse levels would be wrong in which nodes
         touch), when more than ``GridMultigridSolver.refresh_max_cells`` cells changed since

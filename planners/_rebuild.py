@@ -7,8 +7,10 @@ grid (:mod:`planners._grid_coarse`) are patched in the blocks around the change,
 levels below the block grid, which are 4x (8x in 3-D) smaller than it, are built again from
 it. Every patched value is computed with a new set-up's sums in the same order, so the
 hierarchy, and every map solved with it, equals a new set-up's bit for bit (the tests
-compare them array by array). A new set-up costs ~50 ms at 1024^2 and ~0.1 s at 128^3;
-the levels below the block grid ~10-15 ms of that.
+compare them array by array). On the benchmark's maps (one obstacle cell moved by one
+cell, min of 8) the update takes 13 ms against a new set-up's 53 ms on the 1024^2 random
+blocks, 24 against 49 ms on the 1024^2 serpentine (whose first CSR level is factorised
+again), 20 against 88 ms at 128^3; most of it is the levels below the block grid.
 
 It applies where every 2 x 2 (x 2) block around the change holds at most one piece of the
 solved region after the move, and no block within one block of those holds an extra piece

@@ -2,8 +2,9 @@
 
 An obstacle move changes the operator only at the cells that joined or left the solved
 region and at their neighbours. A new set-up (block aggregation, Galerkin products, the
-coarse levels) costs ~50-60 ms at 1024^2 and ~0.1 s at 128^3, as much as half a cold solve.
-Instead, :meth:`GridMultigridSolver.refresh` patches the finest level in place over the box
+coarse levels) costs ~50-60 ms at 1024^2 and ~0.1 s at 128^3, as much as half a cold solve;
+the exact update of :mod:`planners._rebuild` (the default on-line) 5-25 ms. Cheaper still,
+and opt-in, :meth:`GridMultigridSolver.refresh` patches the finest level in place over the box
 around those cells (conductances, 1/d, row sums, the aggregate map) and keeps the coarse
 levels as they were. The finest level, which is the operator CG iterates with, is then
 exactly the new one; the cycle built on the old coarse levels stays symmetric positive
