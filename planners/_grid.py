@@ -14,6 +14,7 @@ import scipy.ndimage as ndi
 import scipy.sparse as sp
 from scipy.sparse import csgraph
 
+from ._degree import grid_degree
 from ._graph import Graph, _check_node, check_blocked
 from ._incremental import degree_after_change
 
@@ -239,18 +240,8 @@ class GridGraph(Graph):
         return out
 
     def _full_degree(self, mask):
-        free = ~mask.reshape(self._shape)
-        out = np.zeros(self._shape)
-        for k in range(self.dim):
-            fwd = free & np.roll(free, -1, axis=k)  # the edge (cell, cell + e_k) is kept
-            if not self._periodic[k]:
-                idx = [slice(None)] * self.dim
-                idx[k] = -1
-                fwd[tuple(idx)] = False
-            c = self._axis_conductance[k]
-            out += c * fwd
-            out += c * np.roll(fwd, 1, axis=k)
-        return out.reshape(-1)
+        free = np.ascontiguousarray(~mask.reshape(self._shape))
+        return grid_degree(self._shape, self._axis_conductance, self._periodic, free)
 
     def adjacency_matvec(self, values, blocked=None):
         out = np.zeros(self._shape)

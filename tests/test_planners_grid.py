@@ -10,6 +10,7 @@ from hypothesis import strategies as st
 from scipy.sparse import csgraph
 
 from planners import Graph, GridGraph
+from planners._degree import grid_degree, grid_degree_reference
 
 GRIDS = {
     "1d": ((7,), False),
@@ -171,3 +172,22 @@ def test_adjacency_is_symmetric():
     w = g.adjacency(np.random.default_rng(1).random(30) < 0.2)
     assert (abs(w - w.T)).max() == 0
     assert sp.isspmatrix_csr(w) or w.format == "csr"
+
+
+@settings(max_examples=60, deadline=None)
+@given(
+    shape=st.lists(st.integers(1, 9), min_size=1, max_size=4),
+    periodic_bits=st.integers(0, 15),
+    density=st.floats(0.0, 0.8),
+    seed=st.integers(0, 2**31),
+)
+def test_compiled_degree_equals_numpy_twin_bit_for_bit(shape, periodic_bits, density, seed):
+    # the refresh and patch paths recompute degrees in the reference's order: bit for bit
+    rng = np.random.default_rng(seed)
+    shape = tuple(shape)
+    periodic = tuple(bool(periodic_bits >> a & 1) and n >= 3 for a, n in enumerate(shape))
+    conductances = tuple(rng.uniform(0.3, 3.0, len(shape)))
+    free = rng.random(shape) >= density
+    np.testing.assert_array_equal(
+        grid_degree(shape, conductances, periodic, free),
+        grid_degree_reference(shape, conductances, periodic, free))
