@@ -6,6 +6,7 @@ import time
 
 import numpy as np
 import pytest
+from _problems import problem
 from hypothesis import assume, given, settings
 from hypothesis import strategies as st
 
@@ -13,8 +14,7 @@ from planners import GridGraph, OnlinePlanner
 from planners._graph_solver import CSRLevel
 from planners._grid_coarse import PatchedGridLevel
 from planners._multigrid import GridLevel, GridMultigridSolver
-from planners._solve import Problem, run_solver
-from planners._sources import node_weights
+from planners._solve import run_solver
 
 GRIDS = {
     "2d": ((40, 36), False),
@@ -22,12 +22,6 @@ GRIDS = {
     "3d": ((14, 12, 10), False),
     "3d-odd-periodic": ((15, 12, 11), (True, False, True)),
 }
-
-
-def problem(graph, blocked, boundary, source, sink):
-    n = graph.n_nodes
-    return Problem(graph, node_weights(source, n, "source"), node_weights(sink, n, "sink"),
-                   blocked, boundary)
 
 
 def nearby_toggle(graph, blocked, rng, count, keep):

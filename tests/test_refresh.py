@@ -7,6 +7,7 @@ import time
 
 import numpy as np
 import pytest
+from _problems import problem
 from hypothesis import assume, given, settings
 from hypothesis import strategies as st
 
@@ -15,9 +16,8 @@ from planners._local_correction import local_residual
 from planners._multigrid import GridMultigridSolver
 from planners._online import warm_start
 from planners._refresh import block_topology_kept, dilate, refresh_aggregate
-from planners._solve import Problem, run_solver
+from planners._solve import run_solver
 from planners._solver_base import relative_residual
-from planners._sources import node_weights
 
 GRIDS = {
     "2d": ((40, 36), False),
@@ -25,12 +25,6 @@ GRIDS = {
     "3d": ((14, 12, 10), False),
     "3d-periodic": ((15, 12, 10), (True, True, False)),
 }
-
-
-def problem(graph, blocked, boundary, source, sink):
-    n = graph.n_nodes
-    return Problem(graph, node_weights(source, n, "source"), node_weights(sink, n, "sink"),
-                   blocked, boundary)
 
 
 def random_world(shape, rng, density=0.15):
