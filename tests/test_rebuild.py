@@ -6,7 +6,7 @@ import time
 
 import numpy as np
 import pytest
-from _problems import problem
+from _problems import assert_same_grid_level, problem
 from hypothesis import assume, given, settings
 from hypothesis import strategies as st
 
@@ -34,19 +34,6 @@ def nearby_toggle(graph, blocked, rng, count, keep):
     out[flat] = ~out[flat]
     out[keep] = False
     return out
-
-
-def assert_same_grid_level(a, b):
-    for name in ("diag", "excess", "inv_diag"):
-        np.testing.assert_array_equal(getattr(a, name), getattr(b, name), err_msg=name)
-    if a.three:
-        np.testing.assert_array_equal(a.mask, b.mask)
-        assert a.g == b.g
-    else:
-        for ca, cb in zip(a._c, b._c, strict=True):
-            np.testing.assert_array_equal(ca, cb)
-    assert (a.independent_colours, a.wraps_axis0) == (b.independent_colours, b.wraps_axis0)
-    assert a._bands.possible == b._bands.possible
 
 
 def assert_same_level(a, b):

@@ -7,7 +7,7 @@ import time
 
 import numpy as np
 import pytest
-from _problems import problem
+from _problems import assert_same_grid_level, problem
 from hypothesis import assume, given, settings
 from hypothesis import strategies as st
 
@@ -49,19 +49,6 @@ def toggled(blocked, rng, count, keep):
     return out
 
 
-def assert_same_finest(a, b):
-    np.testing.assert_array_equal(a.excess, b.excess)
-    np.testing.assert_array_equal(a.inv_diag, b.inv_diag)
-    np.testing.assert_array_equal(a.diag, b.diag)
-    if a.three:
-        np.testing.assert_array_equal(a.mask, b.mask)
-        assert a.g == b.g
-    else:
-        for ca, cb in zip(a._c, b._c, strict=True):
-            np.testing.assert_array_equal(ca, cb)
-    assert (a.independent_colours, a.wraps_axis0) == (b.independent_colours, b.wraps_axis0)
-
-
 @settings(max_examples=25, deadline=None)
 @given(grid=st.sampled_from(sorted(GRIDS)), boundary=st.sampled_from(["neumann", "dirichlet"]),
        seed=st.integers(0, 10_000), count=st.integers(1, 4))
@@ -80,7 +67,7 @@ def test_a_refreshed_finest_level_equals_a_new_one(grid, boundary, seed, count):
         return
     np.testing.assert_array_equal(changed, np.flatnonzero(first.operator.unknown
                                                           != second.operator.unknown))
-    assert_same_finest(solver._finest, GridMultigridSolver(second.operator)._finest)
+    assert_same_grid_level(solver._finest, GridMultigridSolver(second.operator)._finest)
 
 
 @pytest.mark.parametrize("grid", sorted(GRIDS))
