@@ -449,8 +449,8 @@ class GridMultigridSolver(ActivitySolver):
 
         Returns the flat indices of those cells, or None, changing nothing, where a new
         set-up is needed: another graph or boundary kind, no structured block grid, a
-        single-precision cycle, coarse levels left stale by :meth:`refresh`, more than
-        ``REBUILD_MAX_CELLS`` changed cells, a block around them cut into pieces or next to
+        single-precision cycle, coarse levels left stale by :meth:`refresh`, changes in more
+        than 1/16 of the cells, a block around them cut into pieces or next to
         a block that is, or a change :func:`~planners._refresh.refresh_finest` cannot follow.
         """
         old = self.operator

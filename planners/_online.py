@@ -119,7 +119,7 @@ class OnlinePlanner:
         for bit as a new one, for 13-25 ms instead of ~50 ms at 1024^2 and ~21 instead of
         ~90 ms at 128^3 (the benchmark's maps). A new one is made where a 2 x 2 (x 2) block
         around the change is cut into pieces (or lies next to one that is) and where more
-        than a few hundred cells changed.
+        than 1/16 of the cells changed.
     reuse_setup : bool, default False
         On grids (2-D, 3-D multigrid), an obstacle move that changes a few cells keeps the
         multigrid set-up: its finest level is patched to the new obstacles and its coarse

@@ -27,9 +27,10 @@ from ._refresh import dilate, refresh_finest
 
 __all__ = ["rebuild_structured"]
 
-#: most cells whose solved status changed that an exact update takes on (its block loop
-#: runs in Python over the blocks around them)
-REBUILD_MAX_CELLS = 512
+#: an exact update takes on changes of at most 1/REBUILD_MAX_SHARE of the cells (its patch
+#: is O(changed cells); a new 128^2 box at 1024^2, 16 384 cells, took 22 ms against a new
+#: set-up's 50 ms)
+REBUILD_MAX_SHARE = 16
 
 
 def rebuild_structured(solver, operator, changed):
@@ -39,7 +40,7 @@ def rebuild_structured(solver, operator, changed):
     graph = operator.graph
     if hierarchy.first_csr != 2 or solver._block_active is None or changed.size == 0:
         return False
-    if changed.size > REBUILD_MAX_CELLS:
+    if changed.size > graph.n_nodes // REBUILD_MAX_SHARE:
         return False
     finest, level = hierarchy.levels[0], hierarchy.levels[1]
     grid = level.grid if isinstance(level, PatchedGridLevel) else level
@@ -89,12 +90,20 @@ def _near(positions, block, blocks3, periodic3):
     ``block`` (flat block indices), wrapping on periodic axes."""
     if positions.size == 0:
         return False
-    mine = np.array(np.unravel_index(block, blocks3)).T  # (m, 3)
-    d = np.abs(positions[:, None, :] - mine[None, :, :])
-    for axis, wrap in enumerate(periodic3):
-        if wrap:
-            d[..., axis] = np.minimum(d[..., axis], blocks3[axis] - d[..., axis])
-    return bool(np.any(d.max(axis=2) <= 1))
+    extra = np.ravel_multi_index(tuple(positions.T), blocks3)
+    coords = np.array(np.unravel_index(block, blocks3))  # (3, m)
+    for offset in np.ndindex(3, 3, 3):
+        c = coords + (np.array(offset) - 1)[:, None]
+        valid = np.ones(block.size, dtype=bool)
+        for axis, n in enumerate(blocks3):
+            if periodic3[axis]:
+                c[axis] %= n
+            else:
+                valid &= (c[axis] >= 0) & (c[axis] < n)
+        c = np.where(valid, c, 0)
+        if np.isin(np.ravel_multi_index(tuple(c), blocks3)[valid], extra).any():
+            return True
+    return False
 
 
 @njit

@@ -135,7 +135,7 @@ def test_rebuild_refuses_and_changes_nothing():
     split = blocked.copy()  # a 2 x 2 block with its two diagonal cells blocked: two pieces
     split[graph.index(np.array([[10, 10], [11, 11]]))] = True
     many = blocked.copy().reshape(32, 32)
-    many[4:28, 4:28] = True  # 576 cells, more than REBUILD_MAX_CELLS
+    many[4:28, 4:28] = True  # 576 cells, more than 1/REBUILD_MAX_SHARE of them
     many = many.reshape(-1)
     cases = {
         "another graph": problem(GridGraph((32, 32)), blocked, "neumann", 0, 1023).operator,
@@ -182,3 +182,37 @@ def test_online_obstacle_moves_rebuild_by_default(boundary):
                                    atol=1e-6 * np.ptp(cold.activity))
     assert planner.setups == 1 and planner.rebuilds == 5
     assert result.info["rebuilt"]
+
+
+@pytest.mark.parametrize("shape, periodic", [((40, 44), (True, False)),
+                                             ((24, 20, 22), (True, False, True))],
+                         ids=["2d", "3d"])
+def test_rebuild_beside_extra_block_pieces(shape, periodic):
+    # sparse obstacles leave a few blocks in two pieces (extra nodes of the block grid):
+    # changes away from them are updated exactly, also across the periodic seams
+    applied = 0
+    for seed in range(12):
+        rng = np.random.default_rng(seed)
+        graph = GridGraph(shape, spacing=rng.uniform(0.6, 1.7, len(shape)), periodic=periodic)
+        blocked = rng.random(graph.n_nodes) < 0.04
+        free = np.flatnonzero(~blocked)
+        s, t = int(free[0]), int(free[-1])
+        solver = GridMultigridSolver(problem(graph, blocked, "dirichlet", s, t).operator)
+        if not isinstance(solver.hierarchy.levels[1], PatchedGridLevel):
+            continue
+        moved = problem(graph, nearby_toggle(graph, blocked, rng, 3, [s, t]), "dirichlet", s, t)
+        if not moved.reachable or solver.rebuild(moved.operator) is None:
+            continue
+        applied += 1
+        assert_same_hierarchy(solver.hierarchy, GridMultigridSolver(moved.operator).hierarchy)
+    assert applied >= 3
+
+
+def test_rebuild_takes_a_large_new_obstacle():
+    graph = GridGraph((64, 64), spacing=(1.0, 1.4))
+    blocked = np.zeros((64, 64), dtype=bool)
+    solver = GridMultigridSolver(problem(graph, blocked.reshape(-1), "neumann", 0, 4095).operator)
+    blocked[20:32, 30:42] = True  # 144 cells join the obstacles at once
+    op = problem(graph, blocked.reshape(-1), "neumann", 0, 4095).operator
+    assert solver.rebuild(op) is not None
+    assert_same_hierarchy(solver.hierarchy, GridMultigridSolver(op).hierarchy)
