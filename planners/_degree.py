@@ -2,9 +2,9 @@
 
 The NumPy form (:func:`grid_degree_reference`, two ``np.roll`` copies per axis) took 11-18
 ms at 1024^2 and 32-52 ms at 128^3, as long as a twentieth of a cold solve; the kernels take
-3 and 4 ms. Both add, per cell, the forward and then the backward edge of each axis in axis
-order, so the values are the same bit for bit (other code recomputes degrees in that order
-and relies on it: :mod:`planners._refresh`, :mod:`planners._incremental`).
+2-3 and 4-5 ms. Both add, per cell, the forward and then the backward edge of each axis in axis
+order, so the values are the same bit for bit (:mod:`planners._refresh` recomputes degrees
+in that order and relies on it).
 """
 
 import numpy as np

@@ -16,12 +16,8 @@ from scipy.sparse import csgraph
 
 from ._degree import grid_degree
 from ._graph import Graph, _check_node, check_blocked
-from ._incremental import degree_after_change
 
 __all__ = ["GridGraph", "available_memory_bytes"]
-
-#: :meth:`GridGraph.degree` patches its cached degree where at most this many cells changed
-DEGREE_PATCH_MAX_CELLS = 4096
 
 
 def available_memory_bytes():
@@ -221,27 +217,18 @@ class GridGraph(Graph):
         """Weighted degree per cell (see :meth:`Graph.degree`), computed axis by axis.
 
         The last result is cached (read-only) with its mask: on-line re-planning asks for the
-        same obstacles at every control tick, and after an obstacle move that changed a few
-        cells the cached degree is patched there (the same values bit for bit).
+        same obstacles at every control tick. Compiled (:mod:`planners._degree`).
         """
         mask = check_blocked(blocked, self.n_nodes, shape=self._shape)
         key = mask.tobytes()
         cached = getattr(self, "_degree_cache", None)
         if cached is not None and cached[0] == key:
             return cached[1]
-        out = None
-        if cached is not None:
-            old_mask = np.frombuffer(cached[0], dtype=bool)
-            out = degree_after_change(self, old_mask, cached[1], mask, DEGREE_PATCH_MAX_CELLS)
-        if out is None:
-            out = self._full_degree(mask)
+        free = np.ascontiguousarray(~mask.reshape(self._shape))
+        out = grid_degree(self._shape, self._axis_conductance, self._periodic, free)
         out.setflags(write=False)
         self._degree_cache = (key, out)
         return out
-
-    def _full_degree(self, mask):
-        free = np.ascontiguousarray(~mask.reshape(self._shape))
-        return grid_degree(self._shape, self._axis_conductance, self._periodic, free)
 
     def adjacency_matvec(self, values, blocked=None):
         out = np.zeros(self._shape)

@@ -1,53 +1,23 @@
-"""Obstacle-dependent grid arrays updated where a few cells changed, instead of recomputed.
+"""Component labels of a grid's free space updated where a few cells changed.
 
-An obstacle move on a 1024^2 grid changes a handful of cells, but the weighted degree and the
-connected components of free space are n-long: recomputed they cost ~11 ms and ~9 ms per move
-(~25 ms and ~22 ms at 128^3), as much as a multigrid set-up's larger steps. Here both are
-patched in a box around the changed cells. The degree patch is bit-identical to a full
-recomputation; the component patch keeps the old labels and applies only where it can prove
-that no component split, merged, appeared or vanished, and otherwise says so (None), so the
-caller labels afresh.
+An obstacle move on a 1024^2 grid changes a handful of cells, but labelling the connected
+components of free space costs ~9 ms (~22 ms at 128^3), as much as a multigrid set-up's
+larger steps. Here the old labels are kept where it can be proven that no component split,
+merged, appeared or vanished, and patched in a box around the changed cells; otherwise the
+caller is told (None) and labels afresh. (The weighted degree, the other n-long array an
+obstacle move needs, is recomputed: its compiled kernel, :mod:`planners._degree`, takes
+~2 ms at 1024^2, and a patch saved at most 1-3 ms of it.)
 """
 
 import numpy as np
 import scipy.ndimage as ndi
 
-from ._refresh import dilate, neighbour_index
-
-__all__ = ["components_after_change", "degree_at"]
+__all__ = ["components_after_change"]
 
 #: a component patch looks at the changed cells' bounding box grown by this many cells
 COMPONENT_MARGIN = 2
 #: ... and gives up (the caller labels afresh) above this many cells in the box
 COMPONENT_MAX_BOX = 1 << 16
-
-
-def degree_at(graph, free, cells):
-    """Weighted degree of the grid cells ``cells`` (flat indices) with free cells ``free``
-    (bool, flat), summed in the order of :meth:`GridGraph.degree` (axis by axis, forward edge
-    before backward edge), so the values are the same bit for bit."""
-    shape = tuple(graph.shape)
-    coords = np.array(np.unravel_index(cells, shape))
-    here = free[cells]
-    out = np.zeros(cells.size)
-    for axis, g in enumerate(graph.axis_conductance):
-        for step in (1, -1):
-            nb, exists = neighbour_index(coords, axis, step, shape, graph.periodic)
-            out += g * (here & exists & free[nb])
-    return out
-
-
-def degree_after_change(graph, old_blocked, old_degree, blocked, max_changed):
-    """``graph.degree(blocked)`` from the degree of ``old_blocked``, or None where more than
-    ``max_changed`` cells differ (recomputing is then as cheap)."""
-    changed = np.flatnonzero(old_blocked != blocked)
-    if changed.size > max_changed:
-        return None
-    out = old_degree.copy()
-    if changed.size:
-        cells = dilate(graph, changed)
-        out[cells] = degree_at(graph, ~blocked, cells)
-    return out
 
 
 def components_after_change(graph, old_blocked, old_components, blocked,

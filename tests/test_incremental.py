@@ -1,6 +1,5 @@
-"""Patched obstacle-dependent grid arrays (planners._incremental) against recomputing them:
-the weighted degree bit for bit, the component labels as the same partition of free space,
-and the changes where the component patch must give up."""
+"""Patched component labels of free space (planners._incremental) against labelling afresh:
+the same partition of free space, and the changes where the patch must give up."""
 
 import numpy as np
 import pytest
@@ -8,7 +7,7 @@ from hypothesis import given, settings
 from hypothesis import strategies as st
 
 from planners import GridGraph, OnlinePlanner
-from planners._incremental import components_after_change, degree_after_change
+from planners._incremental import components_after_change
 
 
 def world(shape_periodic, density, seed):
@@ -48,26 +47,6 @@ def assert_same_partition(graph, blocked, components):
     # a bijection between label values: same groups of cells
     assert pairs.shape[1] == np.unique(pairs[0]).size == np.unique(pairs[1]).size == n_comp
     assert labels.max(initial=-1) < n_comp
-
-
-@settings(max_examples=60, deadline=None)
-@given(grid=grids(), density=st.floats(0.0, 0.6), seed=st.integers(0, 2**31),
-       count=st.integers(0, 6), spread=st.integers(0, 3))
-def test_patched_degree_is_bit_identical(grid, density, seed, count, spread):
-    graph, blocked, rng = world(grid, density, seed)
-    after = changed_nearby(graph, blocked, rng, count, spread)
-    old = graph.degree(blocked)
-    patched = degree_after_change(graph, blocked, old, after, max_changed=64)
-    fresh = GridGraph(graph.shape, spacing=graph.spacing, periodic=graph.periodic)
-    np.testing.assert_array_equal(patched, fresh.degree(after))
-    # the cached front door takes the patch and gives the same
-    np.testing.assert_array_equal(graph.degree(after), patched)
-
-
-def test_degree_patch_gives_up_above_its_cap():
-    graph, blocked, rng = world(((20, 20), (False, False)), 0.3, 1)
-    after = changed_nearby(graph, blocked, rng, 30, 4)
-    assert degree_after_change(graph, blocked, graph.degree(blocked), after, max_changed=2) is None
 
 
 @settings(max_examples=150, deadline=None)
