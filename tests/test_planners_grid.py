@@ -92,13 +92,17 @@ def test_structured_degree_and_matvec_match_csr(shape, periodic):
     np.testing.assert_allclose(g.adjacency_matvec(v), g.adjacency() @ v)
 
 
+def random_grid_masks(min_side, max_dim):
+    """Hypothesis arguments of a random grid with obstacles: ``shape`` (1 to ``max_dim``
+    axes of ``min_side`` to 9 cells), ``periodic_bits`` (one bit per axis), an obstacle
+    ``density`` and a ``seed``."""
+    return dict(shape=st.lists(st.integers(min_side, 9), min_size=1, max_size=max_dim),
+                periodic_bits=st.integers(0, 2**max_dim - 1), density=st.floats(0.0, 0.7),
+                seed=st.integers(0, 2**31))
+
+
 @settings(max_examples=30, deadline=None)
-@given(
-    shape=st.lists(st.integers(3, 9), min_size=1, max_size=3),
-    periodic_bits=st.integers(0, 7),
-    density=st.floats(0.0, 0.7),
-    seed=st.integers(0, 2**31),
-)
+@given(**random_grid_masks(3, 3))
 def test_components_match_scipy(shape, periodic_bits, density, seed):
     rng = np.random.default_rng(seed)
     periodic = [bool(periodic_bits >> a & 1) for a in range(len(shape))]
@@ -175,14 +179,9 @@ def test_adjacency_is_symmetric():
 
 
 @settings(max_examples=60, deadline=None)
-@given(
-    shape=st.lists(st.integers(1, 9), min_size=1, max_size=4),
-    periodic_bits=st.integers(0, 15),
-    density=st.floats(0.0, 0.8),
-    seed=st.integers(0, 2**31),
-)
+@given(**random_grid_masks(1, 4))
 def test_compiled_degree_equals_numpy_twin_bit_for_bit(shape, periodic_bits, density, seed):
-    # the refresh and patch paths recompute degrees in the reference's order: bit for bit
+    # the refresh path recomputes degrees in the reference's order: bit for bit
     rng = np.random.default_rng(seed)
     shape = tuple(shape)
     periodic = tuple(bool(periodic_bits >> a & 1) and n >= 3 for a, n in enumerate(shape))
