@@ -51,14 +51,16 @@ def rebuild_structured(solver, operator, changed):
     block = np.unique(np.ravel_multi_index(
         tuple(c // 2 for c in np.unravel_index(cells, shape3)), blocks3))
     unknown = operator.unknown
+    s3, b3, p3 = np.array(shape3), np.array(blocks3), np.array(periodic3)
     g3 = np.array((0.0,) * (3 - graph.dim) + tuple(graph.axis_conductance))
-    p3 = np.array(periodic3)
-    pieces = _block_pieces(unknown, np.array(shape3), p3, g3, block, np.array(blocks3))
+    pieces = _block_pieces(unknown, s3, p3, g3, block, b3)
     if pieces.max() > 1:
         return False  # a block in two pieces: an extra node the block grid would number
     if isinstance(level, PatchedGridLevel):
         if _near(level.positions, block, blocks3, periodic3):
             return False
+        if _at_seam(block, blocks3, periodic3):
+            return False  # the block grid's flags could change (see below)
         # a new set-up builds the block grid only while the extra nodes stay few
         grid_nodes = int(solver._block_active.sum()) + int(
             np.count_nonzero(pieces) - np.count_nonzero(solver._block_active.reshape(-1)[block]))
@@ -67,20 +69,21 @@ def rebuild_structured(solver, operator, changed):
     if not refresh_finest(finest, graph, operator, cells):
         return False
     # --- from here on every step succeeds -----------------------------------------------
-    _patch_node_of_cell(hierarchy.aggregates[0], finest, np.array(shape3), block,
-                        np.array(blocks3), unknown)
+    _patch_node_of_cell(hierarchy.aggregates[0], finest, s3, block, b3, unknown)
     face = np.zeros((block.size, 3))
     node_excess = np.zeros(block.size)
     used = np.zeros(block.size, dtype=bool)
-    _block_sums(unknown, np.array(shape3), p3, g3, finest.excess.reshape(shape3), block,
-                np.array(blocks3), face, node_excess, used)
+    _block_sums(unknown, s3, p3, g3, finest.excess.reshape(shape3), block, b3, face,
+                node_excess, used)
     solver._block_active.reshape(-1)[block] = used
     if isinstance(level, PatchedGridLevel):
         level.grid_excess[block] = node_excess  # no extra node couples to these blocks
     _write_block_grid(grid, block, face, node_excess, graph.dim)
     _update_diagonal(grid, block, solver._block_active.reshape(-1))
-    # the block grid's colour and wrap flags stay: its last faces along a periodic axis
-    # are the fine seam's edges, and refresh_finest refused any change in whether one exists
+    # The block grid's colour and wrap flags stay as they are. They depend on its faces
+    # across a periodic seam, which sum the fine seam's edges between grid nodes: without
+    # extra nodes those are all seam edges, whose existence refresh_finest keeps; with them
+    # the update refused changes at the seam blocks.
     hierarchy.rebuild_below_grid(*coarsen_structured(level, solver._block_active))
     return True
 
@@ -104,6 +107,13 @@ def _near(positions, block, blocks3, periodic3):
         if np.isin(np.ravel_multi_index(tuple(c), blocks3)[valid], extra).any():
             return True
     return False
+
+
+def _at_seam(block, blocks3, periodic3):
+    """Whether any of ``block`` is in the last block slice along a periodic axis (where
+    the block grid keeps its faces across the seam)."""
+    coords = np.unravel_index(block, blocks3)
+    return any(periodic3[a] and np.any(coords[a] == blocks3[a] - 1) for a in range(3))
 
 
 @njit

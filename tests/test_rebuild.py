@@ -216,3 +216,22 @@ def test_rebuild_takes_a_large_new_obstacle():
     op = problem(graph, blocked.reshape(-1), "neumann", 0, 4095).operator
     assert solver.rebuild(op) is not None
     assert_same_hierarchy(solver.hierarchy, GridMultigridSolver(op).hierarchy)
+
+
+@pytest.mark.parametrize("extra", [False, True], ids=["no extra piece", "an extra piece"])
+def test_rebuild_at_a_periodic_seam(extra):
+    # the block grid's faces across the seam (and its colour flags) sum only edges between
+    # grid nodes: with an extra piece anywhere, a change at the seam blocks is refused
+    graph = GridGraph((20, 18), periodic=(False, True))  # 9 block columns: odd
+    blocked = np.zeros((20, 18), dtype=bool)
+    if extra:
+        blocked[8, 8] = blocked[9, 9] = True  # the block (4, 4) in two pieces
+    before = problem(graph, blocked.reshape(-1), "neumann", 0, 359)
+    solver = GridMultigridSolver(before.operator)
+    assert isinstance(solver.hierarchy.levels[1], PatchedGridLevel) == extra
+    blocked[5, 17] = True  # a cell of the last block column, beside the seam
+    after = problem(graph, blocked.reshape(-1), "neumann", 0, 359)
+    changed = solver.rebuild(after.operator)
+    assert (changed is None) == extra
+    if changed is not None:
+        assert_same_hierarchy(solver.hierarchy, GridMultigridSolver(after.operator).hierarchy)
