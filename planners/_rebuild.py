@@ -21,6 +21,7 @@ its first edge), the caller makes a new set-up.
 
 import numpy as np
 
+from ._block_setup import _block_cells as cells_of_block
 from ._grid_coarse import MAX_EXTRA, PatchedGridLevel, coarsen_structured
 from ._jit import njit
 from ._refresh import dilate, refresh_finest
@@ -118,17 +119,10 @@ def _at_seam(block, blocks3, periodic3):
 
 @njit
 def _block_cells(shape3, b, blocks3, out):
-    """The fine cells of block ``b`` in C order into ``out``; returns how many."""
-    n0, n1, n2 = shape3
+    """The fine cells of flat block ``b`` in C order into ``out``; returns how many."""
     bi, rest = divmod(b, blocks3[1] * blocks3[2])
     bj, bk = divmod(rest, blocks3[2])
-    m = 0
-    for i in range(2 * bi, min(2 * bi + 2, n0)):
-        for j in range(2 * bj, min(2 * bj + 2, n1)):
-            for k in range(2 * bk, min(2 * bk + 2, n2)):
-                out[m] = (i * n1 + j) * n2 + k
-                m += 1
-    return m
+    return cells_of_block(shape3[0], shape3[1], shape3[2], bi, bj, bk, out)
 
 
 @njit
