@@ -265,7 +265,7 @@ class GridGraph(Graph):
         free = ~blocked.reshape(self._shape)
         structure = ndi.generate_binary_structure(self.dim, 1)
         labels, n_labels = ndi.label(free, structure=structure)
-        table = np.arange(n_labels + 1, dtype=np.int64)  # ndimage labels are 1..n_labels
+        table = None  # ndimage labels are 1..n_labels; merged across periodic faces: table
         if n_labels and any(self._periodic):
             pairs = []
             for k in range(self.dim):
@@ -281,9 +281,12 @@ class GridGraph(Graph):
                 g = sp.csr_matrix((np.ones(len(pairs)), (pairs[:, 0], pairs[:, 1])), shape=(m, m))
                 _, merged = csgraph.connected_components(g, directed=False)
                 _, compact = np.unique(merged[1:], return_inverse=True)
+                table = np.arange(n_labels + 1, dtype=np.int64)
                 table[1:] = compact + 1
                 n_labels = int(compact.max()) + 1
-        out = table[labels.reshape(-1)] - 1
+        # one n-long int64 array, shifted in place (a gather and a subtraction made two)
+        out = labels.reshape(-1).astype(np.int64) if table is None else table[labels.reshape(-1)]
+        out -= 1
         return int(n_labels), out
 
     # -- cells and positions ---------------------------------------------------------------
