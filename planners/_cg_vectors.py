@@ -24,7 +24,7 @@ from ._jit import njit
 from ._threads import bands, run_bands
 
 __all__ = ["LANES", "SEGMENT", "all_zero", "axpy", "cg_update", "dot", "dot2", "lane_total",
-           "residual_step", "residual_step_keep"]
+           "residual_step", "residual_step_keep", "scale_step"]
 
 LANES = 64
 SEGMENT = 1 << 15  # a multiple of LANES
@@ -113,6 +113,26 @@ def _residual_step_keep_span(r, q, alpha, r_old):
     return lane_total(acc)
 
 
+@njit(inline="always")
+def _scale_step_span(x, r, b, a):
+    n = r.size
+    acc = np.zeros(LANES)
+    c = 1.0 - a
+    m = n - n % LANES
+    for start in range(0, m, LANES):
+        for k in range(LANES):
+            x[start + k] *= a
+            ri = a * r[start + k] + c * b[start + k]
+            r[start + k] = ri
+            acc[k] += ri * ri
+    for i in range(m, n):
+        x[i] *= a
+        ri = a * r[i] + c * b[i]
+        r[i] = ri
+        acc[i - m] += ri * ri
+    return lane_total(acc)
+
+
 # --- segments lo..hi: what one thread does ------------------------------------------------
 @njit(inline="always")
 def _segment(seg, n):
@@ -145,6 +165,13 @@ def _residual_step_keep_segments(r, q, alpha, r_old, partial, lo, hi):
     for seg in range(lo, hi):
         a, b = _segment(seg, r.size)
         partial[seg] = _residual_step_keep_span(r[a:b], q[a:b], alpha, r_old[a:b])
+
+
+@njit
+def _scale_step_segments(x, r, b, a, partial, lo, hi):
+    for seg in range(lo, hi):
+        lo_i, hi_i = _segment(seg, r.size)
+        partial[seg] = _scale_step_span(x[lo_i:hi_i], r[lo_i:hi_i], b[lo_i:hi_i], a)
 
 
 @njit
@@ -200,6 +227,13 @@ def _residual_step_keep_serial(r, q, alpha, r_old):
     return ordered_sum(partial)
 
 
+@njit
+def _scale_step_serial(x, r, b, a):
+    partial = np.empty(_count(r.size))
+    _scale_step_segments(x, r, b, a, partial, 0, partial.size)
+    return ordered_sum(partial)
+
+
 def _bands(n):
     """The segment bands of a vector of ``n`` entries, or None for one compiled call."""
     if n < THREADED_SIZE:
@@ -247,6 +281,17 @@ def residual_step_keep(r, q, alpha, r_old):
         return _residual_step_keep_serial(r, q, alpha, r_old)
     partial = np.empty(_count(r.size))
     run_bands(_residual_step_keep_segments, (r, q, float(alpha), r_old, partial), spans)
+    return ordered_sum(partial)
+
+
+def scale_step(x, r, b, a):
+    """x *= a and r = a r + (1 - a) b (the residual of a x where r = b - A x); returns
+    r.r (in the order of :func:`dot`). One pass."""
+    spans = _bands(r.size)
+    if spans is None:
+        return _scale_step_serial(x, r, b, float(a))
+    partial = np.empty(_count(r.size))
+    run_bands(_scale_step_segments, (x, r, b, float(a), partial), spans)
     return ordered_sum(partial)
 
 

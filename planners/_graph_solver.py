@@ -58,6 +58,7 @@ from ._cg_vectors import (  # the CG vector kernels (threaded for long vectors)
     dot2,
     residual_step,
     residual_step_keep,
+    scale_step,
 )
 from ._coarse_direct import DirectLevelModel, choose_direct_level, coarsest_solve, ground_nodes
 from ._jit import njit
@@ -897,6 +898,26 @@ def combine(out, a, alpha, b, beta):
 PCG_ITERATION_CAP = 1000
 
 
+def scale_start(x, b, r, rr):
+    """Scale a non-zero start ``x`` (in place, with its residual ``r = b - A x``) by the
+    factor that minimises the energy norm of its error, and return the new ``r . r``.
+
+    The error's energy ``|x* - a x|_A^2 = x*.b - 2 a x.b + a^2 x.A x`` is least at
+    ``a = x.b / x.A x``, where ``A x = b - r``: the scaled start is never worse in that norm
+    than the start itself (a = 1) or a cold start (a = 0), which is the norm CG minimises.
+    A warm start after an obstacle move that redirects the flow globally (the arm's
+    configuration space with a drifting sphere: residual 14 times the right-hand side's, a
+    = 0.006) would otherwise cost more iterations than a cold start. Where the start is
+    good (a plant move) a is ~1 and the scaling changes little; it costs two passes (3-4 ms at
+    128^3 on 2 threads, against ~30 ms per iteration).
+    """
+    xb, xr = dot2(x, b, r)
+    xax = xb - xr
+    if not xax > 0.0:  # x in the null space (a constant) or lost to round-off: keep it
+        return rr
+    return scale_step(x, r, b, xb / xax)  # b - A (a x) = a r + (1 - a) b
+
+
 def pcg(level, hierarchy, b, x, rtol, max_iter, deadline, restarts=3):
     """Preconditioned conjugate gradients on ``level`` (the finest), in place on ``x``.
 
@@ -909,6 +930,9 @@ def pcg(level, hierarchy, b, x, rtol, max_iter, deadline, restarts=3):
     ``max_iter`` None means at most :data:`PCG_ITERATION_CAP` iterations: a safety net (a
     working hierarchy needs 5-30), so that a preconditioner broken by a bad level ends with
     the status "max_iter" instead of a loop that never returns.
+
+    A non-zero start is first scaled to its best multiple in the energy norm
+    (:func:`scale_start`), so that a warm start is never worse than a cold one in that norm.
 
     Returns (iterations, status, relative residual of the final x).
     """
@@ -929,6 +953,7 @@ def pcg(level, hierarchy, b, x, rtol, max_iter, deadline, restarts=3):
     flexible = hierarchy.flexible  # nonlinear/rounded preconditioner: flexible CG
     previous = np.inf
     true_rr = None  # ||b - A x||^2 while r holds the true residual of the current x
+    first_pass = True
     for _ in range(restarts + 1):
         status = "converged"
         if zero_start:
@@ -938,6 +963,9 @@ def pcg(level, hierarchy, b, x, rtol, max_iter, deadline, restarts=3):
         else:
             level.residual(x, b, r)
             rr = true_rr = dot(r, r)
+            if first_pass and rr > target:
+                rr = true_rr = scale_start(x, b, r, rr)
+        first_pass = False
         if rr <= target or rr > 0.25 * previous:
             break  # done, or the last restart did not halve the true residual
         true_rr = None  # x and r are about to change

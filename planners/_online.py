@@ -44,7 +44,11 @@ def warm_start(graph, previous, previous_reached, unknown):
 
     Nodes solved for before keep their activity; nodes that join the solved region (a freed
     obstacle cell, a newly connected pocket) start at the conductance-weighted mean of their
-    previously solved neighbours (0 if none), not at the fill value they held.
+    solved neighbours, filled in layers from the old region inwards (0 where a pocket has
+    no such neighbour at all), not at the fill value they held. The layers matter where an
+    obstacle moves by more than a cell: with one layer, half the cells the drifting sphere of
+    the arm's configuration space frees (64^3) had no solved neighbour and started at 0,
+    which put the start's residual at 14 times the right-hand side's.
     """
     if previous_reached is unknown:  # same solved region (the planner shares the array)
         return np.where(unknown, previous, 0.0)
@@ -55,19 +59,31 @@ def warm_start(graph, previous, previous_reached, unknown):
         # on a grid from the new cells' neighbours only (two n-long products cost ~25 ms at
         # 1024^2, for the few cells an obstacle move frees)
         cells = np.flatnonzero(new)
-        if cells.size:
-            x0[cells] = _neighbour_mean(graph, x0, known, cells)
-    elif new.any():
-        weight = graph.adjacency_matvec(known.astype(float))
-        total = graph.adjacency_matvec(x0)
-        fill = np.divide(total, weight, out=np.zeros_like(total), where=weight > 0)
-        x0 = np.where(new, fill, x0)
+        while cells.size:
+            value, weight = _neighbour_mean(graph, x0, known, cells)
+            filled = weight > 0
+            if not filled.any():
+                break
+            x0[cells[filled]] = value[filled]
+            known[cells[filled]] = True
+            cells = cells[~filled]
+    else:
+        while new.any():
+            weight = graph.adjacency_matvec(known.astype(float))
+            total = graph.adjacency_matvec(x0)
+            filled = new & (weight > 0)
+            if not filled.any():
+                break
+            x0[filled] = total[filled] / weight[filled]
+            known |= filled
+            new &= ~filled
     return x0
 
 
 def _neighbour_mean(graph, x, known, cells):
-    """Conductance-weighted mean of ``x`` over the ``known`` grid neighbours of each of
-    ``cells`` (0 where there is none): ``adjacency_matvec`` at those cells only."""
+    """(mean, weight): the conductance-weighted mean of ``x`` over the ``known`` grid
+    neighbours of each of ``cells`` (0 where there is none) and the weight (conductance) it
+    was taken over: ``adjacency_matvec`` at those cells only."""
     shape = tuple(graph.shape)
     coords = np.array(np.unravel_index(cells, shape))
     total = np.zeros(cells.size)
@@ -78,7 +94,7 @@ def _neighbour_mean(graph, x, known, cells):
             use = exists & known[nb] & (nb != cells)
             total += np.where(use, g * x[nb], 0.0)
             weight += np.where(use, g, 0.0)
-    return np.divide(total, weight, out=np.zeros_like(total), where=weight > 0)
+    return np.divide(total, weight, out=np.zeros_like(total), where=weight > 0), weight
 
 
 def _support(spec, weights):

@@ -118,6 +118,18 @@ def test_residual_step_matches_numpy(n, keep):
     assert rr == cv.dot(r_new, r_new)  # the same lanes as every other reduction
 
 
+@pytest.mark.parametrize("n", SIZES, ids=lambda n: f"n={n}")
+def test_scale_step_matches_numpy(n):
+    rng = np.random.default_rng(300 + n)
+    x, r, b = vectors(n, 3, rng)
+    a = 0.0137
+    x_new, r_new = x * a, a * r + (1.0 - a) * b  # element-wise: the same exact numbers
+    rr = cv.scale_step(x, r, b, a)
+    np.testing.assert_array_equal(x, x_new)
+    np.testing.assert_array_equal(r, r_new)
+    assert rr == cv.dot(r_new, r_new)
+
+
 @pytest.mark.parametrize("n", [1001, cv.THREADED_SIZE + 77], ids=["short", "threaded"])
 def test_cg_update_and_axpy_match_numpy(n):
     rng = np.random.default_rng(3)
@@ -142,13 +154,15 @@ def test_vector_kernels_give_the_same_numbers_on_any_number_of_threads():
         for threads in (1, 2, 3):
             set_num_threads(threads)
             r1, r2, r_old = r.copy(), r.copy(), np.empty(n)
+            x3, r3 = z.copy(), r.copy()
             results.append((cv.dot(z, r), cv.dot2(z, r, s), cv.residual_step(r1, q, 0.3),
-                            cv.residual_step_keep(r2, q, 0.3, r_old), r1, r2, r_old))
+                            cv.residual_step_keep(r2, q, 0.3, r_old),
+                            cv.scale_step(x3, r3, s, 0.7), r1, r2, r_old, x3, r3))
     finally:
         set_num_threads(before)
     for other in results[1:]:
-        assert other[:4] == results[0][:4]
-        assert all(np.array_equal(a, b) for a, b in zip(other[4:], results[0][4:], strict=True))
+        assert other[:5] == results[0][:5]
+        assert all(np.array_equal(a, b) for a, b in zip(other[5:], results[0][5:], strict=True))
     assert results[0][0] == lane_order_sum(z * r)
 
 
@@ -376,10 +390,16 @@ def pcg_twin(level, hierarchy, b, x, rtol, max_iter, restarts=3):
     bnorm = np.sqrt(dot(b, b))
     target = (rtol * bnorm) ** 2
     iterations, previous, status = 0, np.inf, "converged"
-    for _ in range(restarts + 1):
+    for restart in range(restarts + 1):
         status = "converged"
         level.residual(x, b, r)
         rr = dot(r, r)
+        xax = dot(x, b) - dot(x, r)  # x . A x
+        if restart == 0 and rr > target and xax > 0:  # the start's best multiple
+            a = dot(x, b) / xax
+            x *= a
+            r[:] = a * r + (1.0 - a) * b
+            rr = dot(r, r)
         if rr <= target or rr > 0.25 * previous:
             break
         previous = rr

@@ -230,19 +230,29 @@ def test_dilate_and_warm_start_match_their_slow_twins(grid):
     expect = np.unique(np.concatenate([cells] + [graph.neighbors(int(c)) for c in cells]))
     np.testing.assert_array_equal(dilate(graph, cells), expect)
     # warm start: freed cells take the conductance-weighted mean of solved neighbours,
-    # computed here with n-long adjacency products
-    previous_reached = rng.random(graph.n_nodes) < 0.8
+    # layer by layer from the old region inwards, computed here with n-long adjacency
+    # products. 30% solved before, half the cells freed: freed cells next to each other,
+    # cells with no solved neighbour (filled in a later layer), isolated pockets (left at 0)
+    previous_reached = rng.random(graph.n_nodes) < 0.3
     unknown = previous_reached.copy()
-    unknown[rng.choice(graph.n_nodes, 30, replace=False)] = True
+    unknown[rng.choice(graph.n_nodes, graph.n_nodes // 2, replace=False)] = True
     unknown[rng.choice(graph.n_nodes, 10, replace=False)] = False
     previous = rng.random(graph.n_nodes)
     got = warm_start(graph, previous, previous_reached, unknown)
     known = previous_reached & unknown
     x0 = np.where(known, previous, 0.0)
-    weight = graph.adjacency_matvec(known.astype(float))
-    total = graph.adjacency_matvec(x0)
-    fill = np.divide(total, weight, out=np.zeros_like(total), where=weight > 0)
-    np.testing.assert_allclose(got, np.where(unknown & ~known, fill, x0), rtol=1e-13)
+    layers = 0
+    while True:
+        weight = graph.adjacency_matvec(known.astype(float))
+        total = graph.adjacency_matvec(x0)
+        layer = unknown & ~known & (weight > 0)
+        if not layer.any():
+            break
+        x0[layer] = total[layer] / weight[layer]
+        known |= layer
+        layers += 1
+    assert layers >= 2  # the case exercises the inner layers
+    np.testing.assert_allclose(got, x0, rtol=1e-13)
 
 
 def moving_box_planner(reuse, local, blocked, box, source, sink):
