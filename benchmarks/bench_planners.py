@@ -21,7 +21,7 @@ and a numba sweep measured here. Targets (issue 3): ≥ 25× faster than pyamg a
 Every other column runs on ``--threads`` threads; pyamg, SuperLU and Dijkstra use one core.
 
 Run: ``python benchmarks/bench_planners.py [--quick] [--repeat N] [--threads N] [--json FILE]
-[--streamline]``
+[--streamline] [--cspace]``
 (pyamg: ``pip install -e .[bench]``).
 """
 
@@ -461,6 +461,9 @@ def main(argv=None):
     parser.add_argument("--json", help="also write the rows as JSON")
     parser.add_argument("--streamline", action="store_true",
                         help="also time planners.streamline, Python loop vs compiled (own table)")
+    parser.add_argument("--cspace", action="store_true",
+                        help="also re-plan in the arm's configuration space while a sphere "
+                             "drifts, on-line update vs cold solve (own table)")
     args = parser.parse_args(argv)
     if args.threads is not None:
         set_num_threads(args.threads)
@@ -488,6 +491,8 @@ def main(argv=None):
             json.dump(rows, handle, indent=1)
     if args.streamline:
         print_streamline_table(bench_streamline(args.quick, args.repeat))
+    if args.cspace:
+        print_cspace_table(bench_cspace_drift(args.quick, args.rtol))
 
 
 # %% streamline: the Python reference loop against the compiled kernel (--streamline) --------
@@ -538,6 +543,66 @@ def print_streamline_table(row):
           f"{row['compiled_s']:10.3f} {row['reference_s'] / row['compiled_s']:6.0f}× "
           f"{'yes' if row['identical'] else 'NO':>11}")
     print(f"status {row['status']}; both include the shared set-up (descent successors)")
+
+
+# %% the arm's configuration space with a moving obstacle (--cspace) -------------------------
+def bench_cspace_drift(quick, rtol, steps=8):
+    """Re-plan in the arm's configuration space while a sphere drifts past it.
+
+    A floor and a sphere of radius 0.12 m whose centre moves from x = -0.4 to 0.4 m (y 0.45,
+    z 0.3) in ``steps`` steps, mapped to a 64^3 occupancy grid (``quick``: 32^3) of the
+    nominal arm's (θ1, θ2, θ3); plant and goal at fixed configurations. Each step: the
+    ``OnlinePlanner`` update after ``set_blocked`` (warm start from the last map, set-up
+    updated), against a cold ``solve_activity`` of the same map. The occupancy grids are
+    computed before the timings.
+    """
+    from planners import Floor, Sphere, cspace_occupancy
+
+    n = 32 if quick else 64
+    maps = [cspace_occupancy([Floor(-0.3), Sphere((x, 0.45, 0.3), 0.12)], shape=n)
+            for x in np.linspace(-0.4, 0.4, steps)]
+    graph = maps[0].grid_graph()
+    source = graph.index(maps[0].cell([0.0, 0.3, 0.0]))
+    sink = graph.index(maps[0].cell([2.5, 0.3, -0.5]))
+    planner = OnlinePlanner(graph, rtol=rtol)
+    planner.set_source(source)
+    planner.set_sink(sink)
+    rows = []
+    for k, cmap in enumerate(maps):
+        blocked = cmap.occupied.reshape(-1)
+        changed = 0 if k == 0 else int(np.count_nonzero(maps[k - 1].occupied != cmap.occupied))
+        setups, rebuilds = planner.setups, planner.rebuilds
+        planner.set_blocked(blocked)
+        t0 = time.perf_counter()
+        update = planner.update()
+        update_s = time.perf_counter() - t0
+        t0 = time.perf_counter()
+        cold = solve_activity(graph, source, sink, blocked, rtol=rtol)
+        cold_s = time.perf_counter() - t0
+        how = ("new" if planner.setups > setups else
+               "updated" if planner.rebuilds > rebuilds else "kept")
+        rows.append({"step": k, "changed": changed, "update_s": update_s,
+                     "update_it": update.iterations, "setup": how, "cold_s": cold_s,
+                     "cold_it": cold.iterations, "status": (update.status, cold.status)})
+    return {"case": f"arm c-space {n}³, drifting sphere", "cells": graph.n_nodes,
+            "rows": rows}
+
+
+def print_cspace_table(bench):
+    header = (f"{'step':>4} {'changed':>8} {'update ms':>10} {'it':>3} {'set-up':>8} "
+              f"{'cold ms':>8} {'it':>3} {'update/cold':>11}")
+    print(f"\n{bench['case']} ({bench['cells']} cells)")
+    print(header)
+    print("-" * len(header))
+    for r in bench["rows"]:
+        print(f"{r['step']:>4} {r['changed']:>8} {1e3 * r['update_s']:10.1f} {r['update_it']:>3} "
+              f"{r['setup']:>8} {1e3 * r['cold_s']:8.1f} {r['cold_it']:>3} "
+              f"{r['update_s'] / r['cold_s']:11.2f}")
+    moves = bench["rows"][1:]
+    ratio = np.median([r["update_s"] / r["cold_s"] for r in moves])
+    print(f"median update/cold over the {len(moves)} moves: {ratio:.2f}; statuses "
+          f"{sorted({s for r in bench['rows'] for s in r['status']})}; step 0 is the first "
+          "solve (a set-up; its cold solve has the set-up's numba kernels loaded)")
 
 
 if __name__ == "__main__":
