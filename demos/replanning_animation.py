@@ -51,23 +51,6 @@ def gate_rows(tick):
     return slice(wall_top - height, wall_top)
 
 
-def coarse_code(position, blocked):
-    """Bilinear weights of a continuous position on the (free) corner nodes around it."""
-    low = np.floor(position).astype(int)
-    weights = np.zeros(graph.n_nodes)
-    frac = position - low
-    for dr in (0, 1):
-        for dc in (0, 1):
-            cell = np.clip(low + (dr, dc), 0, (rows - 1, cols - 1))
-            w = (frac[0] if dr else 1 - frac[0]) * (frac[1] if dc else 1 - frac[1])
-            index = graph.index(cell)
-            if not blocked[index]:
-                weights[index] += w
-    if weights.sum() == 0:  # on a wall corner: the nearest free node
-        weights[graph.index(graph.locate(position, clip=True))] = 1.0
-    return weights
-
-
 # %% the control loop
 online = planners.OnlinePlanner(graph, rtol=1e-8)
 online.set_sink(goal)
@@ -79,7 +62,7 @@ for tick in range(n_ticks):
     if blocked[graph.index(graph.locate(plant, clip=True))]:
         blocked[gate_rows(tick), gate_cols] = False  # the gate stops short of the plant
     online.set_blocked(blocked)
-    source = coarse_code(plant, blocked)
+    source = graph.coarse_code(plant, blocked)  # bilinear weights on the free cells
     online.set_source(source)
     start = time.perf_counter()
     result = online.update(max_cycles=args.cycles)

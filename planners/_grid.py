@@ -357,6 +357,67 @@ class GridGraph(Graph):
                 raise ValueError(f"points: axis {k} outside the grid (use clip=True to clip)")
         return cells[0] if single else cells
 
+    def coarse_code(self, point, blocked=None):
+        """Graded weights of a continuous point on the cells around it (coarse coding).
+
+        The multilinear interpolation weights of the 2^dim cell centres around ``point``
+        (periodic axes wrap; outside the grid a non-periodic axis holds its border cell),
+        without the ``blocked`` cells, scaled to unit total: what a plant or goal between
+        cell centres passes as ``source`` or ``sink``, so that the map and its speed field
+        follow the point smoothly instead of jumping from cell to cell. Where no cell is
+        blocked, the weighted mean of the cell centres is the point itself.
+
+        Parameters
+        ----------
+        point : array_like of shape (dim,)
+        blocked : array_like of bool, shape (n_nodes,) or the grid's shape, optional
+
+        Returns
+        -------
+        ndarray of shape (n_nodes,)
+
+        Raises
+        ------
+        ValueError
+            If the point is not finite or has the wrong shape, or every cell around it is
+            blocked (the point lies inside an obstacle).
+        """
+        p = np.asarray(point, dtype=float)
+        if p.shape != (self.dim,):
+            raise ValueError(f"point must have shape ({self.dim},), got {p.shape}")
+        if not np.all(np.isfinite(p)):
+            raise ValueError(f"point must be finite, got {p.tolist()}")
+        u = (p - self._origin) / self._spacing
+        low = np.floor(u).astype(np.int64)
+        frac = u - low
+        axes = []  # per axis: the two cell indices and their weights
+        for k in range(self.dim):
+            cells = np.array([low[k], low[k] + 1])
+            if self._periodic[k]:
+                cells %= self._shape[k]
+            else:
+                cells = np.clip(cells, 0, self._shape[k] - 1)
+            axes.append((cells, np.array([1.0 - frac[k], frac[k]])))
+        corners = np.stack(np.meshgrid(*[a[0] for a in axes], indexing="ij"), -1)
+        weight = np.prod(np.stack(np.meshgrid(*[a[1] for a in axes], indexing="ij"), -1), -1)
+        index = np.ravel_multi_index(tuple(corners.reshape(-1, self.dim).T), self._shape)
+        weight = weight.reshape(-1)
+        if blocked is not None:
+            mask = np.asarray(blocked, dtype=bool).reshape(-1)
+            if mask.shape != (self.n_nodes,):
+                raise ValueError(
+                    f"blocked must have {self.n_nodes} entries, got {np.shape(blocked)}"
+                )
+            weight = np.where(mask[index], 0.0, weight)
+        total = weight.sum()
+        if not total > 0:
+            raise ValueError(
+                f"point {p.tolist()} lies inside an obstacle: every cell around it is blocked"
+            )
+        out = np.zeros(self.n_nodes)
+        np.add.at(out, index, weight / total)  # clipped or 2-cell periodic axes repeat cells
+        return out
+
     def __repr__(self):
         return (
             f"GridGraph(shape={self._shape}, spacing={self._spacing.tolist()}, "

@@ -190,3 +190,63 @@ def test_compiled_degree_equals_numpy_twin_bit_for_bit(shape, periodic_bits, den
     np.testing.assert_array_equal(
         grid_degree(shape, conductances, periodic, free),
         grid_degree_reference(shape, conductances, periodic, free))
+
+
+# ---------------------------------------------------------------------------------------
+# coarse coding of continuous points
+# ---------------------------------------------------------------------------------------
+@settings(max_examples=150, deadline=None)
+@given(data=st.data(), dim=st.integers(1, 3))
+def test_coarse_code_is_multilinear_interpolation_on_the_free_cells(data, dim):
+    periodic = tuple(data.draw(st.lists(st.booleans(), min_size=dim, max_size=dim)))
+    shape = tuple(data.draw(st.integers(3 if p else 1, 6)) for p in periodic)
+    spacing = tuple(data.draw(st.lists(st.floats(0.1, 3.0), min_size=dim, max_size=dim)))
+    graph = GridGraph(shape, spacing=spacing, origin=-1.5, periodic=periodic)
+    # inside the span of the cell centres (a periodic axis: up to the wrap cell)
+    u = np.array([data.draw(st.floats(0.0, n - (0.0 if p else 1.0))) for n, p in
+                  zip(shape, periodic, strict=True)])
+    point = -1.5 + u * np.array(spacing)
+    blocked = np.array(data.draw(st.lists(st.booleans(), min_size=graph.n_nodes,
+                                          max_size=graph.n_nodes)))
+    # the corners and their weights, brute force: every cell within one spacing per axis
+    weights = np.zeros(graph.n_nodes)
+    for i, cell in enumerate(itertools.product(*[range(n) for n in shape])):
+        w = 1.0
+        for k in range(dim):
+            d = abs(u[k] - cell[k])
+            if periodic[k]:
+                d = min(d, shape[k] - d)
+            w *= max(0.0, 1.0 - d)
+        weights[i] = w
+    free_weights = np.where(blocked, 0.0, weights)
+    if free_weights.sum() <= 1e-12:
+        if free_weights.sum() == 0:
+            with pytest.raises(ValueError, match="inside an obstacle"):
+                graph.coarse_code(point, blocked)
+        return
+    got = graph.coarse_code(point, blocked)
+    np.testing.assert_allclose(got, free_weights / free_weights.sum(), atol=1e-9)
+    assert got.sum() == pytest.approx(1.0) and got.min() >= 0
+    assert not np.any(got[blocked] > 0)
+    # with nothing blocked the weights reproduce the point (away from a periodic seam)
+    plain = graph.coarse_code(point)
+    if not any(p and x > n - 1 for p, x, n in zip(periodic, u, shape, strict=True)):
+        np.testing.assert_allclose(plain @ graph.positions, point, atol=1e-9)
+
+
+def test_coarse_code_clips_outside_and_rejects_bad_points():
+    graph = GridGraph((4, 5))
+    np.testing.assert_array_equal(graph.coarse_code([-3.0, 2.0]),
+                                  np.eye(graph.n_nodes)[graph.index((0, 2))])
+    at_centre = graph.coarse_code([1.0, 2.0])
+    assert at_centre[graph.index((1, 2))] == 1.0 and at_centre.sum() == 1.0
+    blocked = np.zeros((4, 5), bool)
+    blocked[1:3, 2:4] = True
+    with pytest.raises(ValueError, match="inside an obstacle"):
+        graph.coarse_code([1.5, 2.5], blocked)
+    with pytest.raises(ValueError, match="point must have shape"):
+        graph.coarse_code([1.0, 2.0, 3.0])
+    with pytest.raises(ValueError, match="finite"):
+        graph.coarse_code([np.nan, 1.0])
+    with pytest.raises(ValueError, match="blocked must have 20 entries"):
+        graph.coarse_code([1.0, 1.0], np.zeros(7, bool))
