@@ -18,12 +18,18 @@ through the missing one.
 Between nodes the field is interpolated:
 
 * on a :class:`~planners.GridGraph`, multilinearly from the 2^d surrounding cells; periodic
-  axes wrap and outside the grid the border value is held. Blocked cells next to free ones
+  axes wrap. Blocked cells next to free ones
   carry *ghost* values, the standard finite-volume treatment of a Neumann wall: the mirror
   image of the free neighbour's vector, with the component normal to the wall reversed
   (averaged over the free axis neighbours; zero with none). The interpolated normal component
   then vanishes exactly on the wall face, half-way between a free and a blocked cell centre,
-  and points back out beyond it, so streamlines cannot cross a straight wall;
+  and points back out beyond it, so streamlines cannot cross a straight wall. The grid's
+  border (a joint limit in configuration space) is a one-way wall: beyond the last cell
+  centre of a non-periodic axis an outward normal component runs linearly to its negation
+  one cell out (zero on the border face, half a cell out) and holds it, an inward one and
+  the tangential ones hold the border value. So the field never pushes a point that
+  overshot the border further out (with every border value held, the SDS arm of the
+  configuration-space demo drifted 0.28 rad past its θ2 limit and stayed there);
 * on a general :class:`~planners.Graph`, by inverse-distance weighting of the ``k`` nearest
   nodes (``k = dim + 1`` by default; ``k = 1`` is the winner-takes-all readout of the
   discretising layer, piecewise constant).
@@ -332,7 +338,7 @@ class SpeedField:
         """Trusting :meth:`raw` for finite points (p, dim): the streamline inner loop."""
         if self.interpolation == "multilinear":
             out = np.empty((flat.shape[0], self.graph.dim))
-            multilinear_kernel(self._interpolated, *self._grid_arrays, flat, out)
+            multilinear_kernel(self._interpolated, *self._grid_arrays, flat, out, True)
             return out
         return self._idw(flat)
 
@@ -360,11 +366,20 @@ class SpeedField:
 
 
 @njit(inline="always")
-def multilinear_point(values, shape, origin, spacing, periodic, strides, q, lower, frac, out):
+def multilinear_point(values, shape, origin, spacing, periodic, strides, q, lower, frac, out,
+                      reflect):
     """Multilinear interpolation of ``values`` (n_nodes, m) at one point ``q`` (dim,); writes
     ``out`` (m,). ``strides`` are the C-order node strides; ``lower`` (int64) and ``frac``
     (float) are (dim,) scratch. Shared by :func:`multilinear_kernel` and the compiled
-    streamline, which must interpolate operation for operation alike."""
+    streamline, which must interpolate operation for operation alike.
+
+    ``reflect`` (vector values, m = dim): beyond the last cell centre of a non-periodic axis
+    k the grid's border is a one-way wall. Where component k points out, it goes linearly
+    to its negation one cell out (and holds that), so it vanishes on the border face, half a
+    cell out, and points back in beyond it; where it points in, and for the other
+    components, the border value is held. Without it every component holds the border
+    value.
+    """
     dim = q.shape[0]
     m = values.shape[1]
     for axis in range(dim):
@@ -396,14 +411,22 @@ def multilinear_point(values, shape, origin, spacing, periodic, strides, q, lowe
         if weight != 0.0:
             for j in range(m):
                 out[j] += weight * values[index, j]
+    if reflect:
+        for axis in range(min(dim, m)):
+            if not periodic[axis]:
+                t = (q[axis] - origin[axis]) / spacing[axis]
+                if (t < 0.0 and out[axis] < 0.0) or (t > shape[axis] - 1.0 and out[axis] > 0.0):
+                    beyond = max(-t, t - (shape[axis] - 1.0))
+                    out[axis] *= 1.0 - 2.0 * min(beyond, 1.0)
 
 
 @njit
-def multilinear_kernel(values, shape, origin, spacing, periodic, points, out):
+def multilinear_kernel(values, shape, origin, spacing, periodic, points, out, reflect=False):
     """Multilinear interpolation on a C-order grid (the compiled twin of :func:`_multilinear`).
 
     ``values`` (n_nodes, m), ``shape``/``origin``/``spacing`` (dim,), ``periodic`` (dim,) bool,
-    ``points`` (p, dim); writes ``out`` (p, m). Trusting: no checks.
+    ``points`` (p, dim); writes ``out`` (p, m); ``reflect``: see :func:`multilinear_point`.
+    Trusting: no checks.
     """
     dim = shape.shape[0]
     lower = np.empty(dim, dtype=np.int64)
@@ -415,13 +438,14 @@ def multilinear_kernel(values, shape, origin, spacing, periodic, points, out):
         stride *= shape[axis]
     for p in range(points.shape[0]):
         multilinear_point(values, shape, origin, spacing, periodic, strides, points[p], lower,
-                          frac, out[p])
+                          frac, out[p], reflect)
 
 
-def _multilinear(graph, values, points):
+def _multilinear(graph, values, points, reflect=False):
     """Multilinear interpolation of node values (n_nodes, m) on a grid at points (p, dim).
 
-    The NumPy twin of :func:`multilinear_kernel` (vectorised over points).
+    The NumPy twin of :func:`multilinear_kernel` (vectorised over points); ``reflect``: see
+    :func:`multilinear_point`.
     """
     shape = np.asarray(graph.shape)
     dim = len(shape)
@@ -455,6 +479,13 @@ def _multilinear(graph, values, points):
             weight *= frac[:, axis] if bit else 1.0 - frac[:, axis]
             index += cell * strides[axis]
         out += weight.reshape((-1,) + (1,) * (values.ndim - 1)) * values[index]
+    if reflect:
+        for axis in range(min(dim, out.shape[1])):
+            if not periodic[axis]:
+                ta, v = t[:, axis], out[:, axis]
+                outward = ((ta < 0.0) & (v < 0.0)) | ((ta > shape[axis] - 1.0) & (v > 0.0))
+                beyond = np.maximum(-ta, ta - (shape[axis] - 1.0))
+                out[:, axis] = np.where(outward, v * (1.0 - 2.0 * np.minimum(beyond, 1.0)), v)
     return out
 
 

@@ -95,7 +95,8 @@ def _rk4_stage(values, grid, q, h, k_in, floor, scratch, k_out):
     probe, lower, frac, raw = scratch
     for i in range(q.shape[0]):
         probe[i] = q[i] + h * k_in[i]
-    multilinear_point(values, shape, origin, spacing, periodic, strides, probe, lower, frac, raw)
+    multilinear_point(values, shape, origin, spacing, periodic, strides, probe, lower, frac, raw,
+                      True)
     _normalise(raw, floor, k_out)
 
 
@@ -201,7 +202,8 @@ def streamline_kernel(start, grid, values, goals, descent, settings):
             length += best
             status = REACHED
             break
-        multilinear_point(values, shape, origin, spacing, periodic, strides, q, lower, frac, raw)
+        multilinear_point(values, shape, origin, spacing, periodic, strides, q, lower, frac, raw,
+                          True)
         if _norm(raw) <= stall_speed:
             status = STALLED_FIELD
             break

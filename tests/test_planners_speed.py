@@ -235,17 +235,63 @@ def test_grid_twin_handles_single_cell_axes():
     assert np.all(v[:, 0] == 0.0) and np.all(v[:-1, 1] > 0)
 
 
+@pytest.mark.parametrize("reflect", [False, True], ids=["held", "reflected"])
 @pytest.mark.parametrize("periodic", [False, (True, False, True)], ids=["bounded", "periodic"])
-def test_compiled_interpolation_matches_numpy_twin(periodic):
+def test_compiled_interpolation_matches_numpy_twin(periodic, reflect):
     from planners._speed import _multilinear, multilinear_kernel
 
     graph = GridGraph((5, 4, 6), spacing=(0.5, 1.0, 2.0), origin=(1.0, -2.0, 0.0),
                       periodic=periodic)
     rng = np.random.default_rng(1)
     values = rng.normal(size=(graph.n_nodes, 3))
-    # points inside, outside (held border values) and across periodic seams
+    # points inside, outside (border values held or reflected) and across periodic seams
     points = rng.uniform(-3.0, 12.0, size=(300, 3))
     out = np.empty((300, 3))
     multilinear_kernel(values, np.array(graph.shape), graph.origin, graph.spacing,
-                       np.array(graph.periodic), points, out)
-    np.testing.assert_allclose(out, _multilinear(graph, values, points), atol=1e-12)
+                       np.array(graph.periodic), points, out, reflect)
+    np.testing.assert_allclose(out, _multilinear(graph, values, points, reflect), atol=1e-12)
+
+
+def test_the_grid_border_is_a_one_way_wall_for_the_interpolated_field():
+    # beyond the last cell centre of a bounded axis an outward normal component runs from
+    # the border value to its negation one cell out (zero on the border face), then holds;
+    # an inward one and the tangential component hold the border value; a periodic axis
+    # wraps instead
+    from planners._speed import _multilinear
+
+    graph = GridGraph((4, 5), spacing=(0.5, 2.0), origin=(1.0, -1.0), periodic=(False, True))
+    values = np.zeros((graph.n_nodes, 2))
+    top, bottom = graph.index((3, 2)), graph.index((0, 2))
+    for outward in (True, False):
+        values[top] = [0.8 if outward else -0.8, 0.3]
+        values[bottom] = [-0.6 if outward else 0.6, -0.2]
+        for cells_out, factor in ((0.0, 1.0), (0.25, 0.5), (0.5, 0.0), (1.0, -1.0), (3.0, -1.0)):
+            factor = factor if outward else 1.0
+            q = graph.positions[top] + np.array([cells_out * 0.5, 0.0])
+            got = _multilinear(graph, values, q[None], reflect=True)[0]
+            np.testing.assert_allclose(got, values[top] * [factor, 1.0], atol=1e-12)
+            q = graph.positions[bottom] - np.array([cells_out * 0.5, 0.0])
+            got = _multilinear(graph, values, q[None], reflect=True)[0]
+            np.testing.assert_allclose(got, values[bottom] * [factor, 1.0], atol=1e-12)
+    # the periodic axis: one cell past the last column is the first column
+    q = graph.positions[graph.index((1, 4))] + np.array([0.0, 2.0])
+    np.testing.assert_allclose(_multilinear(graph, values, q[None], reflect=True)[0],
+                               values[graph.index((1, 0))], atol=1e-12)
+
+
+def test_a_field_pushes_back_a_point_beyond_the_grid_border():
+    # The goal stands on the top row of an open room: the flux runs into the border there
+    # (outward at the border cells). Beyond the border face the field must point back in,
+    # whatever it did at the border cell (the SDS arm overshot its joint limit with held
+    # border values).
+    graph = GridGraph((12, 12))
+    result = solve_activity(graph, graph.index((4, 3)), graph.index((11, 9)))
+    field = speed_field(graph, result)
+    outward = 0
+    for column in np.linspace(0.0, 11.0, 23):
+        inside = field.raw(np.array([11.0, column]))
+        for cells_out in (0.75, 1.0, 4.0):
+            out = field.raw(np.array([11.0 + cells_out, column]))
+            assert out[0] <= 0.0 and out[1] == pytest.approx(inside[1], abs=1e-12)
+        outward += inside[0] > 0
+    assert outward  # the case has outward flux at the border to turn back
