@@ -1,17 +1,11 @@
-"""The one place where the numba flags of ``sim`` are set.
+"""The one place where the numba flags of ``sim`` are set: the project's (:mod:`pda_jit`).
 
-``cache=True`` writes compiled kernels next to the sources, so the second run of a
-command does not recompile (numba compile time is user time).
+``cache=True`` writes compiled kernels next to the sources, so the second run of a command
+does not recompile (numba compile time is user time); :mod:`pda_jit` stamps each cached
+kernel with every project module it imports, so that an edit anywhere it could inline
+compiles it again.
 """
 
-import numba
+from pda_jit import JIT_OPTIONS, njit
 
-JIT_OPTIONS = {"cache": True, "nogil": True, "fastmath": False, "error_model": "numpy"}
-
-
-def njit(function=None, **overrides):
-    """``numba.njit`` with the project's flags; usable bare or with overrides."""
-    options = {**JIT_OPTIONS, **overrides}
-    if function is None:
-        return lambda f: numba.njit(**options)(f)
-    return numba.njit(**options)(function)
+__all__ = ["JIT_OPTIONS", "njit"]

@@ -1,0 +1,173 @@
+"""The numba flags of the project's packages, and a kernel cache that notices every edit.
+
+``cache=True`` writes compiled kernels to disk, so the second run of a command does not
+recompile (numba compile time is user time). But numba checks a cached kernel against the
+source file of the kernel alone, while its machine code holds every compiled function it
+calls, inlined, from other modules too: after an edit there it loads the old code without a
+word (numba issue #1833). Here an edit to the interpolation in ``planners._speed`` left the
+compiled streamline of ``planners._streamline_kernels`` on the old one, which a test caught.
+
+So kernels defined in the project's packages (:data:`PACKAGES`) are cached by locators
+whose source stamp is the content hash of the kernel's file *and of every project module it
+imports*, transitively (:func:`source_closure`): a kernel is compiled again whenever any
+code it could have inlined changed, and only then. The locators are numba's own (in the
+source tree's ``__pycache__``, else the user-wide cache directory; ``NUMBA_CACHE_DIR``
+first if set) with that stamp; kernels
+of other packages keep numba's locators. Import cost: the imports of ~80 files read with a
+regular expression, ~20 ms once per process.
+"""
+
+from __future__ import annotations
+
+import hashlib
+import os
+import re
+from functools import cache
+
+import numba
+from numba.core import caching, config
+
+__all__ = ["JIT_OPTIONS", "PACKAGES", "njit", "source_closure", "source_stamp"]
+
+JIT_OPTIONS = {"cache": True, "nogil": True, "fastmath": False, "error_model": "numpy"}
+
+#: top-level packages whose kernels get the closure stamp (directories beside this one)
+PACKAGES = ("sim", "planners", "pda_net", "pda_jit")
+ROOT = os.path.dirname(os.path.dirname(os.path.abspath(__file__)))
+
+# ``from X import names`` (names possibly in parentheses over several lines) or ``import X``
+_IMPORT = re.compile(
+    rb"^[ \t]*(?:from[ \t]+([.\w]+)[ \t]+import[ \t]+(\([^)]*\)|[^\n#]*)|import[ \t]+([^\n#]+))",
+    re.M,
+)
+
+
+def njit(function=None, **overrides):
+    """``numba.njit`` with the project's flags; usable bare or with overrides."""
+    options = {**JIT_OPTIONS, **overrides}
+    if function is None:
+        return lambda f: numba.njit(**options)(f)
+    return numba.njit(**options)(function)
+
+
+def _module_file(name, root):
+    """The file of module ``name`` (dotted, absolute) under ``root``, or None."""
+    base = os.path.join(root, *name.split("."))
+    for path in (base + ".py", os.path.join(base, "__init__.py")):
+        if os.path.isfile(path):
+            return path
+    return None
+
+
+def _package_of(path, root):
+    """Dotted package of a module file under ``root``: ``planners`` for planners/_x.py."""
+    relative = os.path.relpath(os.path.dirname(path), root)
+    return relative.replace(os.sep, ".")
+
+
+@cache
+def _read(path, mtime_ns, size, root, packages):
+    """(content hash, project files it imports) of one file, memoised on its stat."""
+    with open(path, "rb") as handle:
+        source = handle.read()
+    package = _package_of(path, root)
+    names = []
+    for source_module, imported, plain in _IMPORT.findall(source):
+        if plain:  # import a.b as c, d
+            names += [part.split()[0] for part in plain.decode().split(",") if part.strip()]
+            continue
+        module = source_module.decode()
+        if module.startswith("."):  # relative to this file's package
+            dots = len(module) - len(module.lstrip("."))
+            parts = package.split(".")
+            parent = parts[: len(parts) - (dots - 1)] if dots > 1 else parts
+            module = ".".join(parent + ([module.lstrip(".")] if module.lstrip(".") else []))
+        names.append(module)
+        # ``from pkg import sub``: the names may be submodules
+        for item in imported.decode().strip("()").split(","):
+            item = item.split("#")[0].split()
+            if item and item[0].isidentifier():
+                names.append(f"{module}.{item[0]}")
+    files = set()
+    for name in names:
+        if name.split(".")[0] in packages:
+            found = _module_file(name, root)
+            if found is not None and found != path:
+                files.add(found)
+    return hashlib.sha256(source).digest(), frozenset(files)
+
+
+def _stat_read(path, root, packages):
+    st = os.stat(path)
+    return _read(path, st.st_mtime_ns, st.st_size, root, packages)
+
+
+def source_closure(path, root=ROOT, packages=PACKAGES):
+    """The project files a module imports, transitively, with the module itself (sorted)."""
+    path = os.path.abspath(path)
+    seen, todo = {path}, [path]
+    while todo:
+        for found in _stat_read(todo.pop(), root, packages)[1]:
+            if found not in seen:
+                seen.add(found)
+                todo.append(found)
+    return sorted(seen)
+
+
+def source_stamp(path, root=ROOT, packages=PACKAGES):
+    """Content hash over :func:`source_closure` (file names relative to ``root``)."""
+    digest = hashlib.sha256()
+    for file in source_closure(path, root, packages):
+        digest.update(os.path.relpath(file, root).encode())
+        digest.update(_stat_read(file, root, packages)[0])
+    return digest.hexdigest()
+
+
+def _in_project(py_file, root=ROOT, packages=PACKAGES):
+    relative = os.path.relpath(os.path.abspath(py_file), root)
+    return relative.split(os.sep)[0] in packages and not relative.startswith("..")
+
+
+class _ClosureStamp:
+    """Locator mixin: project files only, stamped by their import closure."""
+
+    @classmethod
+    def from_function(cls, py_func, py_file):
+        if not _in_project(py_file):
+            return None
+        return super().from_function(py_func, py_file)
+
+    def get_source_stamp(self):
+        return source_stamp(self._py_file)
+
+
+def _numba_class(name):
+    # numba dropped the leading underscore of these names in 0.6x; both are internal API
+    return getattr(caching, name, None) or getattr(caching, "_" + name)
+
+
+class UserProvidedClosureLocator(_ClosureStamp, _numba_class("UserProvidedCacheLocator")):
+    """numba's locator for ``NUMBA_CACHE_DIR`` with the closure stamp."""
+
+
+class InTreeClosureLocator(_ClosureStamp, _numba_class("InTreeCacheLocator")):
+    """numba's in-tree (``__pycache__``) locator with the closure stamp."""
+
+
+class UserWideClosureLocator(_ClosureStamp, _numba_class("UserWideCacheLocator")):
+    """numba's user-wide locator (read-only installs) with the closure stamp."""
+
+
+LOCATORS = (UserProvidedClosureLocator, InTreeClosureLocator, UserWideClosureLocator)
+
+
+def _install():
+    if getattr(config, "CACHE_LOCATOR_CLASSES", None):
+        return  # the user chose the locators (NUMBA_CACHE_LOCATOR_CLASSES)
+    classes = _numba_class("CacheImpl")._locator_classes
+    for position, locator in enumerate(LOCATORS):  # in numba's order, before numba's own
+        if locator not in classes:
+            classes.insert(position, locator)
+
+
+_install()

@@ -1,0 +1,113 @@
+"""The kernel cache stamps a kernel with every project module it imports (pda_jit)."""
+
+import os
+import shutil
+import subprocess
+import sys
+import textwrap
+
+import pda_jit
+from pda_jit import source_closure, source_stamp
+
+
+def write(root, relative, text):
+    path = os.path.join(root, *relative.split("/"))
+    os.makedirs(os.path.dirname(path), exist_ok=True)
+    with open(path, "w") as handle:
+        handle.write(textwrap.dedent(text))
+    return path
+
+
+def tree(root):
+    """A package ``pkg`` with relative, absolute, parenthesised and two-dot imports."""
+    write(root, "pkg/__init__.py", "")
+    a = write(root, "pkg/a.py", """\
+        from .b import f
+        from . import (  # submodules, over two lines
+            c,
+        )
+        import numpy as np
+        """)
+    write(root, "pkg/b.py", "import pkg.sub.e as e\ndef f():\n    return 1\n")
+    write(root, "pkg/c.py", "X = 1\n")
+    write(root, "pkg/d.py", "from .a import f  # imports a, a does not import it\n")
+    write(root, "pkg/sub/__init__.py", "")
+    write(root, "pkg/sub/e.py", "from ..c import X\nfrom .. import d  # two dots\n")
+    return a
+
+
+def test_the_closure_follows_every_kind_of_project_import(tmp_path):
+    root = str(tmp_path)
+    a = tree(root)
+    got = {os.path.relpath(p, root) for p in source_closure(a, root, ("pkg",))}
+    # ``from . import c`` runs pkg/__init__.py too (its functions could be inlined); numpy
+    # is not the project's
+    expected = {"pkg/__init__.py", "pkg/a.py", "pkg/b.py", "pkg/c.py", "pkg/d.py",
+                "pkg/sub/e.py"}
+    assert got == {p.replace("/", os.sep) for p in expected}
+    only_c = source_closure(os.path.join(root, "pkg", "c.py"), root, ("pkg",))
+    assert [os.path.relpath(p, root) for p in only_c] == [os.path.join("pkg", "c.py")]
+
+
+def test_the_stamp_changes_with_any_file_of_the_closure_and_no_other(tmp_path):
+    root = str(tmp_path)
+    a = tree(root)
+    before = source_stamp(a, root, ("pkg",))
+    c = os.path.join(root, "pkg", "c.py")
+    write(root, "pkg/unrelated.py", "Y = 2\n")
+    assert source_stamp(a, root, ("pkg",)) == before
+    write(root, "pkg/c.py", "X = 2\n")
+    os.utime(c, ns=(1, 1))  # a different stat, so the memo reads the file again
+    assert source_stamp(a, root, ("pkg",)) != before
+    assert source_stamp(c, root, ("pkg",)) != before
+
+
+def test_the_real_kernels_depend_on_what_they_inline():
+    streamline = source_closure(os.path.join(pda_jit.ROOT, "planners", "_streamline_kernels.py"))
+    names = {os.path.relpath(p, pda_jit.ROOT).replace(os.sep, "/") for p in streamline}
+    assert {"planners/_speed.py", "planners/_jit.py", "pda_jit/__init__.py"} <= names
+    loop = source_closure(os.path.join(pda_jit.ROOT, "sim", "_compiled_loop.py"))
+    names = {os.path.relpath(p, pda_jit.ROOT).replace(os.sep, "/") for p in loop}
+    assert {"sim/_arm.py", "sim/_bioreactor.py"} <= names
+    assert not any(n.startswith("planners/") for n in names)
+
+
+def test_an_edit_to_an_inlined_function_recompiles_the_cached_kernel(tmp_path):
+    # Two processes share a cache: the second must see the edit made between them to a
+    # function the cached kernel inlined from another module (numba alone would load the
+    # stale machine code: numba issue #1833)
+    root = str(tmp_path)
+    shutil.copytree(os.path.dirname(pda_jit.__file__), os.path.join(root, "pda_jit"),
+                    ignore=shutil.ignore_patterns("__pycache__"))
+    write(root, "sim/__init__.py", "")  # a stand-in project package
+    write(root, "sim/inner.py", """\
+        from pda_jit import njit
+
+        @njit(inline="always")
+        def value():
+            return 1
+        """)
+    write(root, "sim/outer.py", """\
+        from pda_jit import njit
+        from .inner import value
+
+        @njit
+        def kernel():
+            return value() + 10
+        """)
+    run = [sys.executable, "-c", "import sim.outer as o; print(o.kernel())"]
+    env = {**os.environ, "PYTHONPATH": root}
+    env.pop("NUMBA_CACHE_DIR", None)
+    first = subprocess.run(run, cwd=root, env=env, capture_output=True, text=True, check=True)
+    assert first.stdout.split() == ["11"]
+    assert any(name.endswith(".nbi") for name in os.listdir(os.path.join(root, "sim",
+                                                                           "__pycache__")))
+    write(root, "sim/inner.py", """\
+        from pda_jit import njit
+
+        @njit(inline="always")
+        def value():
+            return 2
+        """)
+    second = subprocess.run(run, cwd=root, env=env, capture_output=True, text=True, check=True)
+    assert second.stdout.split() == ["12"]
