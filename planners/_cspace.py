@@ -50,6 +50,16 @@ class Box:
         upper = np.asarray(self.upper, dtype=float) + inflate
         return np.all((points >= lower) & (points <= upper), axis=-1)
 
+    def distance(self, points):
+        """Signed Euclidean distance of ``points`` (..., 3) to the box: > 0 outside, the
+        depth below the nearest face (<= 0) inside."""
+        points = np.asarray(points, dtype=float)
+        lower = np.asarray(self.lower, dtype=float)
+        upper = np.asarray(self.upper, dtype=float)
+        gap = np.maximum(lower - points, points - upper)  # per axis, > 0 outside that slab
+        outside = np.linalg.norm(np.maximum(gap, 0.0), axis=-1)
+        return outside + np.minimum(gap.max(axis=-1), 0.0)
+
 
 @dataclass(frozen=True)
 class Sphere:
@@ -69,6 +79,11 @@ class Sphere:
         delta = points - np.asarray(self.center, dtype=float)
         return np.einsum("...i,...i->...", delta, delta) <= (self.radius + inflate) ** 2
 
+    def distance(self, points):
+        """Signed distance of ``points`` (..., 3) to the ball (< 0 inside)."""
+        delta = np.asarray(points, dtype=float) - np.asarray(self.center, dtype=float)
+        return np.linalg.norm(delta, axis=-1) - self.radius
+
 
 @dataclass(frozen=True)
 class Floor:
@@ -82,6 +97,10 @@ class Floor:
 
     def contains(self, points, inflate=0.0):
         return points[..., 2] < self.height + inflate
+
+    def distance(self, points):
+        """Signed height of ``points`` (..., 3) above the floor (< 0 below it)."""
+        return np.asarray(points, dtype=float)[..., 2] - self.height
 
 
 _OBSTACLE_TYPES = (Box, Sphere, Floor)

@@ -76,6 +76,20 @@ def test_online_training_demo(tmp_path):
         assert run["min_cross"] > 0 and run["min_gram"] > 0
 
 
+def test_arm_cspace_replanning_demo(tmp_path):
+    report = tmp_path / "numbers.json"
+    _run_demo("arm_cspace_replanning.py", tmp_path, "--json", str(report))
+    _assert_pictures(tmp_path, ["arm_cspace_angles.png", "arm_cspace_workspace.png"])
+    runs = json.loads(report.read_text())["runs"]
+    assert all(r["status"] == "completed" for r in runs.values())  # nothing diverged
+    # the field of t = 0 leads into the ball that comes down behind the base; the field
+    # re-planned as it moves leads round it to the goal, keeping the links clear of it
+    assert runs["planned once"]["min_clearance"] < 0
+    assert runs["re-planned"]["time_to_reach"] is not None
+    assert runs["re-planned"]["min_clearance"] > 0
+    assert runs["re-planned"]["plans"] >= 12 / 0.2  # every 0.2 s of the 12 s horizon
+
+
 @pytest.mark.parametrize("demo", sorted(p.name for p in DEMOS.glob("*.py")))
 def test_every_demo_has_a_title_sections_and_a_quick_mode(demo):
     text = (DEMOS / demo).read_text()

@@ -224,3 +224,29 @@ def test_planning_in_configuration_space_avoids_the_obstacle():
     assert line.reached, line.message
     visited = np.unique(m.cell(line.positions), axis=0)
     assert not m.occupied[tuple(visited.T)].any()
+
+
+@pytest.mark.parametrize("obstacle", OBSTACLES + [Box((0.0, 0.0, 0.0), (0.0, 0.5, 0.2))],
+                         ids=lambda o: type(o).__name__)
+def test_signed_distance_agrees_with_inflated_containment(obstacle):
+    # every point within ``inflate`` of the obstacle is inside it grown by ``inflate``; for a
+    # ball and a floor that is all of it (a box grows as a box, by ``inflate`` along each
+    # axis: a superset); the distance is 1-Lipschitz and a box's outside distance is the
+    # distance to its nearest point (the clipped point)
+    rng = np.random.default_rng(8)
+    points = rng.uniform(-1.2, 1.2, size=(4000, 3))
+    d = obstacle.distance(points)
+    margin = 1e-12
+    for inflate in (0.0, 0.05, 0.3):
+        inside = obstacle.contains(points, inflate)
+        assert np.all(d[~inside] >= inflate - margin)
+        if not isinstance(obstacle, Box):
+            assert np.all(d[inside] <= inflate + margin)
+    moved = points + rng.normal(scale=0.01, size=points.shape)
+    assert np.all(np.abs(obstacle.distance(moved) - d)
+                  <= np.linalg.norm(moved - points, axis=1) + 1e-12)
+    if isinstance(obstacle, Box):
+        nearest = np.clip(points, obstacle.lower, obstacle.upper)
+        outside = d > 0
+        np.testing.assert_allclose(d[outside],
+                                   np.linalg.norm(points - nearest, axis=1)[outside])
