@@ -35,9 +35,12 @@ JIT_OPTIONS = {"cache": True, "nogil": True, "fastmath": False, "error_model": "
 PACKAGES = ("sim", "planners", "pda_net", "pda_jit")
 ROOT = os.path.dirname(os.path.dirname(os.path.abspath(__file__)))
 
-# ``from X import names`` (names possibly in parentheses over several lines) or ``import X``
+# a module-level ``from X import names`` (names possibly in parentheses over several lines,
+# with comments) or ``import X``: unindented, so imports inside functions are not followed
+# (see source_closure)
 _IMPORT = re.compile(
-    rb"^[ \t]*(?:from[ \t]+([.\w]+)[ \t]+import[ \t]+(\([^)]*\)|[^\n#]*)|import[ \t]+([^\n#]+))",
+    rb"^(?:from[ \t]+([.\w]+)[ \t]+import[ \t]+(\((?:[^)#]|#[^\n]*)*\)|[^\n#]*)"
+    rb"|import[ \t]+([^\n#]+))",
     re.M,
 )
 
@@ -82,12 +85,15 @@ def _read(path, mtime_ns, size, root, packages):
             parts = package.split(".")
             parent = parts[: len(parts) - (dots - 1)] if dots > 1 else parts
             module = ".".join(parent + ([module.lstrip(".")] if module.lstrip(".") else []))
-        names.append(module)
-        # ``from pkg import sub``: the names may be submodules
-        for item in imported.decode().strip("()").split(","):
-            item = item.split("#")[0].split()
-            if item and item[0].isidentifier():
-                names.append(f"{module}.{item[0]}")
+        # ``from pkg import sub``: names may be submodules; the module itself counts when
+        # some name is not one (an object defined there)
+        listed = re.sub(r"#[^\n]*", "", imported.decode()).strip().strip("()")
+        items = [item.split() for item in listed.split(",")]
+        subs = [f"{module}.{item[0]}" for item in items if item and item[0].isidentifier()]
+        found = [name for name in subs if _module_file(name, root) is not None]
+        names += found
+        if len(found) < len(subs) or not subs:
+            names.append(module)
     files = set()
     for name in names:
         if name.split(".")[0] in packages:
@@ -103,7 +109,15 @@ def _stat_read(path, root, packages):
 
 
 def source_closure(path, root=ROOT, packages=PACKAGES):
-    """The project files a module imports, transitively, with the module itself (sorted)."""
+    """The project files a module imports, transitively, with the module itself (sorted).
+
+    Only module-level imports count (unindented lines): a kernel calls the globals of its
+    own module, which only those bring in, while the lazy imports inside Python functions
+    (``import sim`` in ``planners._cspace``, say) would tie nearly every kernel to the whole
+    project. So an import that a kernel's code depends on must not sit in an indented
+    module-level block (``if``, ``try``); ``tests/test_jit_cache.py`` checks the packages
+    for that.
+    """
     path = os.path.abspath(path)
     seen, todo = {path}, [path]
     while todo:

@@ -5,6 +5,7 @@ import shutil
 import subprocess
 import sys
 import textwrap
+from pathlib import Path
 
 import pda_jit
 from pda_jit import source_closure, source_stamp
@@ -19,20 +20,27 @@ def write(root, relative, text):
 
 
 def tree(root):
-    """A package ``pkg`` with relative, absolute, parenthesised and two-dot imports."""
+    """A package ``pkg`` with relative, absolute, parenthesised, two-dot and lazy imports."""
     write(root, "pkg/__init__.py", "")
     a = write(root, "pkg/a.py", """\
         from .b import f
-        from . import (  # submodules, over two lines
-            c,
+        from . import (  # submodules, over two lines, with (a comment)
+            c,  # the c module, not pkg/__init__.py
+            g,
         )
         import numpy as np
+
+
+        def lazy():
+            from . import h  # inside a function: not followed
         """)
     write(root, "pkg/b.py", "import pkg.sub.e as e\ndef f():\n    return 1\n")
     write(root, "pkg/c.py", "X = 1\n")
+    write(root, "pkg/g.py", "Y = 1\n")
+    write(root, "pkg/h.py", "Z = 1\n")
     write(root, "pkg/d.py", "from .a import f  # imports a, a does not import it\n")
     write(root, "pkg/sub/__init__.py", "")
-    write(root, "pkg/sub/e.py", "from ..c import X\nfrom .. import d  # two dots\n")
+    write(root, "pkg/sub/e.py", "from .. import d  # two dots\n")
     return a
 
 
@@ -40,11 +48,14 @@ def test_the_closure_follows_every_kind_of_project_import(tmp_path):
     root = str(tmp_path)
     a = tree(root)
     got = {os.path.relpath(p, root) for p in source_closure(a, root, ("pkg",))}
-    # ``from . import c`` runs pkg/__init__.py too (its functions could be inlined); numpy
-    # is not the project's
-    expected = {"pkg/__init__.py", "pkg/a.py", "pkg/b.py", "pkg/c.py", "pkg/d.py",
-                "pkg/sub/e.py"}
+    # ``from . import c, g`` names submodules only: pkg/__init__.py defines nothing a kernel
+    # could use; numpy is not the project's; the lazy import of h is not followed
+    expected = {"pkg/a.py", "pkg/b.py", "pkg/c.py", "pkg/g.py", "pkg/d.py", "pkg/sub/e.py"}
     assert got == {p.replace("/", os.sep) for p in expected}
+    # an object imported from a package makes its __init__ part of the closure
+    write(root, "pkg/sub/e.py", "from .. import d, VALUE\n")
+    got = {os.path.relpath(p, root) for p in source_closure(a, root, ("pkg",))}
+    assert os.path.join("pkg", "__init__.py") in got
     only_c = source_closure(os.path.join(root, "pkg", "c.py"), root, ("pkg",))
     assert [os.path.relpath(p, root) for p in only_c] == [os.path.join("pkg", "c.py")]
 
@@ -55,6 +66,7 @@ def test_the_stamp_changes_with_any_file_of_the_closure_and_no_other(tmp_path):
     before = source_stamp(a, root, ("pkg",))
     c = os.path.join(root, "pkg", "c.py")
     write(root, "pkg/unrelated.py", "Y = 2\n")
+    write(root, "pkg/h.py", "Z = 2\n")  # imported lazily only
     assert source_stamp(a, root, ("pkg",)) == before
     write(root, "pkg/c.py", "X = 2\n")
     os.utime(c, ns=(1, 1))  # a different stat, so the memo reads the file again
@@ -111,3 +123,28 @@ def test_an_edit_to_an_inlined_function_recompiles_the_cached_kernel(tmp_path):
         """)
     second = subprocess.run(run, cwd=root, env=env, capture_output=True, text=True, check=True)
     assert second.stdout.split() == ["12"]
+
+
+def test_project_modules_import_project_code_at_the_top_level_or_inside_functions():
+    # the closure follows unindented imports only: an import of project code in an indented
+    # module-level block (if, try, with) could bring a kernel code the stamp does not cover
+    import ast
+
+    offenders = []
+    for package in pda_jit.PACKAGES:
+        for path in sorted((Path(pda_jit.ROOT) / package).rglob("*.py")):
+            def visit(node, in_function, path=path):
+                for child in ast.iter_child_nodes(node):
+                    inside = in_function or isinstance(
+                        child, ast.FunctionDef | ast.AsyncFunctionDef | ast.Lambda)
+                    if (isinstance(child, ast.Import | ast.ImportFrom) and child.col_offset
+                            and not in_function):
+                        names = ([child.module or ""] if isinstance(child, ast.ImportFrom)
+                                 else [alias.name for alias in child.names])
+                        if getattr(child, "level", 0) or any(
+                                n.split(".")[0] in pda_jit.PACKAGES for n in names):
+                            offenders.append(f"{path}:{child.lineno}")
+                    visit(child, inside)
+
+            visit(ast.parse(path.read_text()), False)
+    assert not offenders
