@@ -5,8 +5,10 @@ import sys
 
 import numpy as np
 import pytest
+from hypothesis import given, settings
+from hypothesis import strategies as st
 
-from planners import Box, Floor, Sphere, cspace_occupancy
+from planners import Box, Floor, Sphere, cspace_occupancy, get_num_threads, set_num_threads
 
 L1, L2 = 0.6, 0.8
 
@@ -250,3 +252,37 @@ def test_signed_distance_agrees_with_inflated_containment(obstacle):
         outside = d > 0
         np.testing.assert_allclose(d[outside],
                                    np.linalg.norm(points - nearest, axis=1)[outside])
+
+
+_vec = st.tuples(st.floats(-1.2, 1.2), st.floats(-1.2, 1.2), st.floats(-1.2, 1.2))
+_obstacle = st.one_of(
+    st.builds(lambda c, h: Box(tuple(np.subtract(c, h)), tuple(np.add(c, h))), _vec,
+              st.tuples(*[st.floats(0.0, 0.5)] * 3)),
+    st.builds(Sphere, _vec, st.floats(0.01, 0.6)),
+    st.builds(Floor, st.floats(-1.5, 0.5)),
+)
+
+
+@settings(max_examples=40, deadline=None)
+@given(obstacles=st.lists(_obstacle, min_size=1, max_size=4), inflate=st.floats(0.0, 0.3),
+       samples=st.integers(1, 9), seed=st.integers(0, 2**16))
+def test_compiled_occupancy_equals_its_numpy_twin(obstacles, inflate, samples, seed):
+    # the kernel stops at the first colliding point of a configuration; the vectorised twin
+    # checks every point against every obstacle: the same answer bit for bit, on any number
+    # of threads (the configurations are interleaved between them)
+    from planners._cspace import _occupied_compiled, _occupied_numpy
+    from planners._cspace_kernels import THREADED_CONFIGURATIONS, pack_obstacles
+
+    theta = np.random.default_rng(seed).uniform(-np.pi, np.pi,
+                                                (THREADED_CONFIGURATIONS + 77, 3))
+    base = (0.0, 0.05, -0.1)
+    expected = _occupied_numpy(theta, kinematics, samples, base, obstacles, inflate)
+    packed = pack_obstacles(obstacles)
+    before = get_num_threads()
+    try:
+        for threads in (1, 2, 3):
+            set_num_threads(threads)
+            got = _occupied_compiled(theta, kinematics, samples, base, packed, inflate)
+            np.testing.assert_array_equal(got, expected)
+    finally:
+        set_num_threads(before)
