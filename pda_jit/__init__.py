@@ -10,11 +10,10 @@ compiled streamline of ``planners._streamline_kernels`` on the old one, which a 
 So kernels defined in the project's packages (:data:`PACKAGES`) are cached by locators
 whose source stamp is the content hash of the kernel's file *and of every project module it
 imports*, transitively (:func:`source_closure`): a kernel is compiled again whenever any
-code it could have inlined changed, and only then. The locators are numba's own (in the
-source tree's ``__pycache__``, else the user-wide cache directory; ``NUMBA_CACHE_DIR``
-first if set) with that stamp; kernels
-of other packages keep numba's locators. Import cost: the imports of ~80 files read with a
-regular expression, ~20 ms once per process.
+code it could have inlined changed, and only then. The locators are numba's own
+(``NUMBA_CACHE_DIR`` if set, else the source tree's ``__pycache__``, else the user-wide
+cache directory) with that stamp; kernels of other packages keep numba's locators. Cost:
+the imports of the project's files, read with a regular expression once per process.
 """
 
 from __future__ import annotations

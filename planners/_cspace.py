@@ -24,6 +24,8 @@ from dataclasses import dataclass, field
 
 import numpy as np
 
+from ._cspace_kernels import BALL, BOX, FLOOR, occupied_configurations
+
 __all__ = ["Box", "Sphere", "Floor", "CSpaceMap", "cspace_occupancy", "arm_link_points"]
 
 
@@ -104,6 +106,26 @@ class Floor:
 
 
 _OBSTACLE_TYPES = (Box, Sphere, Floor)
+
+
+def pack_obstacles(obstacles):
+    """(kinds, values) of Box, Sphere and Floor objects for the compiled check
+    (:mod:`planners._cspace_kernels`): one kind code and one row of 6 numbers each."""
+    kinds = np.empty(len(obstacles), dtype=np.int64)
+    values = np.zeros((len(obstacles), 6))
+    for k, obstacle in enumerate(obstacles):
+        if isinstance(obstacle, Box):
+            kinds[k] = BOX
+            values[k, :3], values[k, 3:] = obstacle.lower, obstacle.upper
+        elif isinstance(obstacle, Sphere):
+            kinds[k] = BALL
+            values[k, :3], values[k, 3] = obstacle.center, obstacle.radius
+        elif isinstance(obstacle, Floor):
+            kinds[k] = FLOOR
+            values[k, 0] = obstacle.height
+        else:
+            raise TypeError(f"obstacles[{k}]: {type(obstacle).__name__} has no kernel")
+    return kinds, values
 
 
 @dataclass
@@ -270,7 +292,7 @@ def cspace_occupancy(
     base : 3-vector, default origin
         Position of the shoulder (the fixed end of the upper arm).
     chunk_points : int
-        Points processed per vectorised batch (bounds the memory use).
+        Link points per batch of θ1 slices (bounds the memory of the kinematics' arrays).
     progress : bool, optional
         Show a tqdm bar over the θ1 slices; default: only when stderr is a terminal.
 
@@ -308,8 +330,6 @@ def cspace_occupancy(
         first = np.linalg.norm(points[:, 0] - np.asarray(base, dtype=float), axis=-1).max()
         inflate += 0.5 * max(gap, first)
 
-    from ._cspace_kernels import pack_obstacles
-
     packed = pack_obstacles(obstacles)
     occupied = np.zeros(shape, dtype=bool)
     per_slice = shape[1] * shape[2] * 2 * samples_per_link
@@ -346,10 +366,8 @@ def _occupied_numpy(theta, kinematics, samples_per_link, base, obstacles, inflat
 
 def _occupied_compiled(theta, kinematics, samples_per_link, base, packed, inflate):
     """:func:`_occupied_numpy` by the compiled kernel, one configuration at a time, stopping
-    at its first colliding point (``packed``: :func:`~planners._cspace_kernels.pack_obstacles`);
-    the same answer, 8-9x faster on the demo's scene at 48^3."""
-    from ._cspace_kernels import occupied_configurations
-
+    at its first colliding point (``packed``: :func:`pack_obstacles`); the same answer, ~8x
+    faster on the demo's scene at 48^3 (2 threads)."""
     elbow, hand = kinematics(theta)
     elbow, hand = np.asarray(elbow, dtype=float), np.asarray(hand, dtype=float)
     if elbow.shape != theta.shape or hand.shape != theta.shape:

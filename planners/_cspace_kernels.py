@@ -8,38 +8,17 @@ base)`` with ``s = k / n``; the box inflated before the comparison; a ball's squ
 distance summed over x, y, z in that order), so both give the same grid; the NumPy path is
 the reference the tests compare with.
 
-Obstacles come packed: ``kinds`` (int64, 0 box, 1 ball, 2 floor) and ``values`` (float64,
-one row of 6 per obstacle: box lower and upper corner; ball centre and radius; floor height).
+Obstacles come packed (:func:`planners._cspace.pack_obstacles`): ``kinds`` (int64, 0 box,
+1 ball, 2 floor) and ``values`` (float64, one row of 6 per obstacle: box lower and upper
+corner; ball centre and radius; floor height).
 """
 
-import numpy as np
-
 from ._jit import njit
+from ._threads import get_num_threads, run_bands
 
-__all__ = ["BOX", "BALL", "FLOOR", "occupied_configurations", "pack_obstacles"]
+__all__ = ["BOX", "BALL", "FLOOR", "occupied_configurations"]
 
 BOX, BALL, FLOOR = 0, 1, 2
-
-
-def pack_obstacles(obstacles):
-    """(kinds, values) of Box, Sphere and Floor objects for :func:`occupied_configurations`."""
-    from ._cspace import Box, Floor, Sphere
-
-    kinds = np.empty(len(obstacles), dtype=np.int64)
-    values = np.zeros((len(obstacles), 6))
-    for k, obstacle in enumerate(obstacles):
-        if isinstance(obstacle, Box):
-            kinds[k] = BOX
-            values[k, :3], values[k, 3:] = obstacle.lower, obstacle.upper
-        elif isinstance(obstacle, Sphere):
-            kinds[k] = BALL
-            values[k, :3], values[k, 3] = obstacle.center, obstacle.radius
-        elif isinstance(obstacle, Floor):
-            kinds[k] = FLOOR
-            values[k, 0] = obstacle.height
-        else:
-            raise TypeError(f"obstacles[{k}]: {type(obstacle).__name__} has no kernel")
-    return kinds, values
 
 
 @njit
@@ -109,8 +88,6 @@ def occupied_configurations(elbow, hand, base, samples, kinds, values, inflate, 
     """``out[i]`` = some of the ``2 samples`` link points of configuration i (elbow and hand
     positions ``(m, 3)``, shoulder at ``base``) lies inside an obstacle grown by ``inflate``.
     On the planners' threads (:mod:`planners._threads`); the same answer on any number."""
-    from ._threads import get_num_threads, run_bands
-
     grown = _inflated(kinds, values, float(inflate))
     threads = get_num_threads() if elbow.shape[0] >= THREADED_CONFIGURATIONS else 1
     args = (elbow, hand, base, int(samples), kinds, grown, out)

@@ -270,8 +270,8 @@ def test_compiled_occupancy_equals_its_numpy_twin(obstacles, inflate, samples, s
     # the kernel stops at the first colliding point of a configuration; the vectorised twin
     # checks every point against every obstacle: the same answer bit for bit, on any number
     # of threads (the configurations are interleaved between them)
-    from planners._cspace import _occupied_compiled, _occupied_numpy
-    from planners._cspace_kernels import THREADED_CONFIGURATIONS, pack_obstacles
+    from planners._cspace import _occupied_compiled, _occupied_numpy, pack_obstacles
+    from planners._cspace_kernels import THREADED_CONFIGURATIONS
 
     theta = np.random.default_rng(seed).uniform(-np.pi, np.pi,
                                                 (THREADED_CONFIGURATIONS + 77, 3))
