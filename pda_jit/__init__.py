@@ -13,7 +13,8 @@ imports*, transitively (:func:`source_closure`): a kernel is compiled again when
 code it could have inlined changed, and only then. The locators are numba's own
 (``NUMBA_CACHE_DIR`` if set, else the source tree's ``__pycache__``, else the user-wide
 cache directory) with that stamp; kernels of other packages keep numba's locators. Cost:
-the imports of the project's files, read with a regular expression once per process.
+the project's files are read once per process (imports found by a regular expression); the
+stamps of the 158 kernels took 38 ms at import, under cProfile.
 """
 
 from __future__ import annotations
