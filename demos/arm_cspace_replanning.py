@@ -27,11 +27,12 @@ Three runs from the same start, all with the inflow coarse coded on the cells ar
   (In 2-D, in the corridors of ``replanning_animation.py``, the walls on both sides cancel.)
 
 The controller asks the field once per control tick; every k-th tick the re-planning field
-first updates the map. Near the goal the field blends into the paper's linear field
-λp (θd − θ): inside the goal's cells the map's flux runs through the coarse-coded sink,
-not into its centre. The occupancy is checked at cell centres only, so the obstacles are
-inflated by a margin of 12 cm for planning (between centres a link point moves by up to
-14 cm at 32^3); the clearance is measured against the links' own 4 cm radius.
+first updates the map. The field has the ``"arrive"`` profile: within 0.4 rad of the goal it
+slows down and blends into the paper's linear field λp (θd − θ) (``capture_radius``): inside
+the goal's cells the map's flux runs through the coarse-coded sink, not into its centre.
+The occupancy is checked at cell centres only, so the obstacles are inflated by a margin of
+12 cm for planning (between centres a link point moves by up to 14 cm at 32^3); the
+clearance is measured against the links' own 4 cm radius.
 
 Prints per run: whether and when the arm reached the goal (the paper's Σ|θ − θd| + Σ|θ̇| <
 0.05 with θ1 and θ3 taken modulo 2π), the smallest clearance between the links and the
@@ -80,10 +81,9 @@ link_radius = 0.04  # the links' thickness (m)
 margin = 0.12
 speed = 0.8  # rad/s along the map's field
 gains = {k: v for k, v in GAINS["project"]["sds"].items() if k != "position_gain"}
-position_gain = GAINS["project"]["sds"]["position_gain"]  # λp of the linear field s = λp e
-# rad from the goal: the linear field inside the first, the map's outside the second (where
-# the linear field's speed equals the map's)
-blend = (0.15, speed / position_gain)
+# rad: within it the field slows down and blends into the linear field λp (θd − θ) with
+# the project's λp (where it is as fast as the map's field)
+slow = speed / GAINS["project"]["sds"]["position_gain"]
 
 floor = Floor(-0.6)
 wall = Box((0.45, -0.35, -1.0), (0.7, 0.35, 0.45))
@@ -127,12 +127,7 @@ class PlannedField:
         if self.field is None or (self.every and self.tick % self.every == 0):
             self.replan(theta, self.tick * T)
         self.tick += 1
-        # near the goal, blend into the paper's linear field: inside the goal's cells the
-        # map's flux runs through the coarse-coded sink, not into its centre
-        error = theta_goal - theta
-        error[[0, 2]] = np.angle(np.exp(1j * error[[0, 2]]))
-        w = np.clip((np.linalg.norm(error) - blend[0]) / (blend[1] - blend[0]), 0.0, 1.0)
-        return w * self.field(theta) + (1.0 - w) * position_gain * error
+        return self.field(theta)
 
     def replan(self, theta, t):
         start = time.perf_counter()
@@ -153,7 +148,8 @@ class PlannedField:
         if not result.reachable:
             self.skipped += 1
             return
-        self.field = planners.speed_field(graph, result, profile="unit", max_speed=speed)
+        self.field = planners.speed_field(graph, result, profile="arrive", max_speed=speed,
+                                          slow_radius=slow, capture_radius=slow)
         self.log.append((t, map_seconds, update_seconds, result.iterations,
                          self.planner.rebuilds > rebuilds))
 

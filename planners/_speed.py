@@ -36,7 +36,11 @@ Between nodes the field is interpolated:
 
 The raw vector then passes through a speed profile: ``"unit"`` (constant speed
 ``max_speed`` along the field's direction), ``"arrive"`` (constant, then slowing linearly to
-zero within ``slow_radius`` of the goal, so that tracking ends at rest on the goal) or
+zero within ``slow_radius`` of the goal, so that tracking ends at rest on the goal; within
+``capture_radius`` of it, by default one grid spacing, the field blends linearly into the
+linear field towards the goal's weighted centre, because the flux runs *through* the goal's
+cells, not into their centre: without it, following the field of a goal between cell
+centres ended 0.09-0.13 cells off in 2-D, and the configuration-space arm 0.15 rad off) or
 ``"raw"`` (the flux vector itself, scaled so that its largest node value is ``max_speed``), or
 any callable ``profile(distance_to_goal) -> speed``. Normalising uses
 ``V / sqrt(|V|^2 + (eps V_max)^2)``, which is smooth where ``V`` vanishes.
@@ -230,7 +234,7 @@ class SpeedField:
         Nodes that take part in spreading (the result's ``reached``; else the free nodes).
     goal_position : ndarray of shape (dim,)
         Weighted centre of the goal nodes (for the speed profile).
-    profile, max_speed, slow_radius, eps, interpolation, k_neighbors
+    profile, max_speed, slow_radius, capture_radius, eps, interpolation, k_neighbors
         The settings.
     """
 
@@ -248,6 +252,7 @@ class SpeedField:
         interpolation="auto",
         k_neighbors=None,
         live=None,
+        capture_radius=0.0,
     ):
         self.graph = graph
         self.node_velocity = node_velocity
@@ -256,6 +261,7 @@ class SpeedField:
         self.profile = profile
         self.max_speed = float(max_speed)
         self.slow_radius = float(slow_radius)
+        self.capture_radius = float(capture_radius)
         self.eps = float(eps)
         self.interpolation = interpolation
         self.k_neighbors = k_neighbors
@@ -293,8 +299,8 @@ class SpeedField:
             if self.velocity_scale == 0.0:
                 return np.zeros_like(raw)
             return raw * (self.max_speed / self.velocity_scale)
-        speed = self.speed(np.asarray(q, dtype=float))
-        return self._normalise(raw) * speed[..., None]
+        q = np.asarray(q, dtype=float)
+        return self._captured(q, self._normalise(raw) * self.speed(q)[..., None])
 
     def speed(self, q):
         """Speed magnitude the profile prescribes at positions (..., dim) -> (...)."""
@@ -318,8 +324,8 @@ class SpeedField:
         if self.profile == "raw":
             scale = self.max_speed / self.velocity_scale if self.velocity_scale else 0.0
             return raw * scale
-        speed = self.speed(np.asarray(self.graph.positions, dtype=float))
-        return self._normalise(raw) * speed[:, None]
+        positions = np.asarray(self.graph.positions, dtype=float)
+        return self._captured(positions, self._normalise(raw) * self.speed(positions)[:, None])
 
     def plot(self, ax=None, **kwargs):
         """Quiver plot of the field (see :func:`planners.plot_speed_field`)."""
@@ -328,6 +334,23 @@ class SpeedField:
         return plot_speed_field(self, ax=ax, **kwargs)
 
     # -- helpers -----------------------------------------------------------------------------
+    def _captured(self, q, v):
+        """``v`` blended, within ``capture_radius`` of the goal ("arrive" only), into the
+        linear field ``speed(c) / c * (goal - q)`` (c the radius: the two agree in size at c),
+        with the weight of ``v`` falling linearly to 0 at the goal."""
+        c = self.capture_radius
+        if self.profile != "arrive" or not c > 0:
+            return v
+        flat = q.reshape(-1, self.graph.dim)
+        delta = -_wrap_delta(self.graph, flat - self.goal_position).reshape(q.shape)
+        distance = np.linalg.norm(delta, axis=-1)
+        inside = distance < c
+        if not np.any(inside):
+            return v
+        gain = SPEED_PROFILES["arrive"](np.float64(c), self.max_speed, self.slow_radius) / c
+        w = np.where(inside, distance / c, 1.0)[..., None]
+        return w * v + (1.0 - w) * gain * delta
+
     def _normalise(self, raw):
         # The floor keeps the division finite where the raw field is exactly zero.
         floor = max((self.eps * self.velocity_scale) ** 2, np.finfo(float).tiny)
@@ -511,6 +534,7 @@ def speed_field(
     profile="unit",
     max_speed=1.0,
     slow_radius=None,
+    capture_radius=None,
     interpolation="auto",
     k_neighbors=None,
     eps=1e-6,
@@ -535,6 +559,10 @@ def speed_field(
     slow_radius : float, optional
         Radius of the slow-down of ``"arrive"``; default 5 grid spacings (or 5 median edge
         lengths on a graph).
+    capture_radius : float, optional
+        Within this distance of the goal ``"arrive"`` blends into the linear field towards
+        the goal's weighted centre (module docstring); default one grid spacing (one median
+        edge length), at most ``slow_radius``; 0 turns it off.
     interpolation : {"auto", "multilinear", "idw"}, default "auto"
         ``"multilinear"`` needs a grid; ``"auto"`` picks it on grids and ``"idw"`` otherwise.
     k_neighbors : int, optional
@@ -569,14 +597,20 @@ def speed_field(
         raise ValueError("interpolation='multilinear' needs a GridGraph")
     if k_neighbors is not None and int(k_neighbors) < 1:
         raise ValueError(f"k_neighbors must be >= 1, got {k_neighbors!r}")
+    if is_grid:
+        step = float(np.min(graph.spacing))
+    else:
+        step = float(np.median(edge_lengths(graph))) if graph.n_edges else 1.0
     if slow_radius is None:
-        if is_grid:
-            step = float(np.min(graph.spacing))
-        else:
-            step = float(np.median(edge_lengths(graph))) if graph.n_edges else 1.0
         slow_radius = 5.0 * step
     if not (np.isfinite(slow_radius) and slow_radius > 0):
         raise ValueError(f"slow_radius must be positive, got {slow_radius!r}")
+    if capture_radius is None:
+        capture_radius = min(step, slow_radius)
+    if not (np.isfinite(capture_radius) and 0 <= capture_radius <= slow_radius):
+        raise ValueError(
+            f"capture_radius must be in [0, slow_radius = {slow_radius}], got {capture_radius!r}"
+        )
     weights = _goal_weights(graph, goal, result)
     goal_position = _weighted_centre(graph, weights)
     velocity = node_velocity(graph, result if hasattr(result, "activity") else activity, blocked)
@@ -588,6 +622,7 @@ def speed_field(
         profile=profile,
         max_speed=max_speed,
         slow_radius=slow_radius,
+        capture_radius=capture_radius,
         eps=eps,
         interpolation=interpolation,
         k_neighbors=k_neighbors,

@@ -295,3 +295,49 @@ def test_a_field_pushes_back_a_point_beyond_the_grid_border():
             assert out[0] <= 0.0 and out[1] == pytest.approx(inside[1], abs=1e-12)
         outward += inside[0] > 0
     assert outward  # the case has outward flux at the border to turn back
+
+
+@pytest.mark.parametrize("goal", [(30.0, 30.0), (30.4, 29.7), (25.5, 33.5)])
+def test_arrive_ends_on_a_goal_between_cell_centres(goal):
+    # The flux runs through the goal's (coarse-coded) cells, not into their centre: without
+    # the capture radius, following "arrive" stops a fraction of a cell off; within it the
+    # field blends into the linear field towards the goal, which converges there
+    # exponentially (rate max_speed / slow_radius = 1/3: e^-60 over the last 180 time units)
+    graph = GridGraph((40, 40))
+    blocked = np.zeros((40, 40), bool)
+    blocked[10:30, 18:21] = True
+    goal = np.array(goal)
+    result = solve_activity(graph, graph.coarse_code(np.array([5.0, 5.0]), blocked),
+                            graph.coarse_code(goal, blocked), blocked)
+    ends = []
+    for capture in (None, 0.0):
+        field = speed_field(graph, result, profile="arrive", slow_radius=3.0,
+                            capture_radius=capture)
+        q = np.array([5.0, 5.0])
+        for _ in range(20_000):  # 200 time units at speed <= 1: the path is ~45 cells
+            q = q + 0.01 * field(q)
+        ends.append(np.linalg.norm(q - goal))
+    assert ends[0] < 1e-6
+    assert ends[1] > 1e-2  # the flux alone stops off the goal
+
+
+def test_the_capture_blend_leaves_the_field_alone_outside_and_is_continuous():
+    graph = GridGraph((30, 30), spacing=0.5)
+    result = solve_activity(graph, graph.index((3, 3)), graph.index((20, 22)))
+    captured = speed_field(graph, result, profile="arrive")  # capture: one spacing
+    plain = speed_field(graph, result, profile="arrive", capture_radius=0.0)
+    assert captured.capture_radius == 0.5
+    goal = captured.goal_position
+    rng = np.random.default_rng(2)
+    angles = rng.uniform(0, 2 * np.pi, 50)
+    ring = np.stack([np.cos(angles), np.sin(angles)], axis=1)
+    far = goal + ring * rng.uniform(0.5, 5.0, (50, 1))
+    np.testing.assert_array_equal(captured(far), plain(far))
+    np.testing.assert_allclose(captured(goal + ring * (0.5 - 1e-9)), plain(goal + ring * 0.5),
+                               atol=1e-7)
+    near = goal + ring * rng.uniform(0.0, 0.5, (50, 1))
+    towards = np.einsum("pd,pd->p", captured(near), goal - near)
+    assert np.all(towards >= np.einsum("pd,pd->p", plain(near), goal - near) - 1e-12)
+    np.testing.assert_allclose(captured.at_nodes(), captured(graph.positions), atol=1e-9)
+    with pytest.raises(ValueError, match="capture_radius"):
+        speed_field(graph, result, profile="arrive", slow_radius=1.0, capture_radius=2.0)
