@@ -29,7 +29,7 @@ Between nodes the field is interpolated:
   one cell out (zero on the border face, half a cell out) and holds it, an inward one and
   the tangential ones hold the border value. So the field never pushes a point that
   overshot the border further out (with every border value held, the SDS arm of the
-  configuration-space demo drifted 0.28 rad past its θ2 limit and stayed there);
+  configuration-space demo drifted 0.28 rad past its θ2 limit and swung round out there);
 * on a general :class:`~planners.Graph`, by inverse-distance weighting of the ``k`` nearest
   nodes (``k = dim + 1`` by default; ``k = 1`` is the winner-takes-all readout of the
   discretising layer, piecewise constant).
@@ -40,7 +40,7 @@ zero within ``slow_radius`` of the goal, so that tracking ends at rest on the go
 ``capture_radius`` of it, by default one grid spacing, the field blends linearly into the
 linear field towards the goal's weighted centre, because the flux runs *through* the goal's
 cells, not into their centre: without it, following the field of a goal between cell
-centres ended 0.09-0.13 cells off in 2-D, and the configuration-space arm 0.15 rad off) or
+centres ended 0.086-0.13 cells off in 2-D, and the configuration-space arm 0.15 rad off) or
 ``"raw"`` (the flux vector itself, scaled so that its largest node value is ``max_speed``), or
 any callable ``profile(distance_to_goal) -> speed``. Normalising uses
 ``V / sqrt(|V|^2 + (eps V_max)^2)``, which is smooth where ``V`` vanishes.
