@@ -6,5 +6,7 @@ cd "$(dirname "$0")/.."
 python -m pytest -q -m slow
 for bench in benchmarks/bench_*.py; do
     echo "== $bench"
-    python "$bench" --quick
+    extra=()  # the planners' own tables too: streamlines and the arm's configuration space
+    [ "$(basename "$bench")" = bench_planners.py ] && extra=(--streamline --cspace)
+    python "$bench" --quick "${extra[@]}"
 done
