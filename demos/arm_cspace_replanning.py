@@ -126,6 +126,9 @@ class PlannedField:
     def __call__(self, theta):
         if self.field is None or (self.every and self.tick % self.every == 0):
             self.replan(theta, self.tick * T)
+            if self.field is None:
+                raise RuntimeError("no plan at t = 0: the start lies inside an (inflated) "
+                                   "obstacle or the goal cannot be reached from it")
         self.tick += 1
         return self.field(theta)
 
@@ -188,7 +191,7 @@ def run(every, inflow):
             "clearance": clearance(result.t, theta)}
 
 
-# %% both runs
+# %% the three runs
 every = max(1, round(args.replan / T))
 runs = {"planned once": run(None, "start"), "re-planned": run(every, "start"),
         "re-planned, inflow at the arm": run(every, "arm")}
