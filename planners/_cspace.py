@@ -201,6 +201,18 @@ def _default_kinematics():
     return kinematics
 
 
+def _elbow_and_hand(theta, kinematics):
+    """``kinematics(theta)`` as float arrays, checked to have the shape of ``theta``."""
+    elbow, hand = kinematics(theta)
+    elbow, hand = np.asarray(elbow, dtype=float), np.asarray(hand, dtype=float)
+    if elbow.shape != theta.shape or hand.shape != theta.shape:
+        raise ValueError(
+            f"kinematics must map theta {theta.shape} to (elbow, hand) of the same shape, "
+            f"got {elbow.shape} and {hand.shape}"
+        )
+    return elbow, hand
+
+
 def arm_link_points(theta, kinematics, samples_per_link=16, base=(0.0, 0.0, 0.0)):
     """Points along both links: ndarray of shape (..., 2 * samples_per_link, 3).
 
@@ -209,14 +221,7 @@ def arm_link_points(theta, kinematics, samples_per_link=16, base=(0.0, 0.0, 0.0)
     elbow to the hand.
     """
     theta = np.asarray(theta, dtype=float)
-    elbow, hand = kinematics(theta)
-    elbow = np.asarray(elbow, dtype=float)
-    hand = np.asarray(hand, dtype=float)
-    if elbow.shape != theta.shape or hand.shape != theta.shape:
-        raise ValueError(
-            f"kinematics must map theta {theta.shape} to (elbow, hand) of the same shape, "
-            f"got {elbow.shape} and {hand.shape}"
-        )
+    elbow, hand = _elbow_and_hand(theta, kinematics)
     base = np.asarray(base, dtype=float)
     s = (np.arange(1, samples_per_link + 1) / samples_per_link)[:, None]
     upper = base + s * (elbow[..., None, :] - base)
@@ -368,13 +373,7 @@ def _occupied_compiled(theta, kinematics, samples_per_link, base, packed, inflat
     """:func:`_occupied_numpy` by the compiled kernel, one configuration at a time, stopping
     at its first colliding point (``packed``: :func:`pack_obstacles`); the same answer, ~8x
     faster on the demo's scene at 48^3 (2 threads)."""
-    elbow, hand = kinematics(theta)
-    elbow, hand = np.asarray(elbow, dtype=float), np.asarray(hand, dtype=float)
-    if elbow.shape != theta.shape or hand.shape != theta.shape:
-        raise ValueError(
-            f"kinematics must map theta {theta.shape} to (elbow, hand) of the same shape, "
-            f"got {elbow.shape} and {hand.shape}"
-        )
+    elbow, hand = _elbow_and_hand(theta, kinematics)
     out = np.empty(theta.shape[:-1], dtype=bool)
     occupied_configurations(np.ascontiguousarray(elbow.reshape(-1, 3)),
                             np.ascontiguousarray(hand.reshape(-1, 3)),
