@@ -2,13 +2,20 @@
 
 A move changes only the right-hand side, at a few cells: the map's change ``delta`` solves
 ``A delta = b_new - b_old``. How far ``delta`` reaches depends on the geometry. In open space
-a moved source is a dipole and ``delta`` falls off like 1/r, so nothing local captures it;
-in a corridor the transverse modes die out exponentially along it, and in a corner the
-images of the source cancel its dipole. Measured on the 1024^2 serpentine (corridors of 8):
-|delta| 4e-2 at 4 cells, 2e-4 at 16, 5e-7 at 32, 2e-12 at 64 (a plant in a corridor moving
-across it); from the corner (0, 0) of the random-blocks map, 7e-8 at 16 cells. There the
-warm solve from the old map still needs 5 CG iterations, because the residual it starts from
-is as large as the right-hand side.
+a moved source is a dipole and ``delta`` falls off like 1/r (2-D; 1/r^2 in 3-D), so nothing
+local captures it. In an open corner the walls' images cancel the dipole but leave a
+quadrupole, still algebraic: measured on empty grids (plant moving off the corner, largest
+|delta| on the side of a box of radius R), 512^2: 8.8e-3 at R = 8, 2.3e-3 at 16, 6.0e-4 at
+32 (1/r^2); 96^3: 2.1e-3, 2.8e-4, 3.7e-5 (1/r^3), and the same 1/r^3 from the corner of the
+benchmark's 128^3 random blocks (2.9e-4 at 16, 3.6e-5 at 32). Only where walls close the
+plant in does ``delta`` die out exponentially: in a corridor the transverse modes decay
+along it, and in a pocket the change stays inside. Measured on the 1024^2 serpentine
+(corridors of 8): |delta| 4e-2 at 4 cells, 2e-4 at 16, 5e-7 at 32, 2e-12 at 64 (a plant in
+a corridor moving across it); from the corner (0, 0) of the 1024^2 random-blocks map, which
+blocks close into a 5 x 12 pocket that opens into a corridor two cells wide, 1.5e-3 at 8
+cells, 7e-8 at 16, 1e-15 at 32. Without the
+local guess the warm solve from the old map still needs 5 CG iterations there, because the
+residual it starts from is as large as the right-hand side.
 
 :func:`local_correction` solves ``A delta = b_new - b_old`` exactly in a box of ``radius``
 cells around the changed cells, with ``delta = 0`` outside (a sparse LU of a few thousand
@@ -114,8 +121,8 @@ def local_correction(graph, operator, x0, changed, delta_rhs, radius=None, max_c
     :data:`LOCAL_RADIUS`; a re-planner passes the radius its last move ended with, since
     the geometry around a moving plant changes slowly) and doubles while the change on its
     open sides falls by more than ten times per doubling (exponential decay: a corridor, a
-    corner) and is still above :data:`CONTAINED`; it stops where it falls slower (1/r decay:
-    open space, where no box captures it) or at ``max_cells`` (default
+    corner) and is still above :data:`CONTAINED`; it stops where it falls slower (algebraic decay:
+    open space or an open corner, where no box captures it) or at ``max_cells`` (default
     :data:`LOCAL_MAX_CELLS`, and at most 1/:data:`LOCAL_SHARE` of the solved cells).
     ``previous``: that ratio for the box half as wide, if known (from the last move).
 

@@ -122,8 +122,9 @@ class OnlinePlanner:
     local_correction : bool, default True
         On grids with Neumann walls, a plant or goal move first solves the map's change
         exactly in a small box around the moved cells (:mod:`planners._local_correction`):
-        in corridors and corners, where that change dies out within a few dozen cells, the
-        warm solve then starts almost converged; in open space it saves nothing. The result
+        in corridors and pockets, where that change dies out within a few dozen cells, the
+        warm solve then starts almost converged; in open space, open corners included
+        (1/r^2 in 2-D, 1/r^3 in 3-D), it saves little. The result
         is the same either way (the solve still runs to ``rtol``). After an obstacle move
         on a grid the same is done for the change the move makes: the warm start's residual
         around the cells that joined or left the solved region is solved in a box there.
