@@ -16,6 +16,22 @@ Sampling points is exact for the sampled points only: between two samples a thin
 slip through. ``conservative=True`` inflates every obstacle by half the largest gap between
 samples, which makes the result a superset of the exact (segment-swept) occupancy: any point
 of a link lies within half a gap of a sample.
+
+Each cell is checked at its centre only, so a configuration between centres can collide in
+a cell marked free. ``cover_cells=True`` inflates by how far a link point can move within a
+cell as well: with ``point_speed[k]`` a bound on any link point's speed per radian of joint
+k, a configuration at most ``h_k`` (half a spacing) from the centre along each axis has every
+link point within ``sum_k point_speed[k] h_k`` of its place at the centre (the mean value
+theorem along the straight line between them). For the nominal arm the bounds are
+``(L1 + L2, L1, L2)``: θ1 turns every point about the vertical at a radius of at most L1 + L2;
+θ2 moves the upper arm at most L1 per radian and, θ3 being absolute, translates the forearm
+with the elbow; θ3 turns the forearm about the elbow. With both options every configuration
+of a free cell keeps both links (segments) clear of the obstacles inflated by
+``link_radius``; the tests check it against an exact segment test at random configurations.
+The bound adds the joints' contributions, which for the nominal arm point in nearly
+orthogonal directions at the worst configurations: the largest move found at random cell
+corners was 0.70-0.71 of the margin (8 x 6 x 8 up to 48^3; the margin is 0.25 m at 32^3 and
+0.16 m at 48^3, which is why the arm demo inflates by its own 12 cm instead).
 """
 
 from __future__ import annotations
@@ -26,7 +42,8 @@ import numpy as np
 
 from ._cspace_kernels import BALL, BOX, FLOOR, occupied_configurations
 
-__all__ = ["Box", "Sphere", "Floor", "CSpaceMap", "cspace_occupancy", "arm_link_points"]
+__all__ = ["Box", "Sphere", "Floor", "CSpaceMap", "cspace_occupancy", "arm_link_points",
+           "cell_margin"]
 
 
 @dataclass(frozen=True)
@@ -142,6 +159,9 @@ class CSpaceMap:
         Axes that wrap around (full turns); their last cell neighbours the first.
     seconds : float
         Wall time of the computation.
+    inflation : float
+        How far every obstacle was grown (metres): the link radius, plus half the gap between
+        samples (``conservative``), plus the cell margin (``cover_cells``).
     """
 
     occupied: np.ndarray = field(repr=False)
@@ -149,6 +169,7 @@ class CSpaceMap:
     spacing: np.ndarray
     periodic: tuple
     seconds: float = 0.0
+    inflation: float = 0.0
 
     @property
     def shape(self):
@@ -191,6 +212,7 @@ class CSpaceMap:
 
 
 def _default_kinematics():
+    """(kinematics, point_speed) of the nominal arm (see the module docstring)."""
     import sim  # lazily: planners must not import sim at import time
 
     params = sim.ArmParams.nominal()
@@ -198,7 +220,21 @@ def _default_kinematics():
     def kinematics(theta):
         return sim.arm_forward_kinematics(theta, params)
 
-    return kinematics
+    return kinematics, (params.L1 + params.L2, params.L1, params.L2)
+
+
+def _check_point_speed(point_speed):
+    speed = np.asarray(point_speed, dtype=float)
+    if speed.shape != (3,) or not np.all(np.isfinite(speed)) or np.any(speed < 0):
+        raise ValueError(
+            f"point_speed must be three finite numbers >= 0 (m/rad), got {point_speed!r}")
+    return speed
+
+
+def cell_margin(spacing, point_speed):
+    """How far any link point can move between a cell's centre and any configuration of the
+    cell (within half a spacing along each axis): ``sum_k point_speed[k] spacing[k] / 2``."""
+    return float(np.dot(_check_point_speed(point_speed), 0.5 * np.asarray(spacing, dtype=float)))
 
 
 def _elbow_and_hand(theta, kinematics):
@@ -266,6 +302,8 @@ def cspace_occupancy(
     samples_per_link=16,
     link_radius=0.0,
     conservative=False,
+    cover_cells=False,
+    point_speed=None,
     base=(0.0, 0.0, 0.0),
     chunk_points=2_000_000,
     progress=None,
@@ -294,6 +332,14 @@ def cspace_occupancy(
     conservative : bool, default False
         Also inflate by half the largest gap between samples, so no colliding configuration is
         missed (see the module docstring).
+    cover_cells : bool, default False
+        Also inflate by :func:`cell_margin`, so that a cell is marked occupied when any
+        configuration within it collides, not only its centre (with ``conservative``, no
+        configuration of a free cell collides; see the module docstring).
+    point_speed : 3 floats, optional
+        Bound on how far any link point moves per radian of each joint (m/rad), for
+        ``cover_cells``. Default: ``(L1 + L2, L1, L2)`` of the nominal arm with the default
+        kinematics; required with your own ``kinematics``.
     base : 3-vector, default origin
         Position of the shoulder (the fixed end of the upper arm).
     chunk_points : int
@@ -319,9 +365,16 @@ def cspace_occupancy(
     if not (np.isfinite(link_radius) and link_radius >= 0):
         raise ValueError(f"link_radius must be a finite number >= 0, got {link_radius!r}")
     if kinematics is None:
-        kinematics = _default_kinematics()
+        kinematics, default_speed = _default_kinematics()
+        if point_speed is None:
+            point_speed = default_speed
     if not callable(kinematics):
         raise TypeError("kinematics must be callable")
+    if cover_cells and point_speed is None:
+        raise ValueError("cover_cells needs point_speed (m/rad per joint) with your own "
+                         "kinematics")
+    if point_speed is not None:
+        point_speed = _check_point_speed(point_speed)
     origin, spacing, periodic, shape = _check_bounds(bounds, periodic, shape)
 
     start = time.perf_counter()
@@ -334,6 +387,8 @@ def cspace_occupancy(
         gap = np.linalg.norm(np.diff(points, axis=-2), axis=-1).max()
         first = np.linalg.norm(points[:, 0] - np.asarray(base, dtype=float), axis=-1).max()
         inflate += 0.5 * max(gap, first)
+    if cover_cells:
+        inflate += cell_margin(spacing, point_speed)
 
     packed = pack_obstacles(obstacles)
     occupied = np.zeros(shape, dtype=bool)
@@ -356,7 +411,7 @@ def cspace_occupancy(
         occupied[first_slice : first_slice + len(theta1)] = _occupied_compiled(
             theta, kinematics, samples_per_link, base, packed, inflate)
     seconds = time.perf_counter() - start
-    return CSpaceMap(occupied, origin, spacing, periodic, seconds)
+    return CSpaceMap(occupied, origin, spacing, periodic, seconds, inflation=inflate)
 
 
 def _occupied_numpy(theta, kinematics, samples_per_link, base, obstacles, inflate):

@@ -286,3 +286,103 @@ def test_compiled_occupancy_equals_its_numpy_twin(obstacles, inflate, samples, s
             np.testing.assert_array_equal(got, expected)
     finally:
         set_num_threads(before)
+
+
+# --- whole cells (cover_cells) ------------------------------------------------------------
+SPEED = (L1 + L2, L1, L2)  # the nominal arm's bound on a link point's speed per joint
+
+
+def _link_points(theta, n=40):
+    elbow, hand = kinematics(theta)
+    s = (np.arange(1, n + 1) / n)[:, None]
+    return np.concatenate([s * elbow[..., None, :],
+                           elbow[..., None, :] + s * (hand - elbow)[..., None, :]], axis=-2)
+
+
+def test_point_speed_bounds_every_link_point_and_is_attained():
+    # |p(θ + d e_k) - p(θ)| <= SPEED[k] |d| for every point of both links (the bound the
+    # cell margin rests on), and it is tight: θ2 = θ3 = 0 moves the hand at L1 + L2 per
+    # radian of θ1, the elbow at L1 per radian of θ2 (so does the translated forearm)
+    rng = np.random.default_rng(3)
+    theta = rng.uniform(-np.pi, np.pi, (2000, 3))
+    theta[:50, 1:] = 0.0
+    step = 1e-4
+    for k, bound in enumerate(SPEED):
+        moved = theta.copy()
+        moved[:, k] += step
+        speed = np.linalg.norm(_link_points(moved) - _link_points(theta), axis=-1) / step
+        assert speed.max() <= bound * (1 + 1e-6)
+        assert speed.max() >= bound * (1 - 1e-3)
+
+
+def _random_configurations_in_free_cells(m, rng, n):
+    free = np.argwhere(~m.occupied)
+    cells = free[rng.integers(0, len(free), n)]
+    return m.angles(cells) + rng.uniform(-0.5, 0.5, (n, 3)) * m.spacing
+
+
+def _collides(theta, obstacles):
+    elbow, hand = kinematics(theta)
+    return any(_segment_hits(a, b, o) for a, b in ((np.zeros(3), elbow), (elbow, hand))
+               for o in obstacles)
+
+
+def test_cover_cells_nests_the_maps_and_records_the_inflation():
+    from planners._cspace import cell_margin
+
+    shape = (8, 6, 8)
+    options = {"kinematics": kinematics, "samples_per_link": 6, "link_radius": 0.02}
+    plain = cspace_occupancy(OBSTACLES, shape, **options)
+    conservative = cspace_occupancy(OBSTACLES, shape, conservative=True, **options)
+    covered = cspace_occupancy(OBSTACLES, shape, cover_cells=True, point_speed=SPEED, **options)
+    both = cspace_occupancy(OBSTACLES, shape, conservative=True, cover_cells=True,
+                            point_speed=SPEED, **options)
+    margin = cell_margin(plain.spacing, SPEED)
+    np.testing.assert_allclose(margin, 0.5 * np.dot(SPEED, plain.spacing))
+    assert plain.inflation == 0.02
+    np.testing.assert_allclose(covered.inflation, 0.02 + margin)
+    np.testing.assert_allclose(both.inflation, conservative.inflation + margin)
+    for small, large in ((plain, conservative), (plain, covered), (conservative, both),
+                         (covered, both)):
+        assert not np.any(small.occupied & ~large.occupied)
+    assert np.any(covered.occupied & ~plain.occupied)
+    # between the centres of the plain map's free cells some configurations do collide:
+    # what cover_cells is for
+    rng = np.random.default_rng(0)
+    theta = _random_configurations_in_free_cells(plain, rng, 400)
+    assert any(_collides(t, OBSTACLES) for t in theta)
+
+
+@settings(max_examples=25, deadline=None)
+@given(obstacles=st.lists(_obstacle, min_size=1, max_size=3), seed=st.integers(0, 2**16))
+def test_no_configuration_of_a_covered_free_cell_collides(obstacles, seed):
+    # conservative + cover_cells: anywhere in a free cell (not only at its centre) both links
+    # clear every obstacle, by the exact segment test
+    m = cspace_occupancy(obstacles, (8, 6, 8), kinematics=kinematics, samples_per_link=6,
+                         conservative=True, cover_cells=True, point_speed=SPEED)
+    if m.occupied.all():
+        return
+    rng = np.random.default_rng(seed)
+    for theta in _random_configurations_in_free_cells(m, rng, 60):
+        assert not _collides(theta, obstacles), theta
+
+
+def test_cover_cells_default_point_speed_is_the_nominal_arms():
+    with_default = cspace_occupancy(OBSTACLES, (6, 5, 6), samples_per_link=4, cover_cells=True)
+    own = cspace_occupancy(OBSTACLES, (6, 5, 6), samples_per_link=4, cover_cells=True,
+                           kinematics=kinematics, point_speed=SPEED)
+    np.testing.assert_array_equal(with_default.occupied, own.occupied)
+    assert with_default.inflation == pytest.approx(own.inflation)
+
+
+@pytest.mark.parametrize(
+    ("kwargs", "fragment"),
+    [({"cover_cells": True}, "cover_cells needs point_speed"),
+     ({"point_speed": (1.0, -1.0, 1.0)}, "point_speed"),
+     ({"point_speed": (1.0, np.nan, 1.0)}, "point_speed"),
+     ({"point_speed": (1.0, 1.0)}, "point_speed")],
+    ids=["missing", "negative", "nan", "length"],
+)
+def test_cover_cells_rejects_bad_point_speed(kwargs, fragment):
+    with pytest.raises(ValueError, match=fragment):
+        cspace_occupancy(OBSTACLES, 4, kinematics=kinematics, **kwargs)
