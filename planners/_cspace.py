@@ -30,8 +30,9 @@ of a free cell keeps both links (segments) clear of the obstacles inflated by
 ``link_radius``; the tests check it against an exact segment test at random configurations.
 The bound adds the joints' contributions, which for the nominal arm point in nearly
 orthogonal directions at the worst configurations: the largest move found at random cell
-corners was 0.70-0.71 of the margin (8 x 6 x 8 up to 48^3; the margin is 0.25 m at 32^3 and
-0.16 m at 48^3, which is why the arm demo inflates by its own 12 cm instead).
+corners was 0.70-0.71 of the margin (8 x 6 x 8 up to 48^3). The margin is 0.25 m at 32^3 and
+0.16 m at 48^3: with it the arm demo's start and goal lie inside the inflated obstacles on
+both grids, which is why that demo inflates by its own 12 cm instead.
 """
 
 from __future__ import annotations
