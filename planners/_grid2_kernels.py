@@ -20,6 +20,16 @@ cache), so the float arrays stay and the work per cell is what is cut:
   which the exact adjoint then needs. A seam open across axis 0 couples the last row to the
   first: there the half-sweeps run one after another.
 
+Tried and kept out (session 8, 1024^2 random blocks, two sweeps, fastest of 20 runs, two
+runs): the 3-D kernels on the one-byte edge mask run this grid as (n0, 1, n1), bit for bit
+the same. On one thread they were faster (smooth + restrict 6.8-7.1 against 9.1-11.2 ms, the
+prolongation with its sweeps 5.5-5.6 against 6.4-7.6 ms); on two threads, where the two cores
+of this machine slow each other down (one band alone 2.3-3.7 ms, two at once 4.2-4.7 ms),
+no faster (3.5-3.9 against 3.8-6.0 ms; 3.0-3.2 against 3.1-3.2 ms). The matrix-vector
+product is memory-bound on two threads (1.4-1.8 ms either way, ~24 GB/s). A half-sweep
+that blends its colour into the row instead of the strided copy measured the same (6.0-6.2
+against 5.9-6.4 ms, one thread).
+
 Every kernel has a NumPy twin in :mod:`planners._solver_reference`, compared in the tests.
 """
 
