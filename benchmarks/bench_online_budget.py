@@ -1,0 +1,219 @@
+"""Budgeted on-line re-plans: what a map after k cycles is worth, and what it costs.
+
+Issue 3 asks for a warm re-plan within 1/10 of a cold solve. At its tolerance (relative
+residual 1e-8) that is out of reach wherever the map's change is not local: the warm start's
+residual after a plant move is the change of the right-hand side, as large as the
+right-hand side itself, and in open space (or from an open corner) the change falls off
+algebraically (:mod:`planners._local_correction`), so the warm solve needs about as many
+orders of reduction as a cold one. A controller does not need 1e-8 at every tick, though:
+it needs the direction of the field along its way. This script measures that for the
+budgeted update ``OnlinePlanner.update(max_cycles=k)`` (the on-line mode of the issue) on the
+maps of ``bench_planners.py``:
+
+* moves: the plant by one cell at the map's corner and in its interior, and a one-cell
+  obstacle moved by one cell (plant at the corner); each sample starts from the map
+  converged before the move;
+* columns: the best time of the update, as a fraction of a cold ``solve_activity``; its
+  relative residual; the angle between its node speed vectors (:func:`planners.node_velocity`)
+  and those of the map converged after the same move: the median over all reached nodes, and
+  the largest along the converged map's descent path from the plant; how far the update's own
+  descent path strays from the converged one (Hausdorff distance in grid spacings, 0: the
+  same nodes) and whether it reaches the goal.
+
+Run: ``python benchmarks/bench_online_budget.py [--quick] [--repeat N] [--cycles 1 2 4]
+[--json FILE]``
+"""
+
+from __future__ import annotations
+
+import argparse
+import json
+import os
+import sys
+import time
+
+import numpy as np
+
+sys.path.insert(0, os.path.dirname(os.path.abspath(__file__)))
+from bench_planners import (  # noqa: E402  (the maps and moves of the main benchmark)
+    endpoints,
+    interior_cell,
+    make_cases,
+    moved,
+    obstacle_masks,
+)
+
+from planners import (  # noqa: E402
+    GridGraph,
+    OnlinePlanner,
+    avoid_hugepage_stalls,
+    descent_path,
+    node_velocity,
+    solve_activity,
+)
+
+
+def angle_degrees(v, reference):
+    """Angle between the rows of ``v`` and ``reference`` (degrees); NaN where either is zero.
+    As 2 atan2(|u - w|, |u + w|) of the unit vectors u, w: exact near 0 and 180 degrees,
+    where arccos of the cosine loses half the digits (1e-6 degrees for equal vectors)."""
+    with np.errstate(invalid="ignore", divide="ignore"):
+        u = v / np.linalg.norm(v, axis=1, keepdims=True)
+        w = reference / np.linalg.norm(reference, axis=1, keepdims=True)
+    angle = 2.0 * np.arctan2(np.linalg.norm(u - w, axis=1), np.linalg.norm(u + w, axis=1))
+    return np.degrees(angle)
+
+
+def path_gap(graph, path, reference):
+    """Hausdorff distance between two descent paths' nodes, in grid spacings: how far the
+    one strays from the other (0 for the same nodes)."""
+    from scipy.spatial import cKDTree
+
+    a = graph.positions[path.nodes] / np.asarray(graph.spacing)
+    b = graph.positions[reference.nodes] / np.asarray(graph.spacing)
+    return float(max(cKDTree(b).query(a)[0].max(), cKDTree(a).query(b)[0].max()))
+
+
+def compare(graph, budgeted, converged):
+    """(median angle over reached nodes, largest angle along the converged descent path,
+    Hausdorff distance between the two descent paths in spacings, whether the budgeted
+    path reaches the goal)."""
+    angles = angle_degrees(node_velocity(graph, budgeted), node_velocity(graph, converged))
+    reference_path = descent_path(graph, converged)
+    path = descent_path(graph, budgeted)
+    on_path = reference_path.nodes[:-1]  # the goal's own vector is not followed anywhere
+    along = float(np.nanmax(angles[on_path])) if on_path.size else 0.0
+    reached = np.asarray(converged.reached, dtype=bool)
+    return (float(np.nanmedian(angles[reached])), along, path_gap(graph, path, reference_path),
+            bool(path.reached))
+
+
+def sample(planner, before, after, cycles):
+    """One budgeted update after the move ``before -> after`` (callables that set the
+    planner's configuration), from the map converged before it: (seconds, its result, the
+    result converged after the move)."""
+    before(planner)
+    planner.update()
+    after(planner)
+    begin = time.perf_counter()
+    budgeted = planner.update(max_cycles=cycles)
+    seconds = time.perf_counter() - begin
+    budgeted = _snapshot(budgeted)
+    converged = _snapshot(planner.update())
+    return seconds, budgeted, converged
+
+
+def _snapshot(result):
+    """A copy of the parts of ``result`` that the comparison reads (the planner reuses its
+    arrays on the next update)."""
+    from copy import copy
+
+    out = copy(result)
+    out.activity = np.array(result.activity)
+    out.reached = np.array(result.reached)
+    return out
+
+
+def moves(blocked, graph):
+    """name -> (plant node, before, after) for the three moves."""
+    start, goal = endpoints(blocked)
+    s = graph.index(np.array(start))
+    s2 = graph.index(np.array(moved(blocked, start)))
+    mid = interior_cell(blocked)
+    m1 = graph.index(np.array(mid))
+    m2 = graph.index(np.array(moved(blocked, mid)))
+    _, masks = obstacle_masks(blocked, [start, goal])
+    flat = blocked.reshape(-1)
+
+    def plant(node, mask=flat):
+        def configure(planner):
+            planner.set_blocked(mask)
+            planner.set_source(node)
+        return configure
+
+    return {
+        "corner": (plant(s), plant(s2)),
+        "interior": (plant(m1), plant(m2)),
+        "obstacle": (plant(s, masks[0]), plant(s, masks[1])),
+    }, graph.index(np.array(goal))
+
+
+def run_case(name, blocked, cycles, repeat, rtol):
+    graph = GridGraph(blocked.shape)
+    configurations, t = moves(blocked, graph)
+    start = graph.index(np.array(endpoints(blocked)[0]))
+    flat = blocked.reshape(-1)
+    cold = min(_timed(lambda: solve_activity(graph, start, t, flat, rtol=rtol))
+               for _ in range(repeat))
+    planner = OnlinePlanner(graph, rtol=rtol)
+    planner.set_sink(t)
+    rows = []
+    for move, (before, after) in configurations.items():
+        sample(planner, before, after, 1)  # warm-up: new arrays, the first set-up updates
+        for k in cycles:
+            best = None
+            for _ in range(repeat):
+                seconds, budgeted, converged = sample(planner, before, after, k)
+                if best is None or seconds < best[0]:
+                    best = (seconds, budgeted, converged)
+            seconds, budgeted, converged = best
+            median, along, gap, reaches = compare(graph, budgeted, converged)
+            rows.append({"case": name, "move": move, "cycles": k, "seconds": seconds,
+                         "cold_s": cold, "fraction": seconds / cold,
+                         "iterations": budgeted.iterations, "residual": budgeted.residual,
+                         "status": budgeted.status, "median_deg": median, "path_max_deg": along,
+                         "path_gap": gap, "reaches_goal": reaches})
+    return rows
+
+
+def _timed(function):
+    begin = time.perf_counter()
+    function()
+    return time.perf_counter() - begin
+
+
+def print_table(rows):
+    head = (f"{'case':18} {'move':9} {'k':>2} {'it':>3} {'ms':>8} {'/cold':>6} {'residual':>9} "
+            f"{'median°':>8} {'path max°':>9} {'path gap':>8} {'reaches':>7}")
+    print(head)
+    print("-" * len(head))
+    for r in rows:
+        print(f"{r['case']:18} {r['move']:9} {r['cycles']:>2} {r['iterations']:>3} "
+              f"{1e3 * r['seconds']:8.1f} {r['fraction']:6.3f} {r['residual']:9.1e} "
+              f"{r['median_deg']:8.2g} {r['path_max_deg']:9.2g} {r['path_gap']:8.2g} "
+              f"{str(r['reaches_goal']):>7}")
+    print("k: the update's cycle budget; it: the CG iterations it used (fewer when it met the "
+          "tolerance first); /cold: its best time over a cold solve_activity's; angles: its "
+          "node speed vectors against those of the map converged after the same move; path gap: "
+          "the Hausdorff distance between its descent path and the converged one (spacings)")
+
+
+def main(argv=None):
+    parser = argparse.ArgumentParser(description=__doc__.splitlines()[0])
+    parser.add_argument("--quick", action="store_true", help="small grids (seconds)")
+    parser.add_argument("--repeat", type=int, default=3, help="best of N timings (default 3)")
+    parser.add_argument("--cycles", type=int, nargs="+", default=[1, 2, 4],
+                        help="cycle budgets (default 1 2 4)")
+    parser.add_argument("--rtol", type=float, default=1e-8)
+    parser.add_argument("--json", help="also write the rows as JSON")
+    args = parser.parse_args(argv)
+    if args.repeat < 1:
+        parser.error(f"--repeat must be at least 1, got {args.repeat}")
+    if any(k < 1 for k in args.cycles):
+        parser.error(f"--cycles must be positive, got {args.cycles}")
+    avoid_hugepage_stalls()  # as bench_planners.py: fresh set-ups otherwise stall
+    warm_up = np.zeros((40, 40), dtype=bool)
+    solve_activity(GridGraph(warm_up.shape), 0, warm_up.size - 1, warm_up)
+    rows = []
+    for name, blocked in make_cases(args.quick):
+        rows += run_case(name, blocked, args.cycles, args.repeat, args.rtol)
+        print(f"done: {name}", flush=True)
+    print()
+    print_table(rows)
+    if args.json:
+        with open(args.json, "w") as handle:
+            json.dump(rows, handle, indent=1)
+
+
+if __name__ == "__main__":
+    main()
