@@ -638,18 +638,23 @@ class AggregationHierarchy:
         else:
             self.cycle_levels = [lv.astype(self.dtype) for lv in self.levels]
         # work vectors per level: x, b, and for the K-cycle only c1, c2, v1, v2, r~ (five
-        # vectors per inner level: 10 MB of zeros at 1024^2 that a W-cycle never reads)
+        # vectors per inner level: 10 MB of zeros at 1024^2 that a W-cycle never reads).
+        # The finest level works on the caller's vectors and the CSR levels on views into
+        # the packed arrays (_pack): only the structured coarse levels get their own (before,
+        # 16 MB of zeros at 1024^2 went to the finest level alone and were never read)
         self.work = self.work[:keep_work] if keep_work else []
-        self.work += [(np.zeros(lv.n, self.dtype), np.zeros(lv.n, self.dtype))
-                      for lv in self.levels[keep_work:]]
+        self.work += [None] * (len(self.levels) - len(self.work))
+        self._pack()
+        for lev in range(max(keep_work, 1), len(self.levels)):
+            if self.work[lev] is None:
+                n = self.levels[lev].n
+                self.work[lev] = (np.zeros(n, self.dtype), np.zeros(n, self.dtype))
         self.kwork = [
             tuple(np.zeros(lv.n, self.dtype) for _ in range(5))
             if self.cycle == "K" and 0 < i < len(self.levels) - 1
             else None
             for i, lv in enumerate(self.levels)
         ]
-
-        self._pack()
 
     def _pack(self):
         """Concatenate the CSR levels (those below the structured ones) into flat arrays so
