@@ -8,8 +8,8 @@ plant and goal gives the speed field s(θ) that the SDS controller of Section 3.
 (``a = kv (s(θ) − θ̇)``, ``u = λf M̂ (a − θ̈) + w``, project gains). Here a floor and a wall
 stand between the start and the goal, and a ball moves into the way while the arm moves.
 
-Three runs from the same start, all with the inflow coarse coded on the cells around it
-(``GridGraph.coarse_code``) and the outflow at the goal:
+Four runs from the same start, all with the outflow at the goal; in the first three the
+inflow is coarse coded on the cells around one point (``GridGraph.coarse_code``):
 
 * **planned once**: the map of t = 0, inflow at the start. It leads behind the base, where
   the ball comes down: the arm hits it.
@@ -25,6 +25,15 @@ Three runs from the same start, all with the inflow coarse coded on the cells ar
   the θ2 limit the field points 139° away from the fixed-inflow field (98° five cells
   below), and the arm wanders between the limit and the floor without reaching the goal.
   (In 2-D, in the corridors of ``replanning_animation.py``, the walls on both sides cancel.)
+* **re-planned, inflow everywhere** (beyond the paper): the inflow spread over every free
+  cell (``source = ~occupied``), re-planned as the ball moves. The map no longer depends on
+  where the arm is, so the arm's own motion needs no re-plan and there is no image of a
+  plant source; every free cell has a strictly lower neighbour (see ``planners._solve``).
+  It reaches the goal sooner than the re-planned run (6.9 s at 32^3, 6.3 s at 48^3, against
+  7.6 and 8.0 s), passing under the ball with the upper arm low instead of lifting it over
+  the ball. Its map of t = 0 already leads that way (the ball is still high up then), so
+  here it would also pass planned once (+11.1 and +18.0 cm, measured with a variant of this
+  script): this run shows the map without the plant's own image, not re-planning at work.
 
 The controller asks the field once per control tick; every k-th tick the re-planning field
 first updates the map. The field has the ``"arrive"`` profile: within 0.4 rad of the goal it
@@ -115,7 +124,8 @@ class PlannedField:
 
     def __init__(self, every, inflow):
         self.every = every  # None: plan once, at the first tick
-        self.inflow = inflow  # "arm": the plant's cells at each re-plan; "start": fixed
+        # "arm": the plant's cells at each re-plan; "start": fixed; "everywhere": all free
+        self.inflow = inflow
         self.planner = planners.OnlinePlanner(graph)
         self.planner.set_sink(goal_weights)
         self.tick = 0
@@ -137,8 +147,11 @@ class PlannedField:
         cmap = first_map if t == 0.0 else occupancy(t)
         map_seconds = time.perf_counter() - start
         try:
-            source = graph.coarse_code(theta if self.inflow == "arm" else theta_start,
-                                       cmap.occupied)
+            if self.inflow == "everywhere":
+                source = ~cmap.occupied.reshape(-1)
+            else:
+                source = graph.coarse_code(theta if self.inflow == "arm" else theta_start,
+                                           cmap.occupied)
         except ValueError:  # every cell around the arm is blocked: keep the last field
             self.skipped += 1
             return
@@ -191,10 +204,11 @@ def run(every, inflow):
             "clearance": clearance(result.t, theta)}
 
 
-# %% the three runs
+# %% the four runs
 every = max(1, round(args.replan / T))
 runs = {"planned once": run(None, "start"), "re-planned": run(every, "start"),
-        "re-planned, inflow at the arm": run(every, "arm")}
+        "re-planned, inflow at the arm": run(every, "arm"),
+        "re-planned, inflow everywhere": run(every, "everywhere")}
 
 # %% numbers
 print(f"configuration space {cells}^3 ({first_map.free_fraction:.0%} free at t = 0), "
@@ -203,12 +217,12 @@ for name, r in runs.items():
     log = np.array([row[:4] for row in r["field"].log])
     reached = f"at {r['t_reach']:.2f} s" if r["t_reach"] is not None else "no"
     worst = int(np.argmin(r["clearance"]))
-    print(f"{name:>27}: status {r['result'].status}, reached the goal {reached}; "
+    print(f"{name:>29}: status {r['result'].status}, reached the goal {reached}; "
           f"smallest clearance {r['clearance'][worst] * 100:+.1f} cm at "
           f"t = {r['result'].t[worst]:.2f} s; final error "
           f"{wrapped_error(r['result'].state[-1, :3]):.3f} rad")
     updated = sum(row[4] for row in r["field"].log)
-    print(f"{'':>27}  {len(log)} plans ({updated} with the set-up updated, "
+    print(f"{'':>29}  {len(log)} plans ({updated} with the set-up updated, "
           f"{r['field'].skipped} skipped), median map {np.median(log[:, 1]) * 1e3:.0f} ms + "
           f"update {np.median(log[:, 2]) * 1e3:.0f} ms ({np.median(log[:, 3]):.0f} "
           f"iterations); the run took {r['seconds']:.1f} s")
@@ -227,7 +241,7 @@ if args.json:
 # %% figures
 plt = planners._plotting._pyplot()
 fig, axes = plt.subplots(1, 2, figsize=(11, 3.8))
-for (name, r), style in zip(runs.items(), ("--", "-", ":"), strict=True):
+for (name, r), style in zip(runs.items(), ("--", "-", ":", "-."), strict=True):
     t = r["result"].t
     for j in range(3):
         angle = np.unwrap(r["result"].state[:, j]) if j != 1 else r["result"].state[:, j]

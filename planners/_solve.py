@@ -24,6 +24,21 @@ only selects the component (reachability): a unit inflow at the plant cannot be 
 this variant, because the activity it raises around the plant exceeds the wall value and
 the walls would then drain it (the descent would run into the nearest wall). Only blocked
 nodes are walls: the border of a grid is Neumann unless you block it.
+
+Inflow everywhere (beyond the paper)
+------------------------------------
+``source=~blocked`` (a mask: equal weights on every free node) spreads the unit inflow over
+all of free space, with the unit outflow at the goal. The map then no longer depends on
+where the plant is, so a plant move needs no re-plan, only an obstacle or goal move does,
+and by the discrete minimum principle every free node other than the goal has a strictly
+lower neighbour: ``(L a)_i = s_i > 0`` makes ``a_i`` exceed the conductance-weighted mean of
+its neighbours by ``s_i / d_i``. The descent from *any* free node reaches the goal, with no
+plateaus (a dead-end pocket drains its own inflow towards the way out), and by
+superposition the map is the mean of the point-source maps of all free nodes, up to a
+constant. The plant-centred map, near a wall, senses its own source's image there: in the
+arm's 3-D configuration space that image can outweigh the way to the goal (see
+``demos/arm_cspace_replanning.py``, where this variant reaches the goal and the plant-centred
+one does not).
 """
 
 import time

@@ -88,6 +88,11 @@ def test_arm_cspace_replanning_demo(tmp_path):
     assert runs["re-planned"]["time_to_reach"] is not None
     assert runs["re-planned"]["min_clearance"] > 0
     assert runs["re-planned"]["plans"] >= 12 / 0.2  # every 0.2 s of the 12 s horizon
+    # the plant-centred map (inflow at the arm) does not lead there; with the inflow spread
+    # over all free cells the map has no plant image and leads to the goal
+    assert runs["re-planned, inflow at the arm"]["time_to_reach"] is None
+    everywhere = runs["re-planned, inflow everywhere"]
+    assert everywhere["time_to_reach"] is not None and everywhere["min_clearance"] > 0
 
 
 @pytest.mark.parametrize("demo", sorted(p.name for p in DEMOS.glob("*.py")))
