@@ -26,7 +26,7 @@ inflow is coarse coded on the cells around one point (``GridGraph.coarse_code``)
   below), and the arm wanders between the limit and the floor without reaching the goal.
   (In 2-D, in the corridors of ``replanning_animation.py``, the walls on both sides cancel.)
 * **re-planned, inflow everywhere** (beyond the paper): the inflow spread over every free
-  cell (``source = ~occupied``), re-planned as the ball moves. The map no longer depends on
+  cell (``source="free"``), re-planned as the ball moves. The map no longer depends on
   where the arm is, so the arm's own motion needs no re-plan and there is no image of a
   plant source; every free cell has a strictly lower neighbour (see ``planners._solve``).
   It reaches the goal sooner than the re-planned run (6.9 s at 32^3, 6.3 s at 48^3, against
@@ -148,7 +148,7 @@ class PlannedField:
         map_seconds = time.perf_counter() - start
         try:
             if self.inflow == "everywhere":
-                source = ~cmap.occupied.reshape(-1)
+                source = "free"  # every free cell of the map of this re-plan
             else:
                 source = graph.coarse_code(theta if self.inflow == "arm" else theta_start,
                                            cmap.occupied)

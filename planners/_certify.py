@@ -78,7 +78,7 @@ def certify_map(graph, result, *, source=None, sink=None, tolerance=1e-9):
     ----------
     graph : Graph or GridGraph
     result : ActivityResult
-    source, sink : int, sequence of int or weights, optional
+    source, sink : int, sequence of int or weights (the source also "free"), optional
         The plant and goal as requested (default: the result's weights). Pass them to check an
         "unreachable" verdict too: such a result carries no plant or goal weight.
     tolerance : float, default 1e-9
@@ -92,10 +92,13 @@ def certify_map(graph, result, *, source=None, sink=None, tolerance=1e-9):
         raise TypeError("result must be an ActivityResult")
     if not (np.isfinite(tolerance) and tolerance >= 0):
         raise ValueError(f"tolerance must be >= 0, got {tolerance!r}")
-    from ._sources import node_weights
+    from ._sources import node_weights, resolve_free
 
     blocked = np.asarray(result.blocked, dtype=bool)
-    source = result.source if source is None else node_weights(source, graph.n_nodes, "source")
+    if source is not None:
+        source = node_weights(resolve_free(source, blocked, "source"), graph.n_nodes, "source")
+    else:
+        source = result.source
     sink = result.sink if sink is None else node_weights(sink, graph.n_nodes, "sink")
     source_nodes = np.flatnonzero(np.asarray(source) > 0)
     sink_nodes = np.flatnonzero(np.asarray(sink) > 0)

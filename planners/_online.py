@@ -27,7 +27,7 @@ from ._solve import (
     run_solver,
     unreachable_result,
 )
-from ._sources import node_weights
+from ._sources import FREE_SOURCE, node_weights, resolve_free
 
 __all__ = ["OnlinePlanner", "warm_start"]
 
@@ -191,6 +191,7 @@ class OnlinePlanner:
         self._sink = None
         self._source_idx = None  # sorted nodes of positive weight
         self._sink_idx = None
+        self._source_free = False  # source "free": resolved against each update's mask
         self._blocked = np.zeros(n, dtype=bool)
         # obstacle-dependent parts of the last update's mask, valid while the mask is that
         # one. Its version (a counter, bumped per new mask) stands for the mask in the
@@ -210,13 +211,21 @@ class OnlinePlanner:
 
     # -- state ----------------------------------------------------------------------------
     def set_source(self, source):
-        """Move the plant (same forms as ``solve_activity``'s ``source``)."""
-        self._source = node_weights(source, self.graph.n_nodes, "source")
+        """Move the plant (same forms as ``solve_activity``'s ``source``). ``"free"`` spreads
+        the inflow over every free node of the mask of each update, so obstacle moves need no
+        new call; the map then does not depend on the plant, and the local first guess is
+        left out (an obstacle move changes every node's share)."""
+        self._source_free = isinstance(source, str) and source == FREE_SOURCE
+        if self._source_free:
+            self._source = self._source_idx = None  # resolved against each update's mask
+            return
+        self._source = node_weights(resolve_free(source, None, "source"), self.graph.n_nodes,
+                                    "source")
         self._source_idx = _support(source, self._source)
 
     def set_sink(self, sink):
         """Move the goal."""
-        self._sink = node_weights(sink, self.graph.n_nodes, "sink")
+        self._sink = node_weights(resolve_free(sink, None, "sink"), self.graph.n_nodes, "sink")
         self._sink_idx = _support(sink, self._sink)
 
     def set_blocked(self, blocked):
@@ -259,7 +268,7 @@ class OnlinePlanner:
             call continues from it), or "unreachable".
         """
         start = time.perf_counter()
-        if self._source is None or self._sink is None:
+        if (self._source is None and not self._source_free) or self._sink is None:
             raise ValueError("set_source and set_sink must be called before update")
         if max_cycles is not None and (
             not isinstance(max_cycles, int | np.integer) or max_cycles < 1
@@ -271,6 +280,11 @@ class OnlinePlanner:
         if not self._space_valid:
             if blocked.all():
                 raise ValueError("blocked: no free nodes (every node is an obstacle)")
+        if self._source_free and (self._source is None or not self._space_valid):
+            # resolved for the mask of the free space in use (valid: the last update's mask)
+            free = ~blocked
+            self._source_idx = np.flatnonzero(free)
+            self._source = free / self._source_idx.size
         for name, idx in (("source", self._source_idx), ("sink", self._sink_idx)):
             inside = idx[blocked[idx]]
             if inside.size:
@@ -330,7 +344,7 @@ class OnlinePlanner:
             x0 = warm_start(
                 self.graph, self.result.activity, self.result.reached, problem.operator.unknown
             )
-            if self.local_correction and self._rhs is not None:
+            if self.local_correction and self._rhs is not None and not self._source_free:
                 if changed is not None and 0 < changed.size <= OBSTACLE_LOCAL_MAX_CHANGED:
                     local_cells = self._correct_obstacle_move(problem, x0, changed)
                 elif changed is None and self.boundary == "neumann":

@@ -27,16 +27,16 @@ nodes are walls: the border of a grid is Neumann unless you block it.
 
 Inflow everywhere (beyond the paper)
 ------------------------------------
-``source=~blocked`` (a mask: equal weights on every free node) spreads the unit inflow over
-all of free space, with the unit outflow at the goal. The map then no longer depends on
-where the plant is, so a plant move needs no re-plan, only an obstacle or goal move does,
-and by the discrete minimum principle every free node other than the goal has a strictly
-lower neighbour: ``(L a)_i = s_i > 0`` makes ``a_i`` exceed the conductance-weighted mean of
-its neighbours by ``s_i / d_i``. The descent from *any* free node reaches the goal, with no
-plateaus (a dead-end pocket drains its own inflow towards the way out), and by
-superposition the map is the mean of the point-source maps of all free nodes, up to a
-constant. The plant-centred map, near a wall, senses its own source's image there: in the
-arm's 3-D configuration space that image can outweigh the way to the goal (see
+``source="free"`` (or the mask ``~blocked``: equal weights on every free node) spreads the
+unit inflow over all of free space, with the unit outflow at the goal. The map then no
+longer depends on where the plant is, so a plant move needs no re-plan, only an obstacle or
+goal move does, and by the discrete minimum principle every free node other than the goal
+has a strictly lower neighbour: ``(L a)_i = s_i > 0`` makes ``a_i`` exceed the
+conductance-weighted mean of its neighbours by ``s_i / d_i``. The descent from *any* free
+node reaches the goal, with no plateaus (a dead-end pocket drains its own inflow towards the
+way out), and by superposition the map is the mean of the point-source maps of all free
+nodes, up to a constant. The plant-centred map, near a wall, senses its own source's image
+there: in the arm's 3-D configuration space that image can outweigh the way to the goal (see
 ``demos/arm_cspace_replanning.py``, where this variant reaches the goal and the plant-centred
 one does not).
 """
@@ -51,7 +51,7 @@ from ._jit import njit
 from ._result import ActivityResult
 from ._solver_base import ActivitySolver, Operator
 from ._solver_direct import DirectSolver
-from ._sources import node_weights
+from ._sources import node_weights, resolve_free
 
 __all__ = ["solve_activity", "SOLVERS", "register_solver", "Problem", "FreeSpace"]
 
@@ -432,10 +432,12 @@ def check_inputs_support(graph, source, sink, blocked, boundary):
     blocked = check_blocked(blocked, n, shape=getattr(graph, "shape", None))
     if boundary not in BOUNDARIES:
         raise ValueError(f"boundary must be one of {BOUNDARIES}, got {boundary!r}")
-    source_w = node_weights(source, n, "source")
-    sink_w = node_weights(sink, n, "sink")
     if blocked.all():
         raise ValueError("blocked: no free nodes (every node is an obstacle)")
+    source = resolve_free(source, blocked, "source")
+    sink = resolve_free(sink, blocked, "sink")
+    source_w = node_weights(source, n, "source")
+    sink_w = node_weights(sink, n, "sink")
     source_idx = support(source, source_w)
     sink_idx = support(sink, sink_w)
     for name, idx in (("source", source_idx), ("sink", sink_idx)):
@@ -537,9 +539,11 @@ def solve_activity(
     Parameters
     ----------
     graph : Graph or GridGraph
-    source : int, sequence of int, or ndarray of shape (n_nodes,)
+    source : int, sequence of int, ndarray of shape (n_nodes,), or "free"
         The plant: unit inflow, on one node, equally on several, or with graded non-negative
-        weights (coarse coding; normalised to unit total).
+        weights (coarse coding; normalised to unit total). ``"free"``: spread equally over
+        every free node, a map that leads every start to the goal (see "Inflow everywhere"
+        in the module notes; pass ``start`` to :func:`descent_path`).
     sink : same forms as ``source``
         The goal: unit outflow.
     blocked : ndarray of bool, shape (n_nodes,) (or the grid's shape), optional

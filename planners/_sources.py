@@ -3,12 +3,28 @@
 The paper lets an object occupy several discretisation points with graded weights, which
 gives smoother control. A source or sink is given as one node index, a sequence of indices
 (equal weights), a boolean mask, or a non-negative weight vector over all nodes; it is turned
-into a weight vector of unit total.
+into a weight vector of unit total. The source may also be ``"free"``: the inflow spread
+equally over every free node (see "Inflow everywhere" in :mod:`planners._solve`), resolved
+against the obstacles of each solve.
 """
 
 import numpy as np
 
-__all__ = ["node_weights"]
+__all__ = ["node_weights", "resolve_free", "FREE_SOURCE"]
+
+#: ``source="free"``: the inflow spread equally over every free node
+FREE_SOURCE = "free"
+
+
+def resolve_free(spec, blocked, name):
+    """``~blocked`` (a mask of every free node) where ``spec`` is ``"free"`` and ``name`` the
+    source; any other string is a TypeError naming ``name``; anything else is returned."""
+    if isinstance(spec, str):
+        if name == "source" and spec == FREE_SOURCE:
+            return ~np.asarray(blocked, dtype=bool)
+        allowed = " or 'free'" if name == "source" else ""
+        raise TypeError(f"{name} must be a node index, indices or weights{allowed}, got {spec!r}")
+    return spec
 
 
 def node_weights(spec, n_nodes, name):

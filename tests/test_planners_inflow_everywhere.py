@@ -8,12 +8,14 @@ superposition the map is the mean of the point-source maps.
 """
 
 import numpy as np
+import pytest
 from hypothesis import HealthCheck, given, settings
 from hypothesis import strategies as st
 from test_planners_properties import mazes, obstacle_fields
 
 from planners import (
     GridGraph,
+    OnlinePlanner,
     bfs_reachable,
     certify_map,
     descent_path,
@@ -120,3 +122,51 @@ def test_a_dead_end_drains_instead_of_holding_a_plateau():
     assert np.all(v[cols < 5, 1] > 0) and np.all(v[cols > 5, 1] < 0)
     path = descent_path(graph, uniform, start=int(pocket[0]))
     assert path.reached and graph.index(np.array((4, 5))) in path.nodes
+
+
+def test_source_free_is_the_mask_of_free_nodes():
+    blocked = np.zeros((10, 12), dtype=bool)
+    blocked[3:8, 5] = True
+    blocked[0, 6:] = True
+    graph = GridGraph(blocked.shape)
+    t = graph.index(np.array((9, 11)))
+    by_name = solve_activity(graph, "free", t, blocked, method="direct", rtol=1e-12)
+    by_mask = solve_activity(graph, ~blocked.reshape(-1), t, blocked, method="direct",
+                             rtol=1e-12)
+    np.testing.assert_array_equal(by_name.activity, by_mask.activity)
+    np.testing.assert_array_equal(by_name.source, by_mask.source)
+    assert certify_map(graph, by_name, source="free", sink=t).ok
+
+
+def test_online_source_free_follows_the_obstacles():
+    # set once, "free" is resolved against each update's mask: an obstacle that moves needs
+    # no new set_source, and every update is the cold map of its mask
+    shape = (24, 30)
+    graph = GridGraph(shape)
+    t = graph.index(np.array((23, 29)))
+    planner = OnlinePlanner(graph)
+    planner.set_source("free")
+    planner.set_sink(t)
+    for step in (0, 3, 6, 3):
+        blocked = np.zeros(shape, dtype=bool)
+        blocked[5:15, 8 + step : 11 + step] = True
+        planner.set_blocked(blocked)
+        result = planner.update()
+        cold = solve_activity(graph, "free", t, blocked, rtol=1e-10)
+        assert result.status == "converged"
+        np.testing.assert_array_equal(result.source, cold.source)
+        span = np.ptp(cold.activity[cold.reached])
+        np.testing.assert_allclose(result.activity, cold.activity, atol=1e-6 * span)
+    assert planner.rebuilds + planner.setups + planner.refreshes >= 3  # the set-up followed
+
+
+@pytest.mark.parametrize(
+    ("call", "fragment"),
+    [(lambda g: solve_activity(g, 0, "free"), "sink must be a node index"),
+     (lambda g: OnlinePlanner(g).set_sink("free"), "sink must be a node index"),
+     (lambda g: solve_activity(g, "everywhere", 3), "or 'free', got 'everywhere'")],
+    ids=["sink", "online-sink", "other-word"],
+)
+def test_free_is_only_a_source(call, fragment):
+    with pytest.raises(TypeError, match=fragment):
+        call(GridGraph((5, 5)))
