@@ -42,6 +42,23 @@ def test_maze_plan(tmp_path):
     _check_plan(report, dfs_maze(21, seed=7), (1, 1), (19, 19))
 
 
+def test_plan_with_the_inflow_spread_over_free_space(tmp_path):
+    # one map for every start (planners.solve_activity(source="free")): the descent from the
+    # start is still a correct plan; in a perfect maze (a tree) it is the unique path
+    code, report = _plan(tmp_path, "--maze", "21", "--seed", "7", "--start", "1", "1",
+                         "--goal", "19", "19", "--inflow", "free")
+    assert code == 0
+    _check_plan(report, dfs_maze(21, seed=7), (1, 1), (19, 19))
+    assert report["path_length"] == report["shortest_length"]
+    figure = tmp_path / "free.png"
+    code, report = _plan(tmp_path, "--random-blocks", "24", "--seed", "3", "--start", "0", "0",
+                         "--goal", "23", "20", "--inflow", "free", "--out", str(figure))
+    assert code == 0
+    blocked = random_blocks(24, 0.25, seed=3, keep_free=[(0, 0), (23, 20)], margin=1)
+    _check_plan(report, blocked, (0, 0), (23, 20))
+    assert figure.read_bytes()[:8] == b"\x89PNG\r\n\x1a\n"
+
+
 def test_random_blocks_plan_with_figure(tmp_path):
     figure = tmp_path / "plan.png"
     code, report = _plan(tmp_path, "--random-blocks", "24", "--seed", "3", "--start", "0", "0",

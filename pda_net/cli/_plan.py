@@ -3,9 +3,9 @@
 The map comes from an image (``--map PNG``: dark pixels are obstacles) or is generated
 (``--maze SIZE`` or ``--random-blocks SIZE``, seeded by ``--seed``). Start and goal are cells
 ``ROW COL``. The plan is the steepest descent of the equilibrium activity map (unit inflow at
-the start, unit outflow at the goal); the baseline is Dijkstra's shortest path on the same
-4-connected grid. ``--out`` writes a figure (activity map, speed field, both paths) and
-``--json`` the numbers::
+the start, or with ``--inflow free`` spread over every free cell; unit outflow at the goal);
+the baseline is Dijkstra's shortest path on the same 4-connected grid. ``--out`` writes a
+figure (activity map, speed field, both paths) and ``--json`` the numbers::
 
     {"reachable": bool, "path": [[row, col], ...], "path_length": float,
      "shortest_length": float, "solve_seconds": float, "iterations": int, "residual": float}
@@ -43,6 +43,10 @@ def add_arguments(parser):
                         help="start cell (default: the first free cell in row-major order)")
     parser.add_argument("--goal", nargs=2, type=int, metavar=("ROW", "COL"),
                         help="goal cell (default: the last free cell in row-major order)")
+    parser.add_argument("--inflow", choices=("start", "free"), default="start",
+                        help="where the unit inflow enters: the start cell (the paper; "
+                             "default) or spread over every free cell (one map for every "
+                             "start, see planners.solve_activity)")
     parser.add_argument("--boundary", choices=("neumann", "dirichlet"), default="neumann",
                         help="obstacle boundary condition (default: neumann, as in the paper)")
     parser.add_argument("--method", default="auto", help="equilibrium solver (default: auto)")
@@ -114,7 +118,8 @@ def run(args):
     graph = planners.GridGraph(blocked.shape)
     start_node = graph.index(np.array(start))
     goal_node = graph.index(np.array(goal))
-    result = planners.solve_activity(graph, start_node, goal_node, blocked,
+    source = start_node if args.inflow == "start" else "free"
+    result = planners.solve_activity(graph, source, goal_node, blocked,
                                      method=args.method, boundary=args.boundary, rtol=args.rtol)
     shortest = planners.shortest_path(graph, start_node, goal_node, blocked)
     path = planners.descent_path(graph, result, start_node)
