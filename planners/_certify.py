@@ -34,6 +34,7 @@ import numpy as np
 
 from ._baselines import bfs_reachable
 from ._paths import descent_path, descent_successors
+from ._sources import FREE_SOURCE
 
 __all__ = ["MapCertificate", "certify_map"]
 
@@ -49,7 +50,8 @@ class MapCertificate:
     bfs_reachable : bool
         Breadth-first search: the goal can be reached from the plant in free space.
     descent_reached : bool
-        The steepest descent from the plant ends at the goal.
+        The steepest descent from the plant ends at the goal (with ``source="free"``: from
+        every reached node).
     local_minima : ndarray of int
         Free nodes (not goal) with a higher neighbour and no lower one.
     n_plateau : int
@@ -57,7 +59,7 @@ class MapCertificate:
     n_checked : int
         Live nodes examined.
     path_nodes : ndarray of int
-        The descent path from the plant.
+        The descent path from the plant (empty with ``source="free"``).
     message : str
     """
 
@@ -126,7 +128,13 @@ def certify_map(graph, result, *, source=None, sink=None, tolerance=1e-9):
     span = float(np.ptp(activity[live]))
     tol = tolerance * span
     successors = descent_successors(graph, activity, live, goal_mask, tol)
-    path = descent_path(graph, result)  # the descent exactly as a user runs it
+    if getattr(result, "info", {}).get("source") == FREE_SOURCE:
+        # no plant: every reached node is a start (a map for every start)
+        descent_reached = every_descent_reaches(successors, live, goal_mask)
+        path_nodes = np.zeros(0, dtype=np.int64)
+    else:
+        path = descent_path(graph, result)  # the descent exactly as a user runs it
+        descent_reached, path_nodes = path.reached, path.nodes
 
     # Largest rise to a neighbour; clamped Dirichlet obstacles count as neighbours too.
     edges = np.asarray(graph.edges)
@@ -154,7 +162,6 @@ def certify_map(graph, result, *, source=None, sink=None, tolerance=1e-9):
     local_minima = np.flatnonzero(candidates & (rise > 2.0 * k_bound * tol))
     n_plateau = int(np.count_nonzero(candidates & (rise <= 2.0 * k_bound * tol)))
 
-    descent_reached = path.reached
     ok = (descent_reached == reachable_bfs) and local_minima.size == 0
     parts = []
     parts.append(
@@ -169,6 +176,20 @@ def certify_map(graph, result, *, source=None, sink=None, tolerance=1e-9):
         local_minima=local_minima,
         n_plateau=n_plateau,
         n_checked=int(live.sum()),
-        path_nodes=path.nodes,
+        path_nodes=path_nodes,
         message="; ".join(parts),
     )
+
+
+def every_descent_reaches(successors, live, goal_mask):
+    """Whether the steepest descent (``successors``: :func:`~planners._paths.descent_successors`)
+    from every live node ends at a goal node, by pointer doubling: goal nodes point at
+    themselves, dead ends at -1; after ceil(log2 n) + 1 rounds every node points at where its
+    walk ends (a walk has at most n steps: the activity falls strictly along it)."""
+    n = successors.size
+    target = np.where(goal_mask, np.arange(n), successors)
+    for _ in range(int(np.ceil(np.log2(max(n, 2)))) + 1):
+        going = target >= 0
+        target[going] = target[target[going]]
+    ends = target[live]
+    return bool(np.all(ends >= 0) and goal_mask[ends].all())

@@ -361,6 +361,8 @@ class OnlinePlanner:
         result.info["refreshed"] = refreshed
         result.info["rebuilt"] = rebuilt
         result.info["local_cells"] = local_cells
+        if self._source_free:
+            result.info["source"] = FREE_SOURCE
         self._rhs = (problem.rhs, support, key)
         self.result = result
         return result

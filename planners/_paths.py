@@ -33,6 +33,7 @@ from dataclasses import dataclass, field
 import numpy as np
 
 from ._baselines import _wrap_delta, edge_lengths, path_length
+from ._sources import FREE_SOURCE
 
 __all__ = ["Path", "descent_path", "descent_successors", "streamline"]
 
@@ -142,6 +143,9 @@ def _start_node(graph, result, start, live):
         source = getattr(result, "source", None)
         if source is None or not np.any(np.asarray(source) > 0):
             raise ValueError("start is required (the result does not record a plant)")
+        if getattr(result, "info", {}).get("source") == FREE_SOURCE:
+            raise ValueError("start is required: the inflow is spread over every free node "
+                             "(source='free'), so there is no plant to start from")
         return int(np.argmax(source))
     if isinstance(start, bool | np.bool_) or not isinstance(start, int | np.integer):
         raise TypeError(f"start must be a node index (int), got {type(start).__name__}")

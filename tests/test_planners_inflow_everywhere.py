@@ -170,3 +170,39 @@ def test_online_source_free_follows_the_obstacles():
 def test_free_is_only_a_source(call, fragment):
     with pytest.raises(TypeError, match=fragment):
         call(GridGraph((5, 5)))
+
+
+def test_descent_from_a_free_inflow_map_needs_a_start():
+    graph = GridGraph((6, 7))
+    results = [solve_activity(graph, "free", 5, rtol=1e-10)]
+    planner = OnlinePlanner(graph)
+    planner.set_source("free")
+    planner.set_sink(5)
+    results.append(planner.update())
+    for result in results:
+        assert result.info["source"] == "free"
+        with pytest.raises(ValueError, match="start is required: the inflow is spread"):
+            descent_path(graph, result)
+        assert descent_path(graph, result, start=41).reached
+
+
+def test_every_descent_reaches_follows_each_walk_to_its_end():
+    from planners._certify import every_descent_reaches
+
+    # 0 -> 1 -> 2 (goal), 3 -> 4 -> 5 -> 2, 6 -> 7 (a dead end, not a goal)
+    successors = np.array([1, 2, -1, 4, 5, 2, 7, -1])
+    goal = np.zeros(8, dtype=bool)
+    goal[2] = True
+    live = np.ones(8, dtype=bool)
+    assert not every_descent_reaches(successors, live, goal)
+    live[[6, 7]] = False
+    assert every_descent_reaches(successors, live, goal)
+    # a long chain (n - 1 steps) needs all the rounds
+    n = 1000
+    chain = np.arange(1, n + 1)
+    chain[-1] = -1
+    end = np.zeros(n, dtype=bool)
+    end[-1] = True
+    assert every_descent_reaches(chain, np.ones(n, dtype=bool), end)
+    chain[n // 2] = -1
+    assert not every_descent_reaches(chain, np.ones(n, dtype=bool), end)
