@@ -36,6 +36,7 @@ import numpy as np
 
 sys.path.insert(0, os.path.dirname(os.path.abspath(__file__)))
 from bench_planners import (  # noqa: E402  (the maps and moves of the main benchmark)
+    best_of,
     endpoints,
     interior_cell,
     make_cases,
@@ -143,8 +144,7 @@ def run_case(name, blocked, cycles, repeat, rtol):
     configurations, t = moves(blocked, graph)
     start = graph.index(np.array(endpoints(blocked)[0]))
     flat = blocked.reshape(-1)
-    cold = min(_timed(lambda: solve_activity(graph, start, t, flat, rtol=rtol))
-               for _ in range(repeat))
+    cold, _ = best_of(repeat, lambda: solve_activity(graph, start, t, flat, rtol=rtol))
     planner = OnlinePlanner(graph, rtol=rtol)
     planner.set_sink(t)
     rows = []
@@ -164,12 +164,6 @@ def run_case(name, blocked, cycles, repeat, rtol):
                          "status": budgeted.status, "median_deg": median, "path_max_deg": along,
                          "path_gap": gap, "reaches_goal": reaches})
     return rows
-
-
-def _timed(function):
-    begin = time.perf_counter()
-    function()
-    return time.perf_counter() - begin
 
 
 def print_table(rows):
