@@ -639,9 +639,9 @@ class AggregationHierarchy:
             self.cycle_levels = [lv.astype(self.dtype) for lv in self.levels]
         # work vectors per level: x, b, and for the K-cycle only c1, c2, v1, v2, r~ (five
         # vectors per inner level: 10 MB of zeros at 1024^2 that a W-cycle never reads).
-        # The finest level works on the caller's vectors and the CSR levels on views into
-        # the packed arrays (_pack): only the structured coarse levels get their own (before,
-        # 16 MB of zeros at 1024^2 went to the finest level alone and were never read)
+        # The finest level works on the caller's vectors and packed CSR levels on views into
+        # the packed arrays (_pack); only the other levels get their own (before, 16 MB of
+        # zeros at 1024^2 went to the finest level alone and were never read)
         self.work = self.work[:keep_work] if keep_work else []
         self.work += [None] * (len(self.levels) - len(self.work))
         self._pack()

@@ -13,9 +13,9 @@ along it, and in a pocket the change stays inside. Measured on the 1024^2 serpen
 (corridors of 8): |delta| 4e-2 at 4 cells, 2e-4 at 16, 5e-7 at 32, 2e-12 at 64 (a plant in
 a corridor moving across it); from the corner (0, 0) of the 1024^2 random-blocks map, which
 blocks close into a 5 x 12 pocket that opens into a corridor two cells wide, 1.5e-3 at 8
-cells, 7e-8 at 16, 1e-15 at 32. Without the
-local guess the warm solve from the old map still needs 5 CG iterations there, because the
-residual it starts from is as large as the right-hand side.
+cells, 7e-8 at 16, 1e-15 at 32. Without the local guess the warm solve from the old map
+still needs 5 CG iterations there, because the residual it starts from is as large as the
+right-hand side.
 
 :func:`local_correction` solves ``A delta = b_new - b_old`` exactly in a box of ``radius``
 cells around the changed cells, with ``delta = 0`` outside (a sparse LU of a few thousand
@@ -121,8 +121,8 @@ def local_correction(graph, operator, x0, changed, delta_rhs, radius=None, max_c
     :data:`LOCAL_RADIUS`; a re-planner passes the radius its last move ended with, since
     the geometry around a moving plant changes slowly) and doubles while the change on its
     open sides falls by more than ten times per doubling (exponential decay: a corridor, a
-    corner) and is still above :data:`CONTAINED`; it stops where it falls slower (algebraic decay:
-    open space or an open corner, where no box captures it) or at ``max_cells`` (default
+    pocket) and is still above :data:`CONTAINED`; it stops where it falls slower (algebraic
+    decay: open space or an open corner, where no box captures it) or at ``max_cells`` (default
     :data:`LOCAL_MAX_CELLS`, and at most 1/:data:`LOCAL_SHARE` of the solved cells).
     ``previous``: that ratio for the box half as wide, if known (from the last move).
 
