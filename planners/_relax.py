@@ -19,6 +19,7 @@ import numpy as np
 
 from ._result import ActivityResult
 from ._solve import Problem, check_inputs, unreachable_result
+from ._sources import free_source_info
 
 __all__ = ["relax"]
 
@@ -127,5 +128,5 @@ def relax(
         source=problem.source,
         sink=problem.sink,
         graph=graph,
-        info={"rate": rate, "residual_history": history},
+        info={"rate": rate, "residual_history": history, **free_source_info(source)},
     )

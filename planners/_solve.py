@@ -51,7 +51,7 @@ from ._jit import njit
 from ._result import ActivityResult
 from ._solver_base import ActivitySolver, Operator
 from ._solver_direct import DirectSolver
-from ._sources import FREE_SOURCE, node_weights, resolve_free
+from ._sources import free_source_info, node_weights, resolve_free
 
 __all__ = ["solve_activity", "SOLVERS", "register_solver", "Problem", "FreeSpace"]
 
@@ -600,8 +600,7 @@ def solve_activity(
         return unreachable_result(problem, cls.name, time.perf_counter() - start)
     solver = cls(problem.operator)
     result = run_solver(solver, problem, initial, rtol, max_iter, time_budget, start)
-    if isinstance(source, str):  # "free": no plant to start a path from (see descent_path)
-        result.info["source"] = FREE_SOURCE
+    result.info.update(free_source_info(source))
     return result
 
 

@@ -10,7 +10,7 @@ against the obstacles of each solve.
 
 import numpy as np
 
-__all__ = ["node_weights", "resolve_free", "FREE_SOURCE"]
+__all__ = ["node_weights", "resolve_free", "free_source_info", "FREE_SOURCE"]
 
 #: ``source="free"``: the inflow spread equally over every free node
 FREE_SOURCE = "free"
@@ -25,6 +25,12 @@ def resolve_free(spec, blocked, name):
         allowed = " or 'free'" if name == "source" else ""
         raise TypeError(f"{name} must be a node index, indices or weights{allowed}, got {spec!r}")
     return spec
+
+
+def free_source_info(spec):
+    """What a result's ``info`` records of a source given as ``"free"`` (there is no plant
+    to start a path from, see :func:`planners.descent_path`), else nothing."""
+    return {"source": FREE_SOURCE} if isinstance(spec, str) and spec == FREE_SOURCE else {}
 
 
 def node_weights(spec, n_nodes, name):

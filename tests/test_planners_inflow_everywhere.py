@@ -173,8 +173,11 @@ def test_free_is_only_a_source(call, fragment):
 
 
 def test_descent_from_a_free_inflow_map_needs_a_start():
+    from planners import relax
+
     graph = GridGraph((6, 7))
-    results = [solve_activity(graph, "free", 5, rtol=1e-10)]
+    results = [solve_activity(graph, "free", 5, rtol=1e-10),
+               relax(graph, "free", 5, steps=5000, rtol=1e-9)]
     planner = OnlinePlanner(graph)
     planner.set_source("free")
     planner.set_sink(5)
