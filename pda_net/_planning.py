@@ -105,11 +105,16 @@ class NetworkPlanner:
     slow_radius : float, optional
         Within this distance of the goal the speed falls linearly to 0 (for SDS arrival).
     method, rtol, boundary : passed to :func:`planners.solve_activity`.
+    inflow : {"plant", "free"}, default "plant"
+        Where the unit inflow enters: the plant's nodes (the paper), or spread over every free
+        node (``planners.solve_activity(source="free")``, beyond the paper): one map for every
+        start, which a plant move does not change, so :meth:`replan` needs only the goal and
+        :meth:`follow` any free start.
     """
 
     def __init__(self, layer, lateral_or_graph, *, plant_k=3, goal_k=1, width=None,
                  clearance=None, speed=1.0, slow_radius=None, method="auto", rtol=1e-8,
-                 boundary="neumann"):
+                 boundary="neumann", inflow="plant"):
         import planners
 
         if not isinstance(layer, GeometryLayer):
@@ -138,6 +143,9 @@ class NetworkPlanner:
         self.method = method
         self.rtol = rtol
         self.boundary = boundary
+        if inflow not in ("plant", "free"):
+            raise ValueError(f"inflow must be 'plant' or 'free', got {inflow!r}")
+        self.inflow = inflow
         self.interneurons = Interneurons(layer, graph.edges)
         self.blocked = np.zeros(nodes.shape[0], dtype=bool)
         self.obstacles = []
@@ -214,9 +222,12 @@ class NetworkPlanner:
         """
         import planners
 
-        if self.plant is None or self.goal is None:
+        if self.goal is None or (self.plant is None and self.inflow == "plant"):
             raise ValueError("set_plant and set_goal before replan")
-        source = self._weights(self.plant, self.plant_k, "plant")
+        if self.inflow == "free":
+            source = "free"  # every free node of this replan's obstacles
+        else:
+            source = self._weights(self.plant, self.plant_k, "plant")
         sink = self._weights(self.goal, self.goal_k, "goal")
         if self._online is None:
             self._online = planners.OnlinePlanner(self.graph, method=self.method,
@@ -384,6 +395,8 @@ class NetworkPlanner:
         FollowResult
         """
         res = self._require_result()
+        if x0 is None and self.plant is None:
+            raise ValueError("follow needs x0 or set_plant (inflow='free' plans without a plant)")
         q = self.plant.copy() if x0 is None else self._point(x0, "x0")
         h = step
         if h is None:
@@ -407,6 +420,9 @@ class NetworkPlanner:
         if not res.reachable:
             return done("unreachable", "the free graph does not connect plant and goal", 0, 0)
         if not self._free[w]:
+            if self.inflow == "free" and not self.blocked[w]:  # the map covers the goal's part
+                return done("unreachable", "the free graph does not connect start and goal", 0,
+                            0)
             raise ValueError("x0 lies in the cell of an obstacle node or of a node cut off from "
                              "the goal")
         goal_node = self._winner(self.goal)

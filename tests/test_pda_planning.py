@@ -263,6 +263,33 @@ def test_wall_across_the_square_disconnects(learned):
     np.testing.assert_allclose(follow.path[-1], [0.8, 0.5])
 
 
+def test_free_inflow_plans_once_for_every_start(learned):
+    # inflow spread over every free node (beyond the paper): the map needs only the goal, a
+    # plant move changes nothing, and the speed field leads every free start to the goal
+    layer, lateral, _ = learned
+    obstacles = [Ball([0.5, 0.5], 0.15), Box([0.2, 0.7], [0.35, 0.75])]
+    planner = NetworkPlanner(layer, lateral, inflow="free")
+    planner.set_goal([0.9, 0.85]).set_obstacles(obstacles)
+    result = planner.replan()
+    assert result.status == "converged" and result.info["source"] == "free"
+    planner.set_plant([0.1, 0.1])
+    again = planner.replan()  # the same map, whatever the plant
+    np.testing.assert_allclose(again.activity, result.activity, rtol=0, atol=1e-12)
+    for start in ([0.1, 0.1], [0.1, 0.9], [0.7, 0.2], [0.15, 0.5]):
+        follow = planner.follow(start)
+        assert follow.reached, (start, follow.message)
+        np.testing.assert_allclose(follow.path[-1], [0.9, 0.85])
+        margin = planner.clearance - follow.step / 2
+        assert _min_distance_along(follow.path, obstacles, follow.step) >= margin - 1e-12
+    # a start that a closed wall cuts off from the goal is unreachable, not an error
+    planner.set_obstacles([Box([0.5, -0.1], [0.5005, 1.1])]).replan()
+    assert planner.follow([0.2, 0.5]).status == "unreachable"
+    with pytest.raises(ValueError, match="inflow must be"):
+        NetworkPlanner(layer, lateral, inflow="everywhere")
+    with pytest.raises(ValueError, match="follow needs x0 or set_plant"):
+        NetworkPlanner(layer, lateral, inflow="free").set_goal([0.9, 0.9]).follow()
+
+
 def test_warm_replan_matches_cold(learned):
     layer, lateral, _ = learned
     planner = NetworkPlanner(layer, lateral)
