@@ -6,7 +6,9 @@ at the plant and its minimum at the goal, and following its descent leads around
 obstacles. The demo solves the map, certifies it (descent complete, no local minimum), reads
 off the speed field and two paths (discrete descent and a continuous streamline), compares them
 with Dijkstra's shortest path, and contrasts the Neumann obstacles of the paper with the
-Dirichlet obstacles of harmonic-function planning (clearance from walls).
+Dirichlet obstacles of harmonic-function planning (clearance from walls), and the inflow at
+the plant with the inflow spread over every free cell (beyond the paper: no plateaus in the
+dead ends, a map for every start).
 
 Run: ``python demos/plan_maze.py [--quick] [--out out]``
 """
@@ -115,6 +117,36 @@ for ax, boundary in zip(axes, ("neumann", "dirichlet"), strict=True):
     planners.plot_plan(room_graph, result, field=field, paths=[line],
                        labels=[f"streamline, {boundary}"], title=f"{boundary} obstacles", ax=ax)
 fig.savefig(os.path.join(args.out, "plan_boundaries.png"), dpi=110, bbox_inches="tight")
+plt.close(fig)
+
+# %% inflow at the plant (the paper) vs inflow everywhere (source="free", beyond the paper)
+# A maze's dead ends carry no current from a point source at the plant: their cells are a
+# plateau of the map, with no direction. Spread over every free cell, the inflow drains each
+# dead end towards its exit, and the descent from every free cell reaches the goal.
+from planners._certify import every_descent_reaches  # noqa: E402
+from planners._paths import descent_successors  # noqa: E402
+
+blocked, start, goal = maps["maze"]
+graph = planners.GridGraph(blocked.shape)
+s, t = graph.index(np.array(start)), graph.index(np.array(goal))
+fig, axes = plt.subplots(1, 2, figsize=(12, 5.6))
+for ax, (label, source) in zip(axes, (("inflow at the plant", s), ("inflow everywhere", "free")),
+                               strict=True):
+    result = planners.solve_activity(graph, source, t, blocked)
+    certificate = planners.certify_map(graph, result, tolerance=1e-7)
+    live = result.reached
+    goal_mask = (result.sink > 0) & live
+    successors = descent_successors(graph, result.activity, live, goal_mask,
+                                    1e-7 * np.ptp(result.activity[live]))
+    every = every_descent_reaches(successors, live, goal_mask)
+    descent = planners.descent_path(graph, result, start=s)
+    print(f"[maze, {label}] certificate {'ok' if certificate.ok else 'FAILED'}: "
+          f"{certificate.n_plateau} plateau cells (no current); the descent from every free "
+          f"cell reaches the goal: {every}; from the plant: length {descent.length:.0f}")
+    planners.plot_plan(graph, result, field=planners.speed_field(graph, result),
+                       paths=[descent], labels=[f"descent ({descent.length:.0f})"],
+                       title=f"maze, {label}", ax=ax)
+fig.savefig(os.path.join(args.out, "plan_inflow.png"), dpi=110, bbox_inches="tight")
 plt.close(fig)
 
 # The Dirichlet variant's known weakness: among many clamped obstacles the map decays so fast

@@ -37,10 +37,17 @@ def _assert_pictures(out, names):
 def test_plan_maze_demo(tmp_path):
     stdout = _run_demo("plan_maze.py", tmp_path)
     _assert_pictures(tmp_path, ["plan_maze.png", "plan_blocks.png", "plan_boundaries.png",
-                                "plan_speed_profile.png"])
+                                "plan_speed_profile.png", "plan_inflow.png"])
     # the Neumann maps of the maze and of the obstacle field are certified and descended
     assert stdout.count("certificate: ok (descent reaches the goal") == 2
     assert stdout.count("descent reached") == 2
+    # the maze's dead ends: plateaus with the inflow at the plant, none with it everywhere,
+    # where the descent from every free cell reaches the goal
+    plant = next(line for line in stdout.splitlines() if "[maze, inflow at the plant]" in line)
+    free = next(line for line in stdout.splitlines() if "[maze, inflow everywhere]" in line)
+    assert "certificate ok" in plant and "reaches the goal: False" in plant
+    assert " 0 plateau cells" not in plant
+    assert "certificate ok: 0 plateau cells" in free and "reaches the goal: True" in free
 
 
 def test_replanning_animation_demo(tmp_path):
