@@ -11,8 +11,9 @@ budgeted update ``OnlinePlanner.update(max_cycles=k)`` (the on-line mode of the 
 maps of ``bench_planners.py``:
 
 * moves: the plant by one cell at the map's corner and in its interior, and a one-cell
-  obstacle moved by one cell (plant at the corner); each sample starts from the map
-  converged before the move;
+  obstacle moved by one cell (plant at the corner; and, as ``obst/free``, with the inflow
+  spread over every free cell, ``source="free"``, whose map a plant move does not change);
+  each sample starts from the map converged before the move;
 * columns: the best time of the update, as a fraction of a cold ``solve_activity``; its
   relative residual; the angle between its node speed vectors (:func:`planners.node_velocity`)
   and those of the map converged after the same move: the median over all reached nodes, and
@@ -75,13 +76,13 @@ def path_gap(graph, path, reference):
     return float(max(cKDTree(b).query(a)[0].max(), cKDTree(a).query(b)[0].max()))
 
 
-def compare(graph, budgeted, converged):
+def compare(graph, budgeted, converged, start=None):
     """(median angle over reached nodes, largest angle along the converged descent path,
     Hausdorff distance between the two descent paths in spacings, whether the budgeted
-    path reaches the goal)."""
+    path reaches the goal). The paths start at ``start`` (default: the plant)."""
     angles = angle_degrees(node_velocity(graph, budgeted), node_velocity(graph, converged))
-    reference_path = descent_path(graph, converged)
-    path = descent_path(graph, budgeted)
+    reference_path = descent_path(graph, converged, start)
+    path = descent_path(graph, budgeted, start)
     on_path = reference_path.nodes[:-1]  # the goal's own vector is not followed anywhere
     along = float(np.nanmax(angles[on_path])) if on_path.size else 0.0
     reached = np.asarray(converged.reached, dtype=bool)
@@ -116,7 +117,8 @@ def _snapshot(result):
 
 
 def moves(blocked, graph):
-    """name -> (plant node, before, after) for the three moves."""
+    """name -> (before, after, start of the compared paths) for the four moves, and the
+    goal node."""
     start, goal = endpoints(blocked)
     s = graph.index(np.array(start))
     s2 = graph.index(np.array(moved(blocked, start)))
@@ -133,9 +135,12 @@ def moves(blocked, graph):
         return configure
 
     return {
-        "corner": (plant(s), plant(s2)),
-        "interior": (plant(m1), plant(m2)),
-        "obstacle": (plant(s, masks[0]), plant(s, masks[1])),
+        "corner": (plant(s), plant(s2), None),
+        "interior": (plant(m1), plant(m2), None),
+        "obstacle": (plant(s, masks[0]), plant(s, masks[1]), None),
+        # the inflow spread over every free cell: plant moves change nothing, obstacle moves
+        # change every cell's share
+        "obst/free": (plant("free", masks[0]), plant("free", masks[1]), s),
     }, graph.index(np.array(goal))
 
 
@@ -148,7 +153,7 @@ def run_case(name, blocked, cycles, repeat, rtol):
     planner = OnlinePlanner(graph, rtol=rtol)
     planner.set_sink(t)
     rows = []
-    for move, (before, after) in configurations.items():
+    for move, (before, after, path_start) in configurations.items():
         sample(planner, before, after, 1)  # warm-up: new arrays, the first set-up updates
         for k in cycles:
             best = None
@@ -157,7 +162,7 @@ def run_case(name, blocked, cycles, repeat, rtol):
                 if best is None or seconds < best[0]:
                     best = (seconds, budgeted, converged)
             seconds, budgeted, converged = best
-            median, along, gap, reaches = compare(graph, budgeted, converged)
+            median, along, gap, reaches = compare(graph, budgeted, converged, path_start)
             rows.append({"case": name, "move": move, "cycles": k, "seconds": seconds,
                          "cold_s": cold, "fraction": seconds / cold,
                          "iterations": budgeted.iterations, "residual": budgeted.residual,

@@ -213,8 +213,7 @@ class OnlinePlanner:
     def set_source(self, source):
         """Move the plant (same forms as ``solve_activity``'s ``source``). ``"free"`` spreads
         the inflow over every free node of the mask of each update, so obstacle moves need no
-        new call; the map then does not depend on the plant, and the local first guess is
-        left out (an obstacle move changes every node's share)."""
+        new call; the map then does not depend on the plant."""
         self._source_free = isinstance(source, str) and source == FREE_SOURCE
         if self._source_free:
             self._source = self._source_idx = None  # resolved against each update's mask
@@ -338,13 +337,13 @@ class OnlinePlanner:
                 self._stale = False
             self._solver_key = key
         x0 = None
-        support = np.union1d(self._source_idx, self._sink_idx)
+        support = self._moving_support()
         local_cells = 0
         if self.result is not None and self.result.reachable:
             x0 = warm_start(
                 self.graph, self.result.activity, self.result.reached, problem.operator.unknown
             )
-            if self.local_correction and self._rhs is not None and not self._source_free:
+            if self.local_correction and self._rhs is not None:
                 if changed is not None and 0 < changed.size <= OBSTACLE_LOCAL_MAX_CHANGED:
                     local_cells = self._correct_obstacle_move(problem, x0, changed)
                 elif changed is None and self.boundary == "neumann":
@@ -366,6 +365,16 @@ class OnlinePlanner:
         self._rhs = (problem.rhs, support, key)
         self.result = result
         return result
+
+    def _moving_support(self):
+        """The nodes where a plant or goal move changes the right-hand side: the plant's and
+        the goal's. With the inflow everywhere only the goal's: the shares of the inflow are
+        equal everywhere and change only with the mask, by the same tiny factor everywhere
+        (left to the solve), so the local first guess still covers the cells an obstacle
+        move changes, without scanning every free node."""
+        if self._source_free:
+            return self._sink_idx
+        return np.union1d(self._source_idx, self._sink_idx)
 
     def _correct_locally(self, problem, x0, key, support):
         """Add the local answer to the right-hand side's change since the last update (same
@@ -390,7 +399,7 @@ class OnlinePlanner:
         the set-up: it is non-zero only at and next to the cells that joined or left the
         solved region (and where the plant or goal moved); returns the cells solved."""
         old_rhs, old_support, _ = self._rhs
-        support = np.union1d(old_support, np.union1d(self._source_idx, self._sink_idx))
+        support = np.union1d(old_support, self._moving_support())
         moved = support[problem.rhs[support] != old_rhs[support]]  # a plant or goal move too
         cells = np.union1d(dilate(self.graph, changed), moved)
         residual = local_residual(self.graph, problem.operator, x0, problem.rhs, cells)
