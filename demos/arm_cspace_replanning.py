@@ -40,8 +40,11 @@ first updates the map. The field has the ``"arrive"`` profile: within 0.4 rad of
 slows down and blends into the paper's linear field λp (θd − θ) (``capture_radius``): inside
 the goal's cells the map's flux runs through the coarse-coded sink, not into its centre.
 The occupancy is checked at cell centres only, so the obstacles are inflated by a margin of
-12 cm for planning (between centres a link point moves by up to 14 cm at 32^3); the
-clearance is measured against the links' own 4 cm radius.
+12 cm for planning; the clearance is measured against the links' own 4 cm radius. Within a
+cell a link point moves by up to 17.5 cm at 32^3 and 11.7 cm at 48^3
+(``planners._cspace.nominal_arm_cell_margin``): with that margin added to the links' radius
+(``cover_cells=True``) the start and the goal would lie inside the inflated obstacles at
+32^3, the quick mode, so the margin here is a planning choice, not a guarantee.
 
 Prints per run: whether and when the arm reached the goal (the paper's Σ|θ − θd| + Σ|θ̇| <
 0.05 with θ1 and θ3 taken modulo 2π), the smallest clearance between the links and the
@@ -85,8 +88,8 @@ horizon = 12.0
 theta_start = np.array([-1.2, 0.3, -0.4])
 theta_goal = np.array([1.2, 0.3, -0.4])
 link_radius = 0.04  # the links' thickness (m)
-# obstacles are inflated by this for planning (m): the occupancy is checked at cell centres,
-# and between them a link point moves by up to (L1 + L2) * 0.2 rad / 2 ~ 14 cm at 32^3
+# obstacles are inflated by this for planning (m): the occupancy is checked at cell centres
+# (see the docstring for what whole cells would need)
 margin = 0.12
 speed = 0.8  # rad/s along the map's field
 gains = {k: v for k, v in GAINS["project"]["sds"].items() if k != "position_gain"}

@@ -19,20 +19,22 @@ of a link lies within half a gap of a sample.
 
 Each cell is checked at its centre only, so a configuration between centres can collide in
 a cell marked free. ``cover_cells=True`` inflates by how far a link point can move within a
-cell as well: with ``point_speed[k]`` a bound on any link point's speed per radian of joint
+cell as well. With ``point_speed[k]`` a bound on any link point's speed per radian of joint
 k, a configuration at most ``h_k`` (half a spacing) from the centre along each axis has every
 link point within ``sum_k point_speed[k] h_k`` of its place at the centre (the mean value
-theorem along the straight line between them). For the nominal arm the bounds are
-``(L1 + L2, L1, L2)``: θ1 turns every point about the vertical at a radius of at most L1 + L2;
-θ2 moves the upper arm at most L1 per radian and, θ3 being absolute, translates the forearm
-with the elbow; θ3 turns the forearm about the elbow. With both options every configuration
-of a free cell keeps both links (segments) clear of the obstacles inflated by
-``link_radius``; the tests check it against an exact segment test at random configurations.
-The bound adds the joints' contributions, which for the nominal arm point in nearly
-orthogonal directions at the worst configurations: the largest move found at random cell
-corners was 0.70-0.71 of the margin (8 x 6 x 8 up to 48^3). The margin is 0.25 m at 32^3 and
-0.16 m at 48^3: with it the arm demo's start and goal lie inside the inflated obstacles on
-both grids, which is why that demo inflates by its own 12 cm instead.
+theorem along the straight line between them; :func:`cell_margin`). For the nominal arm
+(the default kinematics) the margin is tighter, :func:`nominal_arm_cell_margin`: θ1 turns
+every point about the vertical at a radius of at most L1 + L2, perpendicular to the arm's
+vertical plane, while θ2 and θ3 move points within that plane (θ2 moves the upper arm at
+most L1 per radian and, θ3 being absolute, translates the forearm with the elbow; θ3 turns
+the forearm about the elbow). The two parts are orthogonal at every configuration, so they
+add in quadrature: ``hypot((L1 + L2) h1, L1 h2 + L2 h3)``, 0.71 of the plain sum on these
+grids and attained to within 2 % at the worst cell corners (tested). With ``conservative``
+as well, every configuration of a free cell keeps both links (segments) clear of the
+obstacles inflated by ``link_radius``; the tests check it against an exact segment test at
+random configurations. The margin is 0.175 m at 32^3, 0.117 m at 48^3 and 0.088 m at 64^3:
+the arm demo's start and goal then lie inside the inflated obstacles at 32^3 (its quick
+mode), not at 48^3 or 64^3, which is why that demo inflates by its own 12 cm instead.
 """
 
 from __future__ import annotations
@@ -44,7 +46,7 @@ import numpy as np
 from ._cspace_kernels import BALL, BOX, FLOOR, occupied_configurations
 
 __all__ = ["Box", "Sphere", "Floor", "CSpaceMap", "cspace_occupancy", "arm_link_points",
-           "cell_margin"]
+           "cell_margin", "nominal_arm_cell_margin"]
 
 
 @dataclass(frozen=True)
@@ -213,7 +215,7 @@ class CSpaceMap:
 
 
 def _default_kinematics():
-    """(kinematics, point_speed) of the nominal arm (see the module docstring)."""
+    """(kinematics, its cell margin: spacing -> metres) of the nominal arm."""
     import sim  # lazily: planners must not import sim at import time
 
     params = sim.ArmParams.nominal()
@@ -221,7 +223,15 @@ def _default_kinematics():
     def kinematics(theta):
         return sim.arm_forward_kinematics(theta, params)
 
-    return kinematics, (params.L1 + params.L2, params.L1, params.L2)
+    return kinematics, lambda spacing: nominal_arm_cell_margin(spacing, params.L1, params.L2)
+
+
+def nominal_arm_cell_margin(spacing, l1, l2):
+    """How far any link point of the nominal arm (links ``l1``, ``l2``) can move between a
+    cell's centre and any configuration of the cell: ``hypot((l1 + l2) h1, l1 h2 + l2 h3)``
+    with ``h = spacing / 2`` (see the module docstring)."""
+    h = 0.5 * np.asarray(spacing, dtype=float)
+    return float(np.hypot((l1 + l2) * h[0], l1 * h[1] + l2 * h[2]))
 
 
 def _check_point_speed(point_speed):
@@ -334,13 +344,15 @@ def cspace_occupancy(
         Also inflate by half the largest gap between samples, so no colliding configuration is
         missed (see the module docstring).
     cover_cells : bool, default False
-        Also inflate by :func:`cell_margin`, so that a cell is marked occupied when any
-        configuration within it collides, not only its centre (with ``conservative``, no
-        configuration of a free cell collides; see the module docstring).
+        Also inflate by how far a link point can move within a cell, so that a cell is marked
+        occupied when any configuration within it collides, not only its centre (with
+        ``conservative``, no configuration of a free cell collides; see the module docstring).
+        The margin is :func:`nominal_arm_cell_margin` for the default kinematics, else
+        :func:`cell_margin` of ``point_speed``.
     point_speed : 3 floats, optional
         Bound on how far any link point moves per radian of each joint (m/rad), for
-        ``cover_cells``. Default: ``(L1 + L2, L1, L2)`` of the nominal arm with the default
-        kinematics; required with your own ``kinematics``.
+        ``cover_cells``: required with your own ``kinematics`` (for the nominal arm
+        ``(L1 + L2, L1, L2)``, whose plain sum is looser than the default margin).
     base : 3-vector, default origin
         Position of the shoulder (the fixed end of the upper arm).
     chunk_points : int
@@ -365,17 +377,16 @@ def cspace_occupancy(
         raise ValueError("samples_per_link must be at least 1")
     if not (np.isfinite(link_radius) and link_radius >= 0):
         raise ValueError(f"link_radius must be a finite number >= 0, got {link_radius!r}")
+    default_margin = None
     if kinematics is None:
-        kinematics, default_speed = _default_kinematics()
-        if point_speed is None:
-            point_speed = default_speed
+        kinematics, default_margin = _default_kinematics()
     if not callable(kinematics):
         raise TypeError("kinematics must be callable")
-    if cover_cells and point_speed is None:
-        raise ValueError("cover_cells needs point_speed (m/rad per joint) with your own "
-                         "kinematics")
     if point_speed is not None:
         point_speed = _check_point_speed(point_speed)
+    elif cover_cells and default_margin is None:
+        raise ValueError("cover_cells needs point_speed (m/rad per joint) with your own "
+                         "kinematics")
     origin, spacing, periodic, shape = _check_bounds(bounds, periodic, shape)
 
     start = time.perf_counter()
@@ -389,7 +400,8 @@ def cspace_occupancy(
         first = np.linalg.norm(points[:, 0] - np.asarray(base, dtype=float), axis=-1).max()
         inflate += 0.5 * max(gap, first)
     if cover_cells:
-        inflate += cell_margin(spacing, point_speed)
+        inflate += (cell_margin(spacing, point_speed) if point_speed is not None
+                    else default_margin(spacing))
 
     packed = pack_obstacles(obstacles)
     occupied = np.zeros(shape, dtype=bool)

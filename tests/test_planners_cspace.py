@@ -367,12 +367,51 @@ def test_no_configuration_of_a_covered_free_cell_collides(obstacles, seed):
         assert not _collides(theta, obstacles), theta
 
 
-def test_cover_cells_default_point_speed_is_the_nominal_arms():
-    with_default = cspace_occupancy(OBSTACLES, (6, 5, 6), samples_per_link=4, cover_cells=True)
-    own = cspace_occupancy(OBSTACLES, (6, 5, 6), samples_per_link=4, cover_cells=True,
+@pytest.mark.parametrize("shape", [(8, 6, 8), (32, 32, 32), (48, 48, 48)])
+def test_nominal_arm_margin_bounds_every_move_within_a_cell_and_is_tight(shape):
+    # the quadrature bound of the nominal arm: no link point moves farther within a cell, and
+    # the worst cell corners come within 2 % of it (θ2 = θ3 = 0, all three joints at once)
+    from planners._cspace import _check_bounds, cell_margin, nominal_arm_cell_margin
+
+    _, spacing, _, _ = _check_bounds(None, None, shape)
+    margin = nominal_arm_cell_margin(spacing, L1, L2)
+    assert margin < 0.72 * cell_margin(spacing, SPEED)
+    rng = np.random.default_rng(5)
+    centre = rng.uniform(-np.pi, np.pi, (20000, 3))
+    centre[:2000, 1:] = rng.uniform(-0.05, 0.05, (2000, 2))
+    corner = np.sign(rng.uniform(-1, 1, (20000, 3))) * 0.5 * spacing
+    inside = rng.uniform(-0.5, 0.5, (20000, 3)) * spacing
+    for offset in (corner, inside):
+        moved = np.linalg.norm(_link_points(centre + offset) - _link_points(centre), axis=-1)
+        assert moved.max() <= margin * (1 + 1e-9)
+    worst = np.linalg.norm(_link_points(centre + corner) - _link_points(centre), axis=-1).max()
+    assert worst >= 0.98 * margin
+
+
+def test_cover_cells_default_margin_is_the_nominal_arms():
+    from planners._cspace import nominal_arm_cell_margin
+
+    shape = (6, 5, 6)
+    default = cspace_occupancy(OBSTACLES, shape, samples_per_link=4, cover_cells=True)
+    own = cspace_occupancy(OBSTACLES, shape, samples_per_link=4, cover_cells=True,
                            kinematics=kinematics, point_speed=SPEED)
-    np.testing.assert_array_equal(with_default.occupied, own.occupied)
-    assert with_default.inflation == pytest.approx(own.inflation)
+    assert default.inflation == pytest.approx(nominal_arm_cell_margin(default.spacing, L1, L2))
+    assert default.inflation < own.inflation  # tighter than the plain sum
+    assert not np.any(default.occupied & ~own.occupied)
+
+
+@settings(max_examples=25, deadline=None)
+@given(obstacles=st.lists(_obstacle, min_size=1, max_size=3), seed=st.integers(0, 2**16))
+def test_no_configuration_of_a_free_cell_collides_with_the_default_margin(obstacles, seed):
+    # the default kinematics (the sim arm) with its quadrature margin, by the exact segment
+    # test of this file's independent kinematics
+    m = cspace_occupancy(obstacles, (8, 6, 8), samples_per_link=6, conservative=True,
+                         cover_cells=True)
+    if m.occupied.all():
+        return
+    rng = np.random.default_rng(seed)
+    for theta in _random_configurations_in_free_cells(m, rng, 60):
+        assert not _collides(theta, obstacles), theta
 
 
 @pytest.mark.parametrize(
