@@ -353,13 +353,19 @@ def test_cover_cells_nests_the_maps_and_records_the_inflation():
     assert any(_collides(t, OBSTACLES) for t in theta)
 
 
+@pytest.mark.parametrize(
+    "margin",
+    [{"kinematics": kinematics, "point_speed": SPEED},  # the sum bound of per-joint speeds
+     {}],  # the default kinematics (the sim arm) with its quadrature margin
+    ids=["point-speed-sum", "default-quadrature"],
+)
 @settings(max_examples=25, deadline=None)
 @given(obstacles=st.lists(_obstacle, min_size=1, max_size=3), seed=st.integers(0, 2**16))
-def test_no_configuration_of_a_covered_free_cell_collides(obstacles, seed):
+def test_no_configuration_of_a_covered_free_cell_collides(margin, obstacles, seed):
     # conservative + cover_cells: anywhere in a free cell (not only at its centre) both links
-    # clear every obstacle, by the exact segment test
-    m = cspace_occupancy(obstacles, (8, 6, 8), kinematics=kinematics, samples_per_link=6,
-                         conservative=True, cover_cells=True, point_speed=SPEED)
+    # clear every obstacle, by the exact segment test of this file's independent kinematics
+    m = cspace_occupancy(obstacles, (8, 6, 8), samples_per_link=6, conservative=True,
+                         cover_cells=True, **margin)
     if m.occupied.all():
         return
     rng = np.random.default_rng(seed)
@@ -398,20 +404,6 @@ def test_cover_cells_default_margin_is_the_nominal_arms():
     assert default.inflation == pytest.approx(nominal_arm_cell_margin(default.spacing, L1, L2))
     assert default.inflation < own.inflation  # tighter than the plain sum
     assert not np.any(default.occupied & ~own.occupied)
-
-
-@settings(max_examples=25, deadline=None)
-@given(obstacles=st.lists(_obstacle, min_size=1, max_size=3), seed=st.integers(0, 2**16))
-def test_no_configuration_of_a_free_cell_collides_with_the_default_margin(obstacles, seed):
-    # the default kinematics (the sim arm) with its quadrature margin, by the exact segment
-    # test of this file's independent kinematics
-    m = cspace_occupancy(obstacles, (8, 6, 8), samples_per_link=6, conservative=True,
-                         cover_cells=True)
-    if m.occupied.all():
-        return
-    rng = np.random.default_rng(seed)
-    for theta in _random_configurations_in_free_cells(m, rng, 60):
-        assert not _collides(theta, obstacles), theta
 
 
 @pytest.mark.parametrize(
