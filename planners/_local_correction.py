@@ -22,11 +22,21 @@ cells around the changed cells, with ``delta = 0`` outside (a sparse LU of a few
 cells), and adds it to the warm start. It is only a first guess: the solve that follows
 still runs to its tolerance, so where ``delta`` is not local (open space) it costs the
 small factorisation and saves nothing.
+
+The factorisation is what costs (a 129^2 box: ~15 ms, its solve ~1 ms), and a plant or goal
+move leaves the operator as it is: boxes are centred on a lattice (:func:`box_bounds`) and a
+re-planner keeps their factors (:class:`BoxFactors`) until the obstacles change. Measured
+(``benchmarks/bench_planners.py``, the plant moving back and forth mid-corridor in the
+serpentine maze, no CG iteration needed): an update took 33 -> 9-10 ms at 1024^2 and
+~14 -> 3.5 ms at 512^2, together with results that share the unmoved weights.
 """
+
+from collections import OrderedDict
 
 import numpy as np
 
-__all__ = ["local_correction", "local_residual", "LOCAL_RADIUS", "LOCAL_MAX_CELLS"]
+__all__ = ["BoxFactors", "box_bounds", "local_correction", "local_residual", "LOCAL_RADIUS",
+           "LOCAL_MAX_CELLS"]
 
 #: half-width of the first box, in cells, by grid dimension; it doubles while the change
 #: it finds dies out quickly towards the box's sides (see :func:`local_correction`)
@@ -86,9 +96,50 @@ def _box_system(graph, unknown, diagonal, lo, hi):
     return cells, matrix, open_side[inside]
 
 
-def _solve_box(graph, operator, changed, delta_rhs, lo, hi):
-    """(cells, delta over them, largest |delta| on the open sides / largest |delta|), or
-    None where the box holds the whole solved region (a singular pure-Neumann problem)."""
+class BoxFactors:
+    """The factorisations of the last few boxes, for one operator.
+
+    A plant or goal move leaves the operator as it is, so the box around the next move can
+    reuse the last one's factor: boxes are centred on a lattice (see :func:`box_bounds`),
+    so a plant that moves by a cell at a time keeps its box for several moves, and one that
+    moves back and forth keeps it for good. The factor is the costly part of a box solve
+    (the sparse LU of a 129^2 box ~15 ms, its solve ~1 ms). :meth:`for_operator` forgets
+    every factor when the operator changes (an obstacle move).
+    """
+
+    def __init__(self, capacity=4):
+        if not isinstance(capacity, int | np.integer) or capacity < 1:
+            raise ValueError(f"capacity must be a positive int, got {capacity!r}")
+        self.capacity = int(capacity)
+        self._key = None
+        self._boxes = OrderedDict()
+        self.hits = 0
+        self.misses = 0
+
+    def for_operator(self, key):
+        """This cache, emptied first if ``key`` (what identifies the operator) changed."""
+        if key != self._key:
+            self._boxes.clear()
+            self._key = key
+        return self
+
+    def get(self, box, build):
+        """The factor of ``box`` (a hashable of its bounds), made by ``build()`` if not kept;
+        the least recently used one is dropped beyond :attr:`capacity`."""
+        if box in self._boxes:
+            self._boxes.move_to_end(box)
+            self.hits += 1
+            return self._boxes[box]
+        self.misses += 1
+        value = self._boxes[box] = build()
+        if len(self._boxes) > self.capacity:
+            self._boxes.popitem(last=False)
+        return value
+
+
+def _factor_box(graph, operator, lo, hi):
+    """(cells, factor, on_open_side) of the box ``lo:hi``, or None where the box holds no
+    solved cell or the whole solved region (a singular pure-Neumann problem)."""
     from scipy.sparse.linalg import splu
 
     cells, matrix, open_side = _box_system(graph, operator.unknown, operator.diagonal, lo, hi)
@@ -98,22 +149,55 @@ def _solve_box(graph, operator, changed, delta_rhs, lo, hi):
     leak = np.asarray(matrix.sum(axis=1)).ravel()
     if not np.any(leak > 1e-12 * matrix.diagonal().max()):
         return None
-    rhs = np.zeros(cells.size)
-    position = np.searchsorted(cells, changed)
-    found = (position < cells.size) & (cells[np.minimum(position, cells.size - 1)] == changed)
-    rhs[position[found]] = delta_rhs[found]
     # symmetric positive definite: symmetric mode, no pivoting, minimum degree on A + A^T
     # (1.5x faster than the default COLAMD with pivoting on 65^2 and 129^2 boxes)
     factor = splu(matrix, permc_spec="MMD_AT_PLUS_A", diag_pivot_thresh=0.0,
                   options={"SymmetricMode": True})
+    return cells, factor, open_side
+
+
+def _solve_box(graph, operator, changed, delta_rhs, lo, hi, factors=None):
+    """(cells, delta over them, largest |delta| on the open sides / largest |delta|), or
+    None where the box holds the whole solved region (a singular pure-Neumann problem).
+    ``factors``: a :class:`BoxFactors` for this operator, to reuse the box's factor."""
+    if factors is None:
+        factored = _factor_box(graph, operator, lo, hi)
+    else:
+        factored = factors.get((tuple(lo.tolist()), tuple(hi.tolist())),
+                               lambda: _factor_box(graph, operator, lo, hi))
+    if factored is None:
+        return None
+    cells, factor, open_side = factored
+    rhs = np.zeros(cells.size)
+    position = np.searchsorted(cells, changed)
+    found = (position < cells.size) & (cells[np.minimum(position, cells.size - 1)] == changed)
+    rhs[position[found]] = delta_rhs[found]
     delta = factor.solve(rhs)
     peak = np.abs(delta).max()
     edge = np.abs(delta[open_side]).max() if open_side.any() else 0.0
     return cells, delta, (edge / peak if peak > 0 else 0.0)
 
 
+def box_bounds(coords, radius, shape):
+    """(lo, hi) of the box around the cells ``coords`` (axis by cell) that reaches
+    ``radius`` cells beyond them, less at most ``radius // 8``, clipped to the grid.
+
+    Its centre is the cells' middle rounded to a multiple of ``radius // 4``: boxes are
+    then the same for every move whose cells round to the same centre, which is what lets
+    a move reuse the last one's factor (:class:`BoxFactors`), at the price of a margin
+    ``radius // 8`` thinner on one side at worst. The box's size does not depend on where
+    it lies (before clipping).
+    """
+    low, high = coords.min(axis=1), coords.max(axis=1)
+    half = radius + (high - low + 1) // 2
+    step = max(radius // 4, 1)
+    centre = (low + high) // 2
+    centre = ((centre + step // 2) // step) * step
+    return np.maximum(centre - half, 0), np.minimum(centre + half + 1, shape)
+
+
 def local_correction(graph, operator, x0, changed, delta_rhs, radius=None, max_cells=None,
-                     previous=None):
+                     previous=None, factors=None):
     """Add to ``x0`` (in place) the answer to the right-hand-side change ``delta_rhs`` at
     node indices ``changed``, solved exactly in a box around them with zero outside.
 
@@ -125,6 +209,7 @@ def local_correction(graph, operator, x0, changed, delta_rhs, radius=None, max_c
     decay: open space or an open corner, where no box captures it) or at ``max_cells`` (default
     :data:`LOCAL_MAX_CELLS`, and at most 1/:data:`LOCAL_SHARE` of the solved cells).
     ``previous``: that ratio for the box half as wide, if known (from the last move).
+    ``factors``: a :class:`BoxFactors` of this operator, which keeps the boxes' factors.
 
     Returns (cells of the box used, 0 if none; its radius; the ratio of the box half as
     wide, None if the box used was the first).
@@ -138,11 +223,10 @@ def local_correction(graph, operator, x0, changed, delta_rhs, radius=None, max_c
     coords = np.array(np.unravel_index(changed, tuple(shape)))
     best = None
     while True:
-        lo = np.maximum(coords.min(axis=1) - radius, 0)
-        hi = np.minimum(coords.max(axis=1) + radius + 1, shape)
+        lo, hi = box_bounds(coords, radius, shape)
         if np.prod(hi - lo) > max_cells:
             break
-        solved = _solve_box(graph, operator, changed, delta_rhs, lo, hi)
+        solved = _solve_box(graph, operator, changed, delta_rhs, lo, hi, factors)
         if solved is None:
             break
         best, ratio = (*solved[:2], radius, previous), solved[2]

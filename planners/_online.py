@@ -15,8 +15,8 @@ import numpy as np
 from ._graph import check_blocked
 from ._grid import GridGraph
 from ._incremental import components_after_change
+from ._local_correction import BoxFactors, local_residual
 from ._local_correction import local_correction as solve_local_change
-from ._local_correction import local_residual
 from ._refresh import changed_unknowns, dilate, neighbour_index
 from ._solve import (
     BOUNDARIES,
@@ -97,6 +97,18 @@ def _neighbour_mean(graph, x, known, cells):
     return np.divide(total, weight, out=np.zeros_like(total), where=weight > 0), weight
 
 
+def _frozen(weights):
+    """``weights`` made read-only: results of several updates may share the array."""
+    weights.setflags(write=False)
+    return weights
+
+
+def _exact_zeros(spec):
+    """Whether weights made from ``spec`` are exactly +0.0 off their support: node indices
+    or masks (a caller's float vector may hold -0.0)."""
+    return np.asarray(spec).dtype.kind in "biu"
+
+
 def _support(spec, weights):
     """Sorted nodes of positive weight, ``np.flatnonzero(weights)``, without the n-long scan
     when ``spec`` is given as node indices (each named node then has weight 1/k > 0)."""
@@ -124,7 +136,8 @@ class OnlinePlanner:
         exactly in a small box around the moved cells (:mod:`planners._local_correction`):
         in corridors and pockets, where that change dies out within a few dozen cells, the
         warm solve then starts almost converged; in open space, open corners included
-        (1/r^2 in 2-D, 1/r^3 in 3-D), it saves little. The result
+        (1/r^2 in 2-D, 1/r^3 in 3-D), it saves little. The boxes' factors are kept while
+        the obstacles stay (:class:`~planners._local_correction.BoxFactors`). The result
         is the same either way (the solve still runs to ``rtol``). After an obstacle move
         on a grid the same is done for the change the move makes: the warm start's residual
         around the cells that joined or left the solved region is solved in a box there.
@@ -157,7 +170,8 @@ class OnlinePlanner:
     Attributes
     ----------
     result : ActivityResult or None
-        The last update's result.
+        The last update's result. Its ``source`` and ``sink`` are read-only: the results of
+        updates between which the plant (goal) did not move share that array.
     setups : int
         How many times the solver was set up anew (plant and goal moves need none with
         Neumann walls; an obstacle move needs one unless the set-up is updated or reused).
@@ -186,12 +200,16 @@ class OnlinePlanner:
         self.reuse_setup = bool(reuse_setup)
         self._rhs = None  # the last update's right-hand side, its support and solver key
         self._local_hint = (None, None)  # (radius, ratio) the last local first guess ended with
+        self._box_factors = BoxFactors()  # its boxes' factors, while the operator stays
         n = graph.n_nodes
         self._source = None
         self._sink = None
         self._source_idx = None  # sorted nodes of positive weight
         self._sink_idx = None
         self._source_free = False  # source "free": resolved against each update's mask
+        # the weights are +0.0 off their support (see Problem's own_weights); read-only, as
+        # results share them
+        self._source_own = self._sink_own = False
         self._blocked = np.zeros(n, dtype=bool)
         # obstacle-dependent parts of the last update's mask, valid while the mask is that
         # one. Its version (a counter, bumped per new mask) stands for the mask in the
@@ -218,14 +236,17 @@ class OnlinePlanner:
         if self._source_free:
             self._source = self._source_idx = None  # resolved against each update's mask
             return
-        self._source = node_weights(resolve_free(source, None, "source"), self.graph.n_nodes,
-                                    "source")
+        self._source = _frozen(node_weights(resolve_free(source, None, "source"),
+                                            self.graph.n_nodes, "source"))
         self._source_idx = _support(source, self._source)
+        self._source_own = _exact_zeros(source)
 
     def set_sink(self, sink):
         """Move the goal."""
-        self._sink = node_weights(resolve_free(sink, None, "sink"), self.graph.n_nodes, "sink")
+        self._sink = _frozen(node_weights(resolve_free(sink, None, "sink"), self.graph.n_nodes,
+                                          "sink"))
         self._sink_idx = _support(sink, self._sink)
+        self._sink_own = _exact_zeros(sink)
 
     def set_blocked(self, blocked):
         """Replace the obstacle mask (bool of shape (n_nodes,) or the grid's shape).
@@ -283,7 +304,8 @@ class OnlinePlanner:
             # resolved for the mask of the free space in use (valid: the last update's mask)
             free = ~blocked
             self._source_idx = np.flatnonzero(free)
-            self._source = free / self._source_idx.size
+            self._source = _frozen(free / self._source_idx.size)
+            self._source_own = True
         for name, idx in (("source", self._source_idx), ("sink", self._sink_idx)):
             inside = idx[blocked[idx]]
             if inside.size:
@@ -306,6 +328,7 @@ class OnlinePlanner:
             space=self._space,
             source_idx=self._source_idx,
             sink_idx=self._sink_idx,
+            own_weights=self._source_own and self._sink_own,  # a result may share them
         )
         if not problem.reachable:
             self.result = unreachable_result(
@@ -390,7 +413,7 @@ class OnlinePlanner:
         radius, previous = self._local_hint
         cells, radius, previous = solve_local_change(
             self.graph, problem.operator, x0, changed[moved], delta[moved], radius=radius,
-            previous=previous)
+            previous=previous, factors=self._box_factors.for_operator(key))
         self._local_hint = (radius, previous) if cells else (None, None)  # none: start afresh
         return cells
 

@@ -151,21 +151,93 @@ def test_periodic_axes_and_3d_give_the_same_map():
 
 def test_the_next_move_starts_from_the_box_the_last_one_ended_with(monkeypatch):
     """The geometry around a moving plant changes slowly: after the first move has grown its
-    box, the next moves factor one box each (in a corridor and in open space alike)."""
-    calls = []
-    real = lc._solve_box
-    monkeypatch.setattr(lc, "_solve_box", lambda *a: calls.append(a[-1] - a[-2]) or real(*a))
+    box, the next moves solve one box each (in a corridor and in open space alike), and a
+    plant moving back and forth factors no box again (the factors are kept)."""
+    solved, factored = [], []
+    real_solve, real_factor = lc._solve_box, lc._factor_box
+    monkeypatch.setattr(lc, "_solve_box",
+                        lambda *a: solved.append(a[5] - a[4]) or real_solve(*a))
+    monkeypatch.setattr(lc, "_factor_box",
+                        lambda *a: factored.append(a[3] - a[2]) or real_factor(*a))
     cases = {"corridor": corridor_case(320),  # large enough for a box to grow past 16 cells
              "open": (np.zeros((160, 160), bool), (80, 50), (81, 50), (150, 150))}
     for name, (blocked, plant, step, goal) in cases.items():
         graph, planner = planner_for(blocked, plant, goal)
         for k in range(4):
-            calls.clear()
+            solved.clear()
+            factored.clear()
             planner.set_source(graph.index(step if k % 2 == 0 else plant))
             result = planner.update()
             assert result.status == "converged" and result.info["local_cells"] > 0
-            first = len(calls)
             if k > 0:
-                assert first == 1, f"move {k} factored {first} boxes"
+                assert len(solved) == 1, f"{name}: move {k} solved {len(solved)} boxes"
+            if k > 1:  # the box of move 1 (back to the plant's cell) is the box of move 0
+                assert not factored, f"{name}: move {k} factored {len(factored)} boxes"
         if name == "corridor":
             assert planner._local_hint[0] > lc.LOCAL_RADIUS[2]  # the box did grow on move 0
+
+
+def test_a_cached_factor_gives_the_same_first_guess_and_an_obstacle_move_drops_it():
+    blocked, plant, step, goal = corridor_case()
+    graph, planner = planner_for(blocked, plant, goal)
+    op = planner._solver.operator
+    changed = np.array(sorted([graph.index(plant), graph.index(step)]))
+    delta = np.array([1.0, -1.0]) if changed[0] == graph.index(step) else np.array([-1.0, 1.0])
+    factors = lc.BoxFactors().for_operator("op")
+    guesses = []
+    for cache in (None, factors, factors):
+        x0 = np.zeros(graph.n_nodes)
+        lc.local_correction(graph, op, x0, changed, delta, radius=8, factors=cache)
+        guesses.append(x0)
+    assert factors.hits >= 1 and factors.misses >= 1
+    np.testing.assert_array_equal(guesses[1], guesses[0])
+    np.testing.assert_array_equal(guesses[2], guesses[0])
+    # in the planner: an obstacle move is a new operator, whose boxes are factored afresh
+    planner.set_source(graph.index(step))
+    planner.update()
+    misses = planner._box_factors.misses
+    moved = blocked.copy()
+    moved[tuple(np.argwhere(blocked)[0])] = False
+    planner.set_blocked(moved)
+    planner.update()
+    planner.set_source(graph.index(plant))
+    result = planner.update()
+    assert result.info["local_cells"] > 0 and planner._box_factors.misses > misses
+    fresh = solve_activity(graph, graph.index(plant), graph.index(goal), moved, method="direct")
+    assert np.abs(result.activity - fresh.activity).max() < 1e-6 * np.ptp(fresh.activity)
+
+
+def test_box_factors_keep_the_most_recent_boxes_of_one_operator():
+    factors = lc.BoxFactors(capacity=2).for_operator(1)
+    built = []
+    for box in ("a", "b", "a", "c", "b"):
+        factors.get(box, lambda box=box: built.append(box) or box.upper())
+    assert built == ["a", "b", "c", "b"]  # "a" was used last before "c": "b" went first
+    assert factors.get("c", lambda: "new") == "C" and factors.hits == 2
+    assert factors.for_operator(2).get("c", lambda: "new") == "new"  # another operator
+    for bad in (0, 1.5, None):
+        with pytest.raises(ValueError, match="capacity"):
+            lc.BoxFactors(capacity=bad)
+
+
+@pytest.mark.parametrize("radius", [1, 4, 16, 64])
+def test_box_bounds_reach_past_the_cells_and_repeat_along_a_path(radius):
+    shape = np.array([4000, 3000])
+    rng = np.random.default_rng(radius)
+    sizes = set()
+    for _ in range(200):
+        a = rng.integers(200, 2800, size=2)
+        coords = np.stack([a, a + rng.integers(-1, 2, size=2)], axis=1)
+        lo, hi = lc.box_bounds(coords, radius, shape)
+        margin = radius - radius // 8
+        assert np.all(lo <= coords.min(axis=1) - margin)
+        assert np.all(hi >= coords.max(axis=1) + margin + 1)
+        sizes.add(tuple(hi - lo) if np.all(coords[:, 0] == coords[:, 1]) else None)
+    assert len(sizes - {None}) == 1  # one size, wherever the box lies
+    # a plant stepping along an axis keeps its box for about radius // 4 moves
+    path = [np.array([[1000 + k, 1001 + k], [500, 500]]) for k in range(64)]
+    boxes = {tuple(map(tuple, lc.box_bounds(c, radius, shape))) for c in path}
+    assert len(boxes) <= 64 // max(radius // 4, 1) + 1
+    # clipped to the grid
+    lo, hi = lc.box_bounds(np.array([[0], [2999]]), radius, shape)
+    assert lo[0] == 0 and hi[1] == 3000

@@ -335,8 +335,16 @@ def test_results_own_their_arrays_across_solves():
     b = planner.update()
     np.testing.assert_array_equal(a.activity, kept_a)
     for one, other in ((first, second), (a, b), (first, a)):
-        for field in ("activity", "source", "sink"):
-            assert not np.shares_memory(getattr(one, field), getattr(other, field)), field
+        assert not np.shares_memory(one.activity, other.activity)
+        for field in ("source", "sink"):
+            # an on-line planner's results share the weights of a plant or goal that did
+            # not move; the array is read-only then, so neither result can change
+            mine, theirs = getattr(one, field), getattr(other, field)
+            if np.shares_memory(mine, theirs):
+                assert not (mine.flags.writeable or theirs.flags.writeable), field
+    assert np.shares_memory(a.sink, b.sink) and not np.shares_memory(a.source, b.source)
+    with pytest.raises(ValueError, match="read-only"):
+        b.sink[0] = 1.0
 
 
 def test_a_callers_initial_guess_is_never_changed():
