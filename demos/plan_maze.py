@@ -123,9 +123,6 @@ plt.close(fig)
 # A maze's dead ends carry no current from a point source at the plant: their cells are a
 # plateau of the map, with no direction. Spread over every free cell, the inflow drains each
 # dead end towards its exit, and the descent from every free cell reaches the goal.
-from planners._certify import every_descent_reaches  # noqa: E402
-from planners._paths import descent_successors  # noqa: E402
-
 blocked, start, goal = maps["maze"]
 graph = planners.GridGraph(blocked.shape)
 s, t = graph.index(np.array(start)), graph.index(np.array(goal))
@@ -134,11 +131,7 @@ for ax, (label, source) in zip(axes, (("inflow at the plant", s), ("inflow every
                                strict=True):
     result = planners.solve_activity(graph, source, t, blocked)
     certificate = planners.certify_map(graph, result, tolerance=1e-7)
-    live = result.reached
-    goal_mask = (result.sink > 0) & live
-    successors = descent_successors(graph, result.activity, live, goal_mask,
-                                    1e-7 * np.ptp(result.activity[live]))
-    every = every_descent_reaches(successors, live, goal_mask)
+    every = certificate.every_start_reaches
     descent = planners.descent_path(graph, result, start=s)
     print(f"[maze, {label}] certificate {'ok' if certificate.ok else 'FAILED'}: "
           f"{certificate.n_plateau} plateau cells (no current); the descent from every free "

@@ -52,6 +52,10 @@ class MapCertificate:
     descent_reached : bool
         The steepest descent from the plant ends at the goal (with ``source="free"``: from
         every reached node).
+    every_start_reaches : bool
+        The steepest descent from every reached node ends at the goal: the map leads any
+        start there. With the inflow at the plant, dead ends (plateaus) usually make it
+        False; with ``source="free"`` it is what ``descent_reached`` checks.
     local_minima : ndarray of int
         Free nodes (not goal) with a higher neighbour and no lower one.
     n_plateau : int
@@ -66,6 +70,7 @@ class MapCertificate:
     ok: bool
     bfs_reachable: bool
     descent_reached: bool
+    every_start_reaches: bool
     local_minima: np.ndarray = field(repr=False)
     n_plateau: int
     n_checked: int
@@ -116,6 +121,7 @@ def certify_map(graph, result, *, source=None, sink=None, tolerance=1e-9):
             ok=not reachable_bfs,
             bfs_reachable=reachable_bfs,
             descent_reached=False,
+            every_start_reaches=False,
             local_minima=np.zeros(0, dtype=np.int64),
             n_plateau=0,
             n_checked=0,
@@ -128,9 +134,10 @@ def certify_map(graph, result, *, source=None, sink=None, tolerance=1e-9):
     span = float(np.ptp(activity[live]))
     tol = tolerance * span
     successors = descent_successors(graph, activity, live, goal_mask, tol)
+    every_start = every_descent_reaches(successors, live, goal_mask)
     if getattr(result, "info", {}).get("source") == FREE_SOURCE:
         # no plant: every reached node is a start (a map for every start)
-        descent_reached = every_descent_reaches(successors, live, goal_mask)
+        descent_reached = every_start
         path_nodes = np.zeros(0, dtype=np.int64)
     else:
         path = descent_path(graph, result)  # the descent exactly as a user runs it
@@ -173,6 +180,7 @@ def certify_map(graph, result, *, source=None, sink=None, tolerance=1e-9):
         ok=bool(ok),
         bfs_reachable=bool(reachable_bfs),
         descent_reached=bool(descent_reached),
+        every_start_reaches=bool(every_start),
         local_minima=local_minima,
         n_plateau=n_plateau,
         n_checked=int(live.sum()),

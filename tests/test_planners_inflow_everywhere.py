@@ -112,10 +112,15 @@ def test_a_dead_end_drains_instead_of_holding_a_plateau():
     s, t = graph.index(np.array((3, 0))), graph.index(np.array((3, 11)))
     pocket = graph.index(np.argwhere(blocked == 0)[np.argwhere(blocked == 0)[:, 0] == 5])
     point = solve_activity(graph, s, t, flat, method="direct", rtol=1e-13)
-    assert certify_map(graph, point).n_plateau >= pocket.size
+    certificate = certify_map(graph, point)
+    assert certificate.n_plateau >= pocket.size
+    # the plant's own descent is fine, but one from inside the pocket has nowhere to go
+    assert certificate.ok and certificate.descent_reached
+    assert not certificate.every_start_reaches
     assert np.allclose(node_velocity(graph, point)[pocket], 0.0, atol=1e-12)
     uniform = solve_activity(graph, ~flat, t, flat, method="direct", rtol=1e-13)
-    assert certify_map(graph, uniform, source=~flat, sink=t).n_plateau == 0
+    certificate = certify_map(graph, uniform, source=~flat, sink=t)
+    assert certificate.n_plateau == 0 and certificate.every_start_reaches
     v = node_velocity(graph, uniform)[pocket]
     cols = graph.cell(pocket)[:, 1]
     # along the pocket the flow runs towards its neck at column 5 (velocity along axis 1)
