@@ -105,6 +105,10 @@ class BoxFactors:
     moves back and forth keeps it for good. The factor is the costly part of a box solve
     (the sparse LU of a 129^2 box ~15 ms, its solve ~1 ms). :meth:`for_operator` forgets
     every factor when the operator changes (an obstacle move).
+
+    Four are kept by default: a plant that hovers about a lattice line alternates between
+    two boxes, and a moving goal has boxes of its own. A factor takes up to ~9 MB (SuperLU's
+    L and U of the largest boxes solved: 692 050 entries for 129^2, 776 942 for 17^3).
     """
 
     def __init__(self, capacity=4):

@@ -27,7 +27,7 @@ from ._solve import (
     run_solver,
     unreachable_result,
 )
-from ._sources import FREE_SOURCE, node_weights, resolve_free
+from ._sources import FREE_SOURCE, free_source_info, node_weights, resolve_free
 
 __all__ = ["OnlinePlanner", "warm_start"]
 
@@ -383,8 +383,7 @@ class OnlinePlanner:
         result.info["refreshed"] = refreshed
         result.info["rebuilt"] = rebuilt
         result.info["local_cells"] = local_cells
-        if self._source_free:
-            result.info["source"] = FREE_SOURCE
+        result.info.update(free_source_info(FREE_SOURCE if self._source_free else None))
         self._rhs = (problem.rhs, support, key)
         self.result = result
         return result
