@@ -26,9 +26,9 @@ small factorisation and saves nothing.
 The factorisation is what costs (a 129^2 box: ~15 ms, its solve ~1 ms), and a plant or goal
 move leaves the operator as it is: boxes are centred on a lattice (:func:`box_bounds`) and a
 re-planner keeps their factors (:class:`BoxFactors`) until the obstacles change. Measured
-(``benchmarks/bench_planners.py``, the plant moving back and forth mid-corridor in the
-serpentine maze, no CG iteration needed): an update took 33 -> 9-10 ms at 1024^2 and
-~14 -> 3.5 ms at 512^2, together with results that share the unmoved weights.
+(``benchmarks/bench_planners.py``, best of 3, the plant moving back and forth mid-corridor
+in the serpentine maze, no CG iteration needed), together with results that share the
+unmoved goal's weights: an update took 24 -> 7 ms at 1024^2 and 14 -> 2 ms at 512^2.
 """
 
 from collections import OrderedDict
