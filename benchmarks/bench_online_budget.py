@@ -10,7 +10,9 @@ it needs the direction of the field along its way. This script measures that for
 budgeted update ``OnlinePlanner.update(max_cycles=k)`` (the on-line mode of the issue) on the
 maps of ``bench_planners.py``:
 
-* moves: the plant by one cell at the map's corner and in its interior, and a one-cell
+* moves: the plant by one cell at the map's corner and in its interior (``interior/a``:
+  along axis a; in a corridor a move along it shifts the whole map behind the plant, a move
+  across it changes the map only nearby), and a one-cell
   obstacle moved by one cell (plant at the corner; and, as ``obst/free``, with the inflow
   spread over every free cell, ``source="free"``, whose map a plant move does not change);
   each sample starts from the map converged before the move;
@@ -37,6 +39,7 @@ import numpy as np
 
 sys.path.insert(0, os.path.dirname(os.path.abspath(__file__)))
 from bench_planners import (  # noqa: E402  (the maps and moves of the main benchmark)
+    axis_moves,
     best_of,
     endpoints,
     interior_cell,
@@ -117,14 +120,13 @@ def _snapshot(result):
 
 
 def moves(blocked, graph):
-    """name -> (before, after, start of the compared paths) for the four moves, and the
-    goal node."""
+    """name -> (before, after, start of the compared paths) for the moves, and the goal
+    node."""
     start, goal = endpoints(blocked)
     s = graph.index(np.array(start))
     s2 = graph.index(np.array(moved(blocked, start)))
     mid = interior_cell(blocked)
     m1 = graph.index(np.array(mid))
-    m2 = graph.index(np.array(moved(blocked, mid)))
     _, masks = obstacle_masks(blocked, [start, goal])
     flat = blocked.reshape(-1)
 
@@ -134,9 +136,12 @@ def moves(blocked, graph):
             planner.set_source(node)
         return configure
 
+    # the interior move along each axis: in a corridor, across it and along it differ most
+    interior = {f"interior/{axis}": (plant(m1), plant(graph.index(np.array(cell))), None)
+                for axis, cell in axis_moves(blocked, mid).items()}
     return {
         "corner": (plant(s), plant(s2), None),
-        "interior": (plant(m1), plant(m2), None),
+        **interior,
         "obstacle": (plant(s, masks[0]), plant(s, masks[1]), None),
         # the inflow spread over every free cell: plant moves change nothing, obstacle moves
         # change every cell's share

@@ -142,15 +142,29 @@ def endpoints(blocked):
     return tuple(free[0]), tuple(free[-1])
 
 
-def moved(blocked, cell):
-    """A free neighbour of ``cell`` (the plant's one-cell move)."""
-    for axis in range(blocked.ndim):
+def moved(blocked, cell, axes=None):
+    """A free neighbour of ``cell`` (the plant's one-cell move), the first along ``axes``
+    (default: every axis in order), +1 before -1."""
+    for axis in range(blocked.ndim) if axes is None else axes:
         for step in (1, -1):
             c = list(cell)
             c[axis] += step
             if 0 <= c[axis] < blocked.shape[axis] and not blocked[tuple(c)]:
                 return tuple(c)
     raise ValueError("the plant has no free neighbour")
+
+
+def axis_moves(blocked, cell):
+    """axis -> a free neighbour of ``cell`` along that axis (axes without one left out).
+    A move's cost depends on its direction: in a corridor a move across it changes the map
+    only nearby, a move along it shifts the whole map behind the plant."""
+    out = {}
+    for axis in range(blocked.ndim):
+        try:
+            out[axis] = moved(blocked, cell, axes=(axis,))
+        except ValueError:
+            continue
+    return out
 
 
 def interior_cell(blocked):
@@ -200,6 +214,21 @@ def time_obstacle_moves(online, masks, repeat):
     after = (online.setups, online.refreshes, online.rebuilds)
     return (float(np.mean(times)), min(times), result,
             *(b - a for a, b in zip(counts, after, strict=True)))
+
+
+def time_axis_moves(online, graph, blocked, cell, repeat):
+    """(seconds, result, per-axis list) for one-cell plant moves from ``cell`` along each
+    axis (:func:`axis_moves`): the slowest axis's best time and result, and for every axis
+    ``{"axis", "s", "it", "local_cells"}``."""
+    a = graph.index(np.array(cell))
+    per_axis, worst = [], None
+    for axis, neighbour in axis_moves(blocked, cell).items():
+        seconds, result = time_moves(online, a, graph.index(np.array(neighbour)), repeat)
+        per_axis.append({"axis": axis, "s": seconds, "it": result.iterations,
+                         "local_cells": result.info["local_cells"]})
+        if worst is None or seconds > worst[0]:
+            worst = (seconds, result)
+    return (*worst, per_axis)
 
 
 def time_moves(online, a, b, repeat):
@@ -297,10 +326,10 @@ def run_case(name, blocked, *, repeat, rtol, with_direct, with_pyamg):
     online = OnlinePlanner(graph, rtol=rtol)
     online.set_blocked(flat)
     online.set_sink(t)
-    warm_seconds, warm = time_moves(online, s, s2, repeat)
+    # Each move is timed along every axis and the slowest counts.
+    warm_seconds, warm, warm_axes = time_axis_moves(online, graph, blocked, start_cell, repeat)
     mid_cell = interior_cell(blocked)
-    m1, m2 = graph.index(np.array(mid_cell)), graph.index(np.array(moved(blocked, mid_cell)))
-    mid_seconds, mid = time_moves(online, m1, m2, repeat)
+    mid_seconds, mid, mid_axes = time_axis_moves(online, graph, blocked, mid_cell, repeat)
     online.set_source(s)
     online.update()
     # An obstacle moving by one cell (one cell in free space, back and forth), all with the
@@ -344,10 +373,12 @@ def run_case(name, blocked, *, repeat, rtol, with_direct, with_pyamg):
         "warm_it": warm.iterations,
         "warm_residual": warm.residual,
         "warm_local_cells": warm.info["local_cells"],
+        "warm_axes": warm_axes,
         "mid_cell": [int(c) for c in mid_cell],
         "mid_s": mid_seconds,
         "mid_it": mid.iterations,
         "mid_local_cells": mid.info["local_cells"],
+        "mid_axes": mid_axes,
         "budget2_s": budget_seconds,
         "budget2_residual": budget.residual,
         "budget2_descent_reaches_goal": bool(budget_path.reached),
@@ -380,6 +411,12 @@ def _ratio(other, ours):
     return "—" if other is None else f"{other / ours:6.1f}×"
 
 
+def _axes(per_axis):
+    """'axis 0 7.1 ms 0 it (13545 cells), axis 1 ...' of :func:`time_axis_moves`."""
+    return ", ".join(f"axis {m['axis']} {1e3 * m['s']:.1f} ms {m['it']} it"
+                     f" ({m['local_cells']} cells)" for m in per_axis)
+
+
 def print_table(rows):
     header = (f"{'case':<17} {'cells':>9} {'cold s':>8} {'1 thr s':>8} {'it':>3} {'sweeps':>11} "
               f"{'warm s':>8} {'it':>3} {'warm/cold':>9} {'mid s':>7} {'it':>3} {'mid/cold':>8} "
@@ -403,14 +440,16 @@ def print_table(rows):
     print(f"threads: {rows[0]['threads']} (1 thr s: the same cold solve on one thread, same map "
           "bit for bit); sweeps = cold time / one single-thread sweep, measured numba / nominal "
           "1.7 Gcell/s; warm: the plant moves by one cell in the map's corner, mid: in its "
-          "interior; obst: a one-cell obstacle moves by one cell, mean of 8 updates (the "
-          "set-up updated exactly, the default), new-setup: a new set-up each "
+          "interior (each along every axis, the slowest shown); obst: a one-cell obstacle "
+          "moves by one cell, mean of 8 updates (the set-up updated exactly, the default), "
+          "new-setup: a new set-up each "
           "(rebuild_setup=False), reuse: with reuse_setup=True (including the new set-ups "
           "it makes); pyamg = best of SA and RS with CG, setup + solve")
     for r in rows:
         print(f"  {r['case']}: solver {r['method']}, residual {r['cold_residual']:.1e} "
               f"(warm {r['warm_residual']:.1e}; local first guess over {r['warm_local_cells']} "
-              f"cells, {r['mid_local_cells']} mid at {tuple(r['mid_cell'])}), "
+              f"cells, {r['mid_local_cells']} mid at {tuple(r['mid_cell'])}; by axis, corner "
+              f"{_axes(r['warm_axes'])}, mid {_axes(r['mid_axes'])}), "
               f"pyamg {r['pyamg_note']}, one measured sweep "
               f"{1e3 * r['sweep_measured_s']:.2f} ms; solve_activity(initial=previous map) "
               f"without set-up reuse {r['initial_only_s']:.3f} s, {r['initial_only_it']} it; "

@@ -31,12 +31,14 @@ in the serpentine maze, no CG iteration needed), together with results that shar
 unmoved goal's weights: an update took 24 -> 7 ms at 1024^2 and 14 -> 2 ms at 512^2.
 """
 
-from collections import OrderedDict
+from collections import OrderedDict, namedtuple
 
 import numpy as np
 
-__all__ = ["BoxFactors", "box_bounds", "local_correction", "local_residual", "LOCAL_RADIUS",
-           "LOCAL_MAX_CELLS"]
+from ._box_exits import BoxExits
+
+__all__ = ["BoxFactors", "LocalGuess", "box_bounds", "local_correction", "local_residual",
+           "LOCAL_RADIUS", "LOCAL_MAX_CELLS"]
 
 #: half-width of the first box, in cells, by grid dimension; it doubles while the change
 #: it finds dies out quickly towards the box's sides (see :func:`local_correction`)
@@ -141,9 +143,25 @@ class BoxFactors:
         return value
 
 
+class _Box:
+    """A box's solved cells, its factor, which cells lie on its open sides, and (made on
+    first use, see :mod:`planners._box_exits`) the pieces of free space outside it."""
+
+    def __init__(self, cells, factor, open_side):
+        self.cells = cells
+        self.factor = factor
+        self.open_side = open_side
+        self._exits = None
+
+    def exits(self, graph, operator):
+        if self._exits is None:
+            self._exits = BoxExits(graph, operator.unknown, self.cells, self.factor)
+        return self._exits
+
+
 def _factor_box(graph, operator, lo, hi):
-    """(cells, factor, on_open_side) of the box ``lo:hi``, or None where the box holds no
-    solved cell or the whole solved region (a singular pure-Neumann problem)."""
+    """The :class:`_Box` of ``lo:hi``, or None where the box holds no solved cell or the
+    whole solved region (a singular pure-Neumann problem)."""
     from scipy.sparse.linalg import splu
 
     cells, matrix, open_side = _box_system(graph, operator.unknown, operator.diagonal, lo, hi)
@@ -157,29 +175,30 @@ def _factor_box(graph, operator, lo, hi):
     # (1.5x faster than the default COLAMD with pivoting on 65^2 and 129^2 boxes)
     factor = splu(matrix, permc_spec="MMD_AT_PLUS_A", diag_pivot_thresh=0.0,
                   options={"SymmetricMode": True})
-    return cells, factor, open_side
+    return _Box(cells, factor, open_side)
 
 
 def _solve_box(graph, operator, changed, delta_rhs, lo, hi, factors=None):
-    """(cells, delta over them, largest |delta| on the open sides / largest |delta|), or
-    None where the box holds the whole solved region (a singular pure-Neumann problem).
-    ``factors``: a :class:`BoxFactors` for this operator, to reuse the box's factor."""
+    """(cells, delta over them, largest |delta| on the open sides / largest |delta|, the
+    :class:`_Box`), or None where the box holds the whole solved region (a singular
+    pure-Neumann problem). ``factors``: a :class:`BoxFactors` for this operator, to reuse
+    the box's factor."""
     if factors is None:
-        factored = _factor_box(graph, operator, lo, hi)
+        box = _factor_box(graph, operator, lo, hi)
     else:
-        factored = factors.get((tuple(lo.tolist()), tuple(hi.tolist())),
-                               lambda: _factor_box(graph, operator, lo, hi))
-    if factored is None:
+        box = factors.get((tuple(lo.tolist()), tuple(hi.tolist())),
+                          lambda: _factor_box(graph, operator, lo, hi))
+    if box is None:
         return None
-    cells, factor, open_side = factored
+    cells = box.cells
     rhs = np.zeros(cells.size)
     position = np.searchsorted(cells, changed)
     found = (position < cells.size) & (cells[np.minimum(position, cells.size - 1)] == changed)
     rhs[position[found]] = delta_rhs[found]
-    delta = factor.solve(rhs)
+    delta = box.factor.solve(rhs)
     peak = np.abs(delta).max()
-    edge = np.abs(delta[open_side]).max() if open_side.any() else 0.0
-    return cells, delta, (edge / peak if peak > 0 else 0.0)
+    edge = np.abs(delta[box.open_side]).max() if box.open_side.any() else 0.0
+    return cells, delta, (edge / peak if peak > 0 else 0.0), box
 
 
 def box_bounds(coords, radius, shape):
@@ -200,8 +219,14 @@ def box_bounds(coords, radius, shape):
     return np.maximum(centre - half, 0), np.minimum(centre + half + 1, shape)
 
 
+#: what :func:`local_correction` did: the box's solved cells (0: none), its radius, the
+#: measures of the box half as wide (for the next move's start), and the cells outside the
+#: box whose constant changed (0: none)
+LocalGuess = namedtuple("LocalGuess", "cells radius previous previous_residual shifted")
+
+
 def local_correction(graph, operator, x0, changed, delta_rhs, radius=None, max_cells=None,
-                     previous=None, factors=None):
+                     previous=None, factors=None, previous_residual=None):
     """Add to ``x0`` (in place) the answer to the right-hand-side change ``delta_rhs`` at
     node indices ``changed``, solved exactly in a box around them with zero outside.
 
@@ -213,10 +238,17 @@ def local_correction(graph, operator, x0, changed, delta_rhs, radius=None, max_c
     decay: open space or an open corner, where no box captures it) or at ``max_cells`` (default
     :data:`LOCAL_MAX_CELLS`, and at most 1/:data:`LOCAL_SHARE` of the solved cells).
     ``previous``: that ratio for the box half as wide, if known (from the last move).
-    ``factors``: a :class:`BoxFactors` of this operator, which keeps the boxes' factors.
 
-    Returns (cells of the box used, 0 if none; its radius; the ratio of the box half as
-    wide, None if the box used was the first).
+    ``factors``: a :class:`BoxFactors` of this operator (a plant or goal move, whose operator
+    stays), which keeps the boxes' factors. Then, where the change is not contained, the
+    pieces of free space that the box cuts off outside it may take a constant change each
+    (a plant moving along a corridor shifts the map behind it; :mod:`planners._box_exits`),
+    and what decides the box is the residual the guess leaves on the box's faces, relative
+    to ``delta_rhs``: contained at :data:`CONTAINED`, doubling while it falls more than ten
+    times (``previous_residual``: that of the box half as wide, from the last move); the box
+    with the smallest residual is used.
+
+    Returns a :data:`LocalGuess`.
     """
     shape = np.array(graph.shape)
     radius = LOCAL_RADIUS.get(graph.dim, 4) if radius is None else int(radius)
@@ -225,7 +257,9 @@ def local_correction(graph, operator, x0, changed, delta_rhs, radius=None, max_c
         cap = LOCAL_MAX_CELLS.get(graph.dim, 6_000)
         max_cells = min(cap, n_solved // LOCAL_SHARE.get(graph.dim, 32))
     coords = np.array(np.unravel_index(changed, tuple(shape)))
-    best = None
+    scale = float(np.linalg.norm(delta_rhs))
+    best = None  # (cells, delta, constants, exits, radius, previous, previous_residual)
+    best_residual = np.inf
     while True:
         lo, hi = box_bounds(coords, radius, shape)
         if np.prod(hi - lo) > max_cells:
@@ -233,16 +267,33 @@ def local_correction(graph, operator, x0, changed, delta_rhs, radius=None, max_c
         solved = _solve_box(graph, operator, changed, delta_rhs, lo, hi, factors)
         if solved is None:
             break
-        best, ratio = (*solved[:2], radius, previous), solved[2]
-        whole_grid = np.all(lo == 0) and np.all(hi == shape)
-        if ratio <= CONTAINED or whole_grid or (previous is not None and ratio > 0.1 * previous):
+        cells, delta, ratio, box = solved
+        residual, constants, exits = None, None, None
+        if ratio > CONTAINED and factors is not None:  # not contained: the outside's pieces
+            exits = box.exits(graph, operator)
+            delta, constants, left = exits.guess(delta)
+            residual = left / scale
+        candidate = (cells, delta, constants, exits, radius, previous, previous_residual)
+        if residual is None or residual < best_residual:
+            best, best_residual = candidate, (np.inf if residual is None else residual)
+        if np.all(lo == 0) and np.all(hi == shape):  # the whole grid
             break
-        previous, radius = ratio, 2 * radius
+        if residual is None:
+            if ratio <= CONTAINED or (previous is not None and ratio > 0.1 * previous):
+                break
+        elif residual <= CONTAINED or (previous_residual is not None
+                                       and residual > 0.1 * previous_residual):
+            break
+        previous, previous_residual, radius = ratio, residual, 2 * radius
     if best is None:
-        return 0, radius, None
-    cells, delta, used, before = best
+        return LocalGuess(0, radius, None, None, 0)
+    cells, delta, constants, exits, used, before, before_residual = best
+    shifted = 0
+    if constants is not None:
+        exits.apply(x0, constants)
+        shifted = exits.n_shifted
     x0[cells] += delta
-    return int(cells.size), used, before
+    return LocalGuess(int(cells.size), used, before, before_residual, shifted)
 
 
 def local_residual(graph, operator, x, rhs, cells):

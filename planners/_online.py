@@ -199,8 +199,10 @@ class OnlinePlanner:
         self.rebuild_setup = bool(rebuild_setup)
         self.reuse_setup = bool(reuse_setup)
         self._rhs = None  # the last update's right-hand side, its support and solver key
-        self._local_hint = (None, None)  # (radius, ratio) the last local first guess ended with
+        # (radius, ratio, residual) the last local first guess ended with
+        self._local_hint = (None, None, None)
         self._box_factors = BoxFactors()  # its boxes' factors, while the operator stays
+        self._local_shifted = 0  # cells outside the last box that the guess shifted
         n = graph.n_nodes
         self._source = None
         self._sink = None
@@ -362,6 +364,7 @@ class OnlinePlanner:
         x0 = None
         support = self._moving_support()
         local_cells = 0
+        self._local_shifted = 0
         if self.result is not None and self.result.reachable:
             x0 = warm_start(
                 self.graph, self.result.activity, self.result.reached, problem.operator.unknown
@@ -383,6 +386,7 @@ class OnlinePlanner:
         result.info["refreshed"] = refreshed
         result.info["rebuilt"] = rebuilt
         result.info["local_cells"] = local_cells
+        result.info["local_shifted"] = self._local_shifted  # cells outside the box shifted
         result.info.update(free_source_info(FREE_SOURCE if self._source_free else None))
         self._rhs = (problem.rhs, support, key)
         self.result = result
@@ -409,12 +413,15 @@ class OnlinePlanner:
         moved = delta != 0
         if not moved.any():
             return 0
-        radius, previous = self._local_hint
-        cells, radius, previous = solve_local_change(
+        radius, previous, previous_residual = self._local_hint
+        guess = solve_local_change(
             self.graph, problem.operator, x0, changed[moved], delta[moved], radius=radius,
-            previous=previous, factors=self._box_factors.for_operator(key))
-        self._local_hint = (radius, previous) if cells else (None, None)  # none: start afresh
-        return cells
+            previous=previous, factors=self._box_factors.for_operator(key),
+            previous_residual=previous_residual)
+        # none solved: start afresh next time
+        self._local_hint = guess[1:4] if guess.cells else (None, None, None)
+        self._local_shifted = guess.shifted
+        return guess.cells
 
     def _correct_obstacle_move(self, problem, x0, changed):
         """Add the local answer to the warm start's residual after an obstacle move that kept
@@ -428,6 +435,5 @@ class OnlinePlanner:
         nonzero = residual != 0.0
         if not nonzero.any():
             return 0
-        count, _, _ = solve_local_change(self.graph, problem.operator, x0, cells[nonzero],
-                                         residual[nonzero])
-        return count
+        return solve_local_change(self.graph, problem.operator, x0, cells[nonzero],
+                                  residual[nonzero]).cells

@@ -28,14 +28,15 @@ def test_budgeted_updates_are_compared_with_the_converged_map():
     assert median == 0.0 and along == 0.0 and gap == 0.0 and reaches
     rows = bench.run_case("blocks 40²", blocked, cycles=(1, 8), repeat=1, rtol=1e-8)
     assert [(r["move"], r["cycles"]) for r in rows] == [
-        (m, k) for m in ("corner", "interior", "obstacle", "obst/free") for k in (1, 8)]
+        (m, k) for m in ("corner", "interior/0", "interior/1", "obstacle", "obst/free")
+        for k in (1, 8)]
     for r in rows:
         assert r["iterations"] <= r["cycles"] and r["seconds"] > 0 and r["reaches_goal"]
         if r["cycles"] == 8:  # enough to converge: the converged map itself
             assert r["status"] == "converged" and r["residual"] <= 1e-8
             assert r["path_max_deg"] < 1e-3 and r["path_gap"] == 0.0
     # one cycle after an interior move leaves the map short of the tolerance
-    interior = next(r for r in rows if r["move"] == "interior" and r["cycles"] == 1)
+    interior = next(r for r in rows if r["move"] == "interior/0" and r["cycles"] == 1)
     assert interior["residual"] > 1e-8 and interior["median_deg"] > 0
 
 

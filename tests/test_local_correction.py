@@ -43,7 +43,7 @@ def test_box_solve_equals_the_full_laplacian_restricted_to_the_box(radius):
     coords = np.array(np.unravel_index(changed, blocked.shape))
     lo = np.maximum(coords.min(axis=1) - radius, 0)
     hi = np.minimum(coords.max(axis=1) + radius + 1, blocked.shape)
-    cells, got, _ = lc._solve_box(graph, problem_op, changed, delta, lo, hi)
+    cells, got, *_ = lc._solve_box(graph, problem_op, changed, delta, lo, hi)
     # the slow twin: the Neumann Laplacian of the free cells, rows and columns of the box's
     # free cells (zero outside the box), the right-hand side at the changed cells
     laplacian = graph.laplacian(~problem_op.unknown).tocsr()
@@ -241,3 +241,122 @@ def test_box_bounds_reach_past_the_cells_and_repeat_along_a_path(radius):
     # clipped to the grid
     lo, hi = lc.box_bounds(np.array([[0], [2999]]), radius, shape)
     assert lo[0] == 0 and hi[1] == 3000
+
+
+def corridor_walk_case(n=420):
+    """The corridor case with the plant stepping along the corridor (axis 1) instead."""
+    blocked, plant, _, goal = corridor_case(n)
+    step = (plant[0], plant[1] + 1)
+    assert not blocked[step]
+    return blocked, plant, step, goal
+
+
+def test_a_move_along_a_corridor_shifts_the_map_behind_the_plant_by_one_cells_drop():
+    """Along a corridor w cells wide a one-cell plant move shifts everything behind the plant
+    by the potential drop of one cell of corridor, 1 / (g w) (the unit current no longer
+    crosses it), and leaves the rest as it was. The zero-outside box cannot hold the shift
+    (it leaves a residual ~ 1 / L on its faces); the pieces' constants must be exactly that
+    drop or 0, after which the residual left is what the corridor's transverse modes leave
+    at the box's faces, exp(-pi R / w) ~ 1e-10 at R ~ 56."""
+    blocked, plant, step, goal = corridor_walk_case()
+    width = 8  # corridor_case's serpentine_maze(corridor=8); conductance 1
+    graph = GridGraph(blocked.shape)
+    s, s2, t = (graph.index(np.array(c)) for c in (plant, step, goal))
+    old = solve_activity(graph, s, t, blocked, method="direct", rtol=1e-13)
+    planner = OnlinePlanner(graph, method="multigrid", rtol=1e-8)
+    planner.set_blocked(blocked)
+    planner.set_source(s)
+    planner.set_sink(t)
+    planner.update()
+    op = planner._solver.operator
+    laplacian = graph.laplacian(~op.unknown).tocsr()  # the slow twin of the residual
+    rhs = np.zeros(graph.n_nodes)
+    rhs[s2], rhs[t] = 1.0, -1.0
+    changed = np.sort(np.array([s, s2]))
+    delta = np.where(changed == s2, 1.0, -1.0)
+    guesses, relative = {}, {}
+    for kept in (False, True):
+        factors = lc.BoxFactors().for_operator("op") if kept else None
+        x = old.activity.copy()
+        guess = lc.local_correction(graph, op, x, changed, delta, radius=64, factors=factors)
+        assert guess.cells > 0 and (guess.shifted > 0) == kept
+        guesses[kept] = x
+        relative[kept] = np.linalg.norm(np.where(op.unknown, rhs - laplacian @ x, 0.0)) / np.sqrt(2)
+    assert relative[False] > 1e-4 and relative[True] < 1e-8, relative
+    inside = np.zeros(graph.n_nodes, dtype=bool)
+    inside[box_cells(graph, op, changed, 64)] = True
+    change = guesses[True] - guesses[False]
+    values = np.unique(np.round(change[op.unknown & ~inside], 9))
+    assert set(np.abs(values)) <= {0.0, 1.0 / width} and values.size >= 2, values
+    # in the planner: the move needs no CG iteration, and the map is the cold solve's
+    planner.set_source(s2)
+    result = planner.update()
+    assert result.info["local_shifted"] > 0 and result.iterations == 0
+    fresh = solve_activity(graph, s2, t, blocked, method="direct")
+    assert np.abs(result.activity - fresh.activity).max() < 1e-6 * np.ptp(fresh.activity)
+
+
+def box_cells(graph, operator, changed, radius):
+    coords = np.array(np.unravel_index(changed, graph.shape))
+    lo, hi = lc.box_bounds(coords, radius, np.array(graph.shape))
+    box = np.zeros(graph.shape, dtype=bool)
+    box[tuple(slice(a, b) for a, b in zip(lo, hi, strict=True))] = True
+    return np.flatnonzero(box.reshape(-1) & operator.unknown)
+
+
+@pytest.mark.parametrize("case", ["maze", "blocks"])
+def test_the_pieces_residual_is_the_whole_residual_and_never_worse(case):
+    """Both guesses leave a residual only on the outside cells next to the box: the norm
+    BoxExits computes from the box's faces is the full residual's (slow twin: the grid
+    Laplacian), the guess it returns is never worse than the zero-outside one, and the
+    pieces' system (a Schur complement of a symmetric operator) is symmetric."""
+    from planners._box_exits import BoxExits
+
+    if case == "maze":
+        blocked, plant, step, goal = corridor_walk_case()
+        radius = 24
+    else:
+        blocked = random_blocks(160, 0.3, block_size=(3, 12), seed=4,
+                                keep_free=[(80, 80), (80, 81), (159, 159)], margin=2)
+        plant, step, goal = (80, 80), (80, 81), (159, 159)
+        radius = 16
+    graph = GridGraph(blocked.shape)
+    s, s2, t = (graph.index(np.array(c)) for c in (plant, step, goal))
+    old = solve_activity(graph, s, t, blocked, method="direct", rtol=1e-13)
+    planner = OnlinePlanner(graph, method="multigrid")
+    planner.set_blocked(blocked)
+    planner.set_source(s)
+    planner.set_sink(t)
+    planner.update()
+    op = planner._solver.operator
+    laplacian = graph.laplacian(~op.unknown).tocsr()
+    rhs = np.zeros(graph.n_nodes)
+    rhs[s2], rhs[t] = 1.0, -1.0
+    changed = np.sort(np.array([s, s2]))
+    delta_rhs = np.where(changed == s2, 1.0, -1.0)
+    coords = np.array(np.unravel_index(changed, blocked.shape))
+    lo, hi = lc.box_bounds(coords, radius, np.array(blocked.shape))
+    cells, delta, _, box = lc._solve_box(graph, op, changed, delta_rhs, lo, hi)
+    exits = BoxExits(graph, op.unknown, cells, box.factor)
+    assert exits.n_pieces >= 1
+    improved, constants, left = exits.guess(delta)
+
+    def full_residual(box_change, constants):
+        x = old.activity.copy()
+        x[cells] += box_change
+        if constants is not None:
+            exits.apply(x, constants)
+        return np.linalg.norm(np.where(op.unknown, rhs - laplacian @ x, 0.0))
+
+    zero_outside = full_residual(delta, None)
+    assert abs(full_residual(improved, constants) - left) <= 1e-9 * max(left, 1.0)
+    assert left <= zero_outside * (1 + 1e-12)
+    if exits.n_shifted:
+        system = exits._system
+        np.testing.assert_allclose(system, system.T, atol=1e-12 * np.abs(system).max())
+    if case == "maze":
+        # the corridor's pieces are shifted; what is left comes from the lowest transverse
+        # mode of the corridor (width 8, Neumann walls: decay rate pi / 8) at the faces,
+        # at least radius - radius // 8 cells from the plant
+        assert constants is not None and left < 0.01 * zero_outside
+        assert left / np.sqrt(2) < 10 * np.exp(-np.pi * (radius - radius // 8) / 8)

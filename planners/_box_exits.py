@@ -1,0 +1,143 @@
+"""The outside of a local box: a constant change on each connected piece (plant and goal moves).
+
+Why: a plant that moves by one cell *along* a corridor shifts the whole map behind it by a
+constant, the potential drop of one cell of corridor (1 / (g w) for a corridor w cells wide
+and conductance g): the current between the old and the new cell is gone, and nothing else
+changes. A box solve with zero outside (:mod:`planners._local_correction`) cannot hold that
+shift; it leaves a residual of about 1 / L on the box's faces (L its length), and the warm
+solve then needs as many iterations as from no guess at all (1024^2 serpentine, box of
+radius 64: residual 2.7e-3, 5 CG iterations; a move across the corridor needs none).
+
+Where the box cuts free space outside it into several connected pieces, each piece that holds
+no moved cell takes no net change of current through its faces with the box (exactly: its
+sources did not change). Inside a corridor its change is also constant away from those faces.
+So the guess takes the change of each piece as a constant ``c_k`` (0 on the largest piece, the
+reference: the map is only defined up to a constant), the box's change as the box solve with
+those values outside, and solves for the ``c_k`` from zero net change of current through
+every other piece's faces. That is a K x K system, the Schur complement of the box onto the
+pieces (symmetric; the constants of a piece that only touches box cells cut off from the
+rest are left at 0 by a least-squares solve). On the 1024^2 serpentine, a move along the
+corridor: residual 2.7e-3 -> 2.4e-10, 5 -> 0 iterations.
+
+Both guesses leave a residual only on the outside cells next to the box (inside the box both
+solve the box's rows exactly, and further out the old map still holds), computed here from
+the box's faces alone; the one with the smaller residual is taken, so in open space, where
+the outside is one piece or the pieces are not corridors, nothing changes.
+
+Cost, once per box and operator (kept with the box's factor by
+:class:`~planners._local_correction.BoxFactors`): labelling the outside (a pass over the grid,
+10-30 ms at 1024^2) and K solves with the box's factor; per move, a K x K solve and adding
+``c_k`` to the cells of the pieces that are not the reference.
+"""
+
+import numpy as np
+
+from ._refresh import neighbour_index
+
+__all__ = ["BoxExits"]
+
+
+class BoxExits:
+    """The connected pieces of free space outside a box and their coupling through it.
+
+    Parameters
+    ----------
+    graph : GridGraph
+    unknown : ndarray of bool (n_nodes,)
+        The solved cells.
+    cells : ndarray of int64
+        The box's solved cells (sorted flat indices), as in the box system.
+    factor : object with ``solve``
+        The box system's factor (zero outside).
+
+    Attributes
+    ----------
+    n_pieces : int
+        Pieces that touch the box, the reference included (0: none outside).
+    n_shifted : int
+        Cells of the pieces other than the reference (their constants apply there).
+    """
+
+    def __init__(self, graph, unknown, cells, factor):
+        shape = tuple(graph.shape)
+        inside = np.zeros(graph.n_nodes, dtype=bool)
+        inside[cells] = True
+        outside = unknown & ~inside
+        coords = np.array(np.unravel_index(cells, shape))
+        box_at, out_at, g_at = [], [], []  # the box's faces: (box cell, outside cell, g)
+        for axis, g in enumerate(graph.axis_conductance):
+            for step in (-1, 1):
+                neighbour, exists = neighbour_index(coords, axis, step, shape, graph.periodic)
+                use = exists & outside[neighbour]
+                box_at.append(np.flatnonzero(use))
+                out_at.append(neighbour[use])
+                g_at.append(np.full(box_at[-1].size, float(g)))
+        self.n_pieces = 0
+        self.n_shifted = 0
+        if not sum(a.size for a in box_at):
+            return
+        self._box_at = np.concatenate(box_at)
+        out_at = np.concatenate(out_at)
+        self._g = np.concatenate(g_at)
+        _, labels = graph.connected_components(~outside)
+        piece_of_face = labels[out_at]
+        touching = np.unique(piece_of_face)
+        self.n_pieces = int(touching.size)
+        # the cells next to the box, each once (their residual is what the guesses leave)
+        self._cell_of_face = np.unique(out_at, return_inverse=True)[1]
+        self._n_face_cells = int(self._cell_of_face.max()) + 1
+        if touching.size < 2:
+            return
+        sizes = np.bincount(labels[outside])[touching]
+        others = touching[np.arange(touching.size) != np.argmax(sizes)]
+        index = np.full(int(labels.max()) + 1, -1, dtype=np.int64)
+        index[others] = np.arange(others.size)
+        self._piece = index[piece_of_face]  # per face: which constant, -1 the reference
+        shifted = index[np.maximum(labels, 0)]
+        shifted[labels < 0] = -1
+        self._members = np.flatnonzero(shifted >= 0)
+        self._member_piece = shifted[self._members]
+        self.n_shifted = int(self._members.size)
+        k = others.size
+        own = self._piece >= 0
+        face_piece = self._piece[own]
+        # phi_j: the box's answer to value 1 on piece j's outside cells (0 elsewhere)
+        drive = np.zeros((cells.size, k))
+        np.add.at(drive, (self._box_at[own], face_piece), self._g[own])
+        self._phi = np.asarray(factor.solve(drive)).reshape(cells.size, k)
+        # net current into piece i: sum over its faces of g (box value - c_i)
+        self._total_g = np.bincount(face_piece, weights=self._g[own], minlength=k)
+        coupling = np.zeros((k, k))
+        np.add.at(coupling, face_piece, self._g[own, None] * self._phi[self._box_at[own]])
+        self._system = np.diag(self._total_g) - coupling
+
+    def guess(self, delta):
+        """The better of the zero-outside ``delta`` (the box solve's answer) and its
+        improvement by the pieces' constants: (box change, constants per shifted piece or
+        None, norm of the residual it leaves)."""
+        if self.n_pieces == 0:  # nothing outside touches the box: no residual left there
+            return delta, None, 0.0
+        current = self._g * delta[self._box_at]
+        before = self._face_residual(current)
+        if self.n_shifted == 0:
+            return delta, None, before
+        own = self._piece >= 0
+        drive = np.bincount(self._piece[own], weights=current[own],
+                            minlength=self._phi.shape[1])
+        constants = np.linalg.lstsq(self._system, drive, rcond=None)[0]
+        improved = delta + self._phi @ constants
+        outside_value = np.where(own, constants[np.maximum(self._piece, 0)], 0.0)
+        after = self._face_residual(self._g * (improved[self._box_at] - outside_value))
+        if not after < before:
+            return delta, None, before
+        return improved, constants, after
+
+    def apply(self, x, constants):
+        """Add the pieces' constants to ``x`` (n_nodes,) in place."""
+        x[self._members] += constants[self._member_piece]
+
+    def _face_residual(self, current):
+        """Norm of the residual on the outside cells next to the box, from the currents
+        through the faces (box value minus outside value, times g)."""
+        per_cell = np.bincount(self._cell_of_face, weights=current, minlength=self._n_face_cells)
+        return float(np.sqrt(np.dot(per_cell, per_cell)))
