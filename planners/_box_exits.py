@@ -95,8 +95,10 @@ class BoxExits:
         self._piece = index[piece_of_face]  # per face: which constant, -1 the reference
         shifted = index[np.maximum(labels, 0)]
         shifted[labels < 0] = -1
-        self._members = np.flatnonzero(shifted >= 0)
-        self._member_piece = shifted[self._members]
+        # kept with the box: 4-byte indices (the shifted pieces may be half the grid)
+        members = np.flatnonzero(shifted >= 0)
+        self._members = members.astype(np.int32) if graph.n_nodes < 2**31 else members
+        self._member_piece = shifted[members].astype(np.int32)
         self.n_shifted = int(self._members.size)
         k = others.size
         own = self._piece >= 0

@@ -11,11 +11,12 @@ benchmark's 128^3 random blocks (2.9e-4 at 16, 3.6e-5 at 32). Only where walls c
 plant in does ``delta`` die out exponentially: in a corridor the transverse modes decay
 along it, and in a pocket the change stays inside. Measured on the 1024^2 serpentine
 (corridors of 8): |delta| 4e-2 at 4 cells, 2e-4 at 16, 5e-7 at 32, 2e-12 at 64 (a plant in
-a corridor moving across it); from the corner (0, 0) of the 1024^2 random-blocks map, which
-blocks close into a 5 x 12 pocket that opens into a corridor two cells wide, 1.5e-3 at 8
-cells, 7e-8 at 16, 1e-15 at 32. Without the local guess the warm solve from the old map
-still needs 5 CG iterations there, because the residual it starts from is as large as the
-right-hand side.
+a corridor moving across it; moving along it, the plant shifts the whole map behind it by
+a constant, which :mod:`planners._box_exits` adds to the guess); from the corner (0, 0) of
+the 1024^2 random-blocks map, which blocks close into a 5 x 12 pocket that opens into a
+corridor two cells wide, 1.5e-3 at 8 cells, 7e-8 at 16, 1e-15 at 32. Without the local
+guess the warm solve from the old map still needs 5 CG iterations there, because the
+residual it starts from is as large as the right-hand side.
 
 :func:`local_correction` solves ``A delta = b_new - b_old`` exactly in a box of ``radius``
 cells around the changed cells, with ``delta = 0`` outside (a sparse LU of a few thousand
@@ -110,7 +111,9 @@ class BoxFactors:
 
     Four are kept by default: a plant that hovers about a lattice line alternates between
     two boxes, and a moving goal has boxes of its own. A factor takes up to ~9 MB (SuperLU's
-    L and U of the largest boxes solved: 692 050 entries for 129^2, 776 942 for 17^3).
+    L and U of the largest boxes solved: 692 050 entries for 129^2, 776 942 for 17^3); the
+    pieces outside a box (made only where its change is not contained) add 8 bytes per cell
+    of the pieces that get a constant and a box solve per piece.
     """
 
     def __init__(self, capacity=4):

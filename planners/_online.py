@@ -136,8 +136,12 @@ class OnlinePlanner:
         exactly in a small box around the moved cells (:mod:`planners._local_correction`):
         in corridors and pockets, where that change dies out within a few dozen cells, the
         warm solve then starts almost converged; in open space, open corners included
-        (1/r^2 in 2-D, 1/r^3 in 3-D), it saves little. The boxes' factors are kept while
-        the obstacles stay (:class:`~planners._local_correction.BoxFactors`). The result
+        (1/r^2 in 2-D, 1/r^3 in 3-D), it saves little. A plant moving along a corridor
+        shifts the whole map behind it by a constant: where the box cuts free space outside
+        it into pieces, each piece may take a constant change (:mod:`planners._box_exits`;
+        ``result.info["local_shifted"]`` counts the cells shifted). The boxes' factors are
+        kept while the obstacles stay (:class:`~planners._local_correction.BoxFactors`). The
+        result
         is the same either way (the solve still runs to ``rtol``). After an obstacle move
         on a grid the same is done for the change the move makes: the warm start's residual
         around the cells that joined or left the solved region is solved in a box there.
