@@ -25,16 +25,28 @@ the box's faces alone; the one with the smaller residual is taken, so in open sp
 the outside is one piece or the pieces are not corridors, nothing changes.
 
 Cost, once per box and operator (kept with the box's factor by
-:class:`~planners._local_correction.BoxFactors`): labelling the outside (a pass over the grid,
-10-30 ms at 1024^2) and K solves with the box's factor; per move, a K x K solve and adding
-``c_k`` to the cells of the pieces that are not the reference.
+:class:`~planners._local_correction.BoxFactors`): labelling the outside (a pass over the grid:
+4 ms at 1024^2, 19 ms at 128^3, and about as much again for the pieces' cells) and K solves
+with the box's factor; per move, a K x K solve and adding ``c_k`` to the cells of the pieces
+that are not the reference. In open space the pieces do not pay (one piece, or small pockets
+the box's faces cut off), and where boxes change at every move (3-D: boxes of radius 4) that
+cost would come every time, so after pieces that did not at least halve the residual the
+next :data:`~planners._local_correction.PIECES_BACKOFF` new boxes go without
+(:meth:`~planners._local_correction.BoxFactors.want_pieces`).
 """
+
+from collections import namedtuple
 
 import numpy as np
 
 from ._refresh import neighbour_index
 
-__all__ = ["BoxExits"]
+__all__ = ["BoxExits", "PiecesGuess"]
+
+#: :meth:`BoxExits.guess`: the box's change, the constants of the shifted pieces (None:
+#: the zero-outside answer is kept), the norm of the residual left on the outside cells next
+#: to the box, and that of the zero-outside answer
+PiecesGuess = namedtuple("PiecesGuess", "delta constants residual baseline")
 
 
 class BoxExits:
@@ -115,14 +127,13 @@ class BoxExits:
 
     def guess(self, delta):
         """The better of the zero-outside ``delta`` (the box solve's answer) and its
-        improvement by the pieces' constants: (box change, constants per shifted piece or
-        None, norm of the residual it leaves)."""
+        improvement by the pieces' constants: a :data:`PiecesGuess`."""
         if self.n_pieces == 0:  # nothing outside touches the box: no residual left there
-            return delta, None, 0.0
+            return PiecesGuess(delta, None, 0.0, 0.0)
         current = self._g * delta[self._box_at]
         before = self._face_residual(current)
         if self.n_shifted == 0:
-            return delta, None, before
+            return PiecesGuess(delta, None, before, before)
         own = self._piece >= 0
         drive = np.bincount(self._piece[own], weights=current[own],
                             minlength=self._phi.shape[1])
@@ -131,8 +142,8 @@ class BoxExits:
         outside_value = np.where(own, constants[np.maximum(self._piece, 0)], 0.0)
         after = self._face_residual(self._g * (improved[self._box_at] - outside_value))
         if not after < before:
-            return delta, None, before
-        return improved, constants, after
+            return PiecesGuess(delta, None, before, before)
+        return PiecesGuess(improved, constants, after, before)
 
     def apply(self, x, constants):
         """Add the pieces' constants to ``x`` (n_nodes,) in place."""

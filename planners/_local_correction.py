@@ -54,6 +54,9 @@ LOCAL_SHARE = {1: 8, 2: 8, 3: 32}
 #: the change counts as contained when it is this small on the box's open sides (relative
 #: to its largest value)
 CONTAINED = 1e-10
+#: after pieces outside a new box that did not halve the residual, this many new boxes go
+#: without them (:meth:`BoxFactors.want_pieces`)
+PIECES_BACKOFF = 8
 
 
 def _box_system(graph, unknown, diagonal, lo, hi):
@@ -124,6 +127,23 @@ class BoxFactors:
         self._boxes = OrderedDict()
         self.hits = 0
         self.misses = 0
+        self._pieces_skips = 0  # new boxes still to go without the pieces (see want_pieces)
+
+    def want_pieces(self, box):
+        """Whether to use the pieces outside ``box`` (a :class:`_Box` of this cache): always
+        where they are made already; for a new box not while backing off after pieces that
+        did not pay (:meth:`pieces_paid`)."""
+        if box.has_exits:
+            return True
+        if self._pieces_skips > 0:
+            self._pieces_skips -= 1
+            return False
+        return True
+
+    def pieces_paid(self, paid):
+        """Record whether new pieces at least halved the residual; if not, the next
+        :data:`PIECES_BACKOFF` new boxes go without (the geometry changes slowly)."""
+        self._pieces_skips = 0 if paid else PIECES_BACKOFF
 
     def for_operator(self, key):
         """This cache, emptied first if ``key`` (what identifies the operator) changed."""
@@ -155,6 +175,10 @@ class _Box:
         self.factor = factor
         self.open_side = open_side
         self._exits = None
+
+    @property
+    def has_exits(self):
+        return self._exits is not None
 
     def exits(self, graph, operator):
         if self._exits is None:
@@ -272,10 +296,14 @@ def local_correction(graph, operator, x0, changed, delta_rhs, radius=None, max_c
             break
         cells, delta, ratio, box = solved
         residual, constants, exits = None, None, None
-        if ratio > CONTAINED and factors is not None:  # not contained: the outside's pieces
+        # not contained: the pieces outside the box
+        if ratio > CONTAINED and factors is not None and factors.want_pieces(box):
+            new = not box.has_exits
             exits = box.exits(graph, operator)
-            delta, constants, left = exits.guess(delta)
-            residual = left / scale
+            pieces = exits.guess(delta)
+            if new:
+                factors.pieces_paid(pieces.residual <= 0.5 * pieces.baseline)
+            delta, constants, residual = pieces.delta, pieces.constants, pieces.residual / scale
         candidate = (cells, delta, constants, exits, radius, previous, previous_residual)
         if residual is None or residual < best_residual:
             best, best_residual = candidate, (np.inf if residual is None else residual)

@@ -2,6 +2,8 @@
 the box solve against the full Laplacian, the same maps with and without it, and the
 corridor physics that makes it pay."""
 
+from types import SimpleNamespace
+
 import numpy as np
 import pytest
 import scipy.sparse.linalg as spla
@@ -339,7 +341,7 @@ def test_the_pieces_residual_is_the_whole_residual_and_never_worse(case):
     cells, delta, _, box = lc._solve_box(graph, op, changed, delta_rhs, lo, hi)
     exits = BoxExits(graph, op.unknown, cells, box.factor)
     assert exits.n_pieces >= 1
-    improved, constants, left = exits.guess(delta)
+    improved, constants, left, _ = exits.guess(delta)
 
     def full_residual(box_change, constants):
         x = old.activity.copy()
@@ -360,3 +362,34 @@ def test_the_pieces_residual_is_the_whole_residual_and_never_worse(case):
         # at least radius - radius // 8 cells from the plant
         assert constants is not None and left < 0.01 * zero_outside
         assert left / np.sqrt(2) < 10 * np.exp(-np.pi * (radius - radius // 8) / 8)
+
+
+def test_pieces_that_do_not_pay_are_not_made_for_the_next_boxes(monkeypatch):
+    """In open space the pieces outside a box do not lower the residual much, and a 3-D
+    walk gets a new box at every move: after pieces that did not pay, the next
+    PIECES_BACKOFF new boxes go without."""
+    made = []
+    real = lc.BoxExits
+
+    def counting(*args):
+        made.append(1)
+        return real(*args)
+    monkeypatch.setattr(lc, "BoxExits", counting)
+    blocked = np.zeros((40, 40, 40), dtype=bool)
+    blocked[20, :30, :] = True  # a wall with a gap: a second piece outside some boxes
+    graph, planner = planner_for(blocked, (10, 20, 20), (39, 39, 39))
+    steps = 20
+    for k in range(1, steps + 1):
+        planner.set_source(graph.index((10 + k, 20, 20)) if k < 10 else
+                           graph.index((19, 20 - (k - 9), 20)))
+        assert planner.update().status == "converged"
+    assert 1 <= len(made) <= steps // (lc.PIECES_BACKOFF + 1) + 2, len(made)
+    # the backoff itself: pieces that paid keep every new box on them
+    factors = lc.BoxFactors()
+    box = SimpleNamespace(has_exits=False)
+    factors.pieces_paid(True)
+    assert all(factors.want_pieces(box) for _ in range(3))
+    factors.pieces_paid(False)
+    wanted = [factors.want_pieces(box) for _ in range(lc.PIECES_BACKOFF + 1)]
+    assert wanted == [False] * lc.PIECES_BACKOFF + [True]
+    assert factors.want_pieces(SimpleNamespace(has_exits=True))  # made already: free
