@@ -30,9 +30,9 @@ Cost, once per box and operator (kept with the box's factor by
 with the box's factor; per move, a K x K solve and adding ``c_k`` to the cells of the pieces
 that are not the reference. In open space the pieces do not pay (one piece, or small pockets
 the box's faces cut off), and where boxes change at every move (3-D: boxes of radius 4) that
-cost would come every time, so after pieces that did not at least halve the residual the
-next :data:`~planners._local_correction.PIECES_BACKOFF` new boxes go without
-(:meth:`~planners._local_correction.BoxFactors.want_pieces`).
+cost would come every time, so after pieces that did not at least halve the residual, new boxes
+centred near that box (within :data:`~planners._local_correction.PIECES_BACKOFF` of its
+half-widths) go without (:meth:`~planners._local_correction.BoxFactors.want_pieces`).
 """
 
 from collections import namedtuple

@@ -54,9 +54,9 @@ LOCAL_SHARE = {1: 8, 2: 8, 3: 32}
 #: the change counts as contained when it is this small on the box's open sides (relative
 #: to its largest value)
 CONTAINED = 1e-10
-#: after pieces outside a new box that did not halve the residual, this many new boxes go
-#: without them (:meth:`BoxFactors.want_pieces`)
-PIECES_BACKOFF = 8
+#: after pieces outside a box that did not halve the residual, new boxes centred within
+#: this many of its half-widths go without them (:meth:`BoxFactors.want_pieces`)
+PIECES_BACKOFF = 2
 
 
 def _box_system(graph, unknown, diagonal, lo, hi):
@@ -127,23 +127,21 @@ class BoxFactors:
         self._boxes = OrderedDict()
         self.hits = 0
         self.misses = 0
-        self._pieces_skips = 0  # new boxes still to go without the pieces (see want_pieces)
+        self._unpaid = None  # (centre, reach) of the last box whose pieces did not pay
 
     def want_pieces(self, box):
-        """Whether to use the pieces outside ``box`` (a :class:`_Box` of this cache): always
-        where they are made already; for a new box not while backing off after pieces that
-        did not pay (:meth:`pieces_paid`)."""
-        if box.has_exits:
+        """Whether to use the pieces outside ``box`` (a :class:`_Box`): always where they
+        are made already; for another box not if its centre lies within
+        :data:`PIECES_BACKOFF` half-widths of the last box whose pieces did not pay
+        (:meth:`pieces_paid`; the geometry there is much the same)."""
+        if box.has_exits or self._unpaid is None:
             return True
-        if self._pieces_skips > 0:
-            self._pieces_skips -= 1
-            return False
-        return True
+        centre, reach = self._unpaid
+        return bool(np.abs(box.centre - centre).max() > reach)
 
-    def pieces_paid(self, paid):
-        """Record whether new pieces at least halved the residual; if not, the next
-        :data:`PIECES_BACKOFF` new boxes go without (the geometry changes slowly)."""
-        self._pieces_skips = 0 if paid else PIECES_BACKOFF
+    def pieces_paid(self, box, paid):
+        """Record whether the pieces made for ``box`` at least halved the residual."""
+        self._unpaid = None if paid else (box.centre, PIECES_BACKOFF * box.half_width)
 
     def for_operator(self, key):
         """This cache, emptied first if ``key`` (what identifies the operator) changed."""
@@ -170,10 +168,12 @@ class _Box:
     """A box's solved cells, its factor, which cells lie on its open sides, and (made on
     first use, see :mod:`planners._box_exits`) the pieces of free space outside it."""
 
-    def __init__(self, cells, factor, open_side):
+    def __init__(self, cells, factor, open_side, lo, hi):
         self.cells = cells
         self.factor = factor
         self.open_side = open_side
+        self.centre = 0.5 * (np.asarray(lo) + np.asarray(hi))
+        self.half_width = 0.5 * float(np.max(np.asarray(hi) - np.asarray(lo)))
         self._exits = None
 
     @property
@@ -202,7 +202,7 @@ def _factor_box(graph, operator, lo, hi):
     # (1.5x faster than the default COLAMD with pivoting on 65^2 and 129^2 boxes)
     factor = splu(matrix, permc_spec="MMD_AT_PLUS_A", diag_pivot_thresh=0.0,
                   options={"SymmetricMode": True})
-    return _Box(cells, factor, open_side)
+    return _Box(cells, factor, open_side, lo, hi)
 
 
 def _solve_box(graph, operator, changed, delta_rhs, lo, hi, factors=None):
@@ -302,7 +302,7 @@ def local_correction(graph, operator, x0, changed, delta_rhs, radius=None, max_c
             exits = box.exits(graph, operator)
             pieces = exits.guess(delta)
             if new:
-                factors.pieces_paid(pieces.residual <= 0.5 * pieces.baseline)
+                factors.pieces_paid(box, pieces.residual <= 0.5 * pieces.baseline)
             delta, constants, residual = pieces.delta, pieces.constants, pieces.residual / scale
         candidate = (cells, delta, constants, exits, radius, previous, previous_residual)
         if residual is None or residual < best_residual:

@@ -364,10 +364,11 @@ def test_the_pieces_residual_is_the_whole_residual_and_never_worse(case):
         assert left / np.sqrt(2) < 10 * np.exp(-np.pi * (radius - radius // 8) / 8)
 
 
-def test_pieces_that_do_not_pay_are_not_made_for_the_next_boxes(monkeypatch):
+def test_pieces_that_do_not_pay_are_not_made_for_the_boxes_nearby(monkeypatch):
     """In open space the pieces outside a box do not lower the residual much, and a 3-D
-    walk gets a new box at every move: after pieces that did not pay, the next
-    PIECES_BACKOFF new boxes go without."""
+    walk gets a new box at every move: after pieces that did not pay, new boxes centred
+    within PIECES_BACKOFF half-widths of that box go without; far away they are tried
+    again (a corridor elsewhere in the map)."""
     made = []
     real = lc.BoxExits
 
@@ -378,18 +379,20 @@ def test_pieces_that_do_not_pay_are_not_made_for_the_next_boxes(monkeypatch):
     blocked = np.zeros((40, 40, 40), dtype=bool)
     blocked[20, :30, :] = True  # a wall with a gap: a second piece outside some boxes
     graph, planner = planner_for(blocked, (10, 20, 20), (39, 39, 39))
-    steps = 20
-    for k in range(1, steps + 1):
-        planner.set_source(graph.index((10 + k, 20, 20)) if k < 10 else
-                           graph.index((19, 20 - (k - 9), 20)))
+    path = [(10 + k, 20, 20) for k in range(1, 10)] + [(19, 20 - k, 20) for k in range(1, 12)]
+    for cell in path:
+        planner.set_source(graph.index(cell))
         assert planner.update().status == "converged"
-    assert 1 <= len(made) <= steps // (lc.PIECES_BACKOFF + 1) + 2, len(made)
-    # the backoff itself: pieces that paid keep every new box on them
+    reach = lc.PIECES_BACKOFF * (lc.LOCAL_RADIUS[3] + 0.5)  # the boxes' half-width: 4.5
+    assert 1 <= len(made) <= len(path) / reach + 2, len(made)
+    # the rule itself
     factors = lc.BoxFactors()
-    box = SimpleNamespace(has_exits=False)
-    factors.pieces_paid(True)
-    assert all(factors.want_pieces(box) for _ in range(3))
-    factors.pieces_paid(False)
-    wanted = [factors.want_pieces(box) for _ in range(lc.PIECES_BACKOFF + 1)]
-    assert wanted == [False] * lc.PIECES_BACKOFF + [True]
-    assert factors.want_pieces(SimpleNamespace(has_exits=True))  # made already: free
+
+    def box(centre, exits=False):
+        return SimpleNamespace(has_exits=exits, centre=np.array(centre, float), half_width=4.5)
+    factors.pieces_paid(box((10, 10)), False)
+    assert not factors.want_pieces(box((12, 18)))  # within 2 half-widths: 9 cells
+    assert factors.want_pieces(box((10, 20)))  # beyond
+    assert factors.want_pieces(box((12, 12), exits=True))  # made already: free
+    factors.pieces_paid(box((10, 20)), True)
+    assert factors.want_pieces(box((12, 12)))
