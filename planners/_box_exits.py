@@ -41,7 +41,12 @@ import numpy as np
 
 from ._refresh import neighbour_index
 
-__all__ = ["BoxExits", "PiecesGuess"]
+__all__ = ["BoxExits", "PiecesGuess", "MAX_PIECES"]
+
+#: boxes cutting off more pieces than this get none of their constants: each costs a box
+#: solve and a column of the box's size (the 1024^2 serpentine's 129^2 box cuts off 13; a
+#: box among random blocks, many small pockets that do not pay)
+MAX_PIECES = 64
 
 #: :meth:`BoxExits.guess`: the box's change, the constants of the shifted pieces (None:
 #: the zero-outside answer is kept), the norm of the residual left on the outside cells next
@@ -98,7 +103,7 @@ class BoxExits:
         # the cells next to the box, each once (their residual is what the guesses leave)
         self._cell_of_face = np.unique(out_at, return_inverse=True)[1]
         self._n_face_cells = int(self._cell_of_face.max()) + 1
-        if touching.size < 2:
+        if not 2 <= touching.size <= MAX_PIECES + 1:  # the reference and MAX_PIECES more
             return
         sizes = np.bincount(labels[outside])[touching]
         others = touching[np.arange(touching.size) != np.argmax(sizes)]

@@ -396,3 +396,29 @@ def test_pieces_that_do_not_pay_are_not_made_for_the_boxes_nearby(monkeypatch):
     assert factors.want_pieces(box((12, 12), exits=True))  # made already: free
     factors.pieces_paid(box((10, 20)), True)
     assert factors.want_pieces(box((12, 12)))
+
+
+def test_a_box_with_too_many_pieces_outside_keeps_the_zero_outside_answer(monkeypatch):
+    from planners import _box_exits
+
+    blocked, plant, step, goal = corridor_walk_case()
+    graph = GridGraph(blocked.shape)
+    s, s2, t = (graph.index(np.array(c)) for c in (plant, step, goal))
+    planner = OnlinePlanner(graph, method="multigrid")
+    planner.set_blocked(blocked)
+    planner.set_source(s)
+    planner.set_sink(t)
+    planner.update()
+    op = planner._solver.operator
+    changed = np.sort(np.array([s, s2]))
+    delta_rhs = np.where(changed == s2, 1.0, -1.0)
+    lo, hi = lc.box_bounds(np.array(np.unravel_index(changed, blocked.shape)), 64,
+                           np.array(blocked.shape))
+    cells, delta, _, box = lc._solve_box(graph, op, changed, delta_rhs, lo, hi)
+    pieces = _box_exits.BoxExits(graph, op.unknown, cells, box.factor)
+    assert 2 < pieces.n_pieces and pieces.n_shifted > 0
+    monkeypatch.setattr(_box_exits, "MAX_PIECES", pieces.n_pieces - 2)
+    capped = _box_exits.BoxExits(graph, op.unknown, cells, box.factor)
+    assert capped.n_pieces == pieces.n_pieces and capped.n_shifted == 0
+    guess = capped.guess(delta)
+    assert guess.constants is None and guess.residual == guess.baseline > 0
