@@ -9,8 +9,8 @@ map behind the plant by one cell's drop). Every update runs to rtol 1e-8. Three 
 * ``default``: ``OnlinePlanner`` as it is: the local first guess in a box around the move,
   with the constants of the pieces outside the box (``planners._box_exits``), the box's
   factor kept while the obstacles stay;
-* ``box only``: the same without the pieces' constants (``BoxFactors.want_pieces`` patched
-  to say no, for this comparison only);
+* ``box only``: the same without the pieces' constants (``planners._local_correction.PIECES``
+  set to False for this run);
 * ``no guess``: ``OnlinePlanner(local_correction=False)``, the warm start alone.
 
 Columns: median, mean and largest update time, median and largest CG iterations, and the
@@ -38,7 +38,7 @@ from planners import (  # noqa: E402
     avoid_hugepage_stalls,
     solve_activity,
 )
-from planners._local_correction import BoxFactors  # noqa: E402
+from planners import _local_correction as local_correction  # noqa: E402
 
 
 def straight_walk(blocked, cell, steps):
@@ -62,11 +62,10 @@ class _BoxOnly:
     """Boxes without the pieces outside them (the ``box only`` planner)."""
 
     def __enter__(self):
-        self.real = BoxFactors.want_pieces
-        BoxFactors.want_pieces = lambda factors, box: False
+        local_correction.PIECES = False
 
     def __exit__(self, *exc):
-        BoxFactors.want_pieces = self.real
+        local_correction.PIECES = True
 
 
 def walk(graph, blocked, cells, goal, rtol, **options):

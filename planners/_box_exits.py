@@ -28,11 +28,11 @@ Cost, once per box and operator (kept with the box's factor by
 :class:`~planners._local_correction.BoxFactors`): labelling the outside (a pass over the grid:
 4 ms at 1024^2, 19 ms at 128^3, and about as much again for the pieces' cells) and K solves
 with the box's factor; per move, a K x K solve and adding ``c_k`` to the cells of the pieces
-that are not the reference. In open space the pieces do not pay (one piece, or small pockets
-the box's faces cut off), and where boxes change at every move (3-D: boxes of radius 4) that
-cost would come every time, so after pieces that did not at least halve the residual, new boxes
-centred near that box (within :data:`~planners._local_correction.PIECES_BACKOFF` of its
-half-widths) go without (:meth:`~planners._local_correction.BoxFactors.want_pieces`).
+that are not the reference. The pieces are made where
+the box is kept for several moves of a walking plant (boxes of radius 8 and more, which
+stay put for radius / 4 moves), else once a second move uses the box: in 3-D (boxes of
+radius 4, a new one at every step) a pass over the grid per move would not pay in open
+space, where the pieces change nothing (one piece, or small pockets the faces cut off).
 """
 
 from collections import namedtuple

@@ -54,9 +54,9 @@ LOCAL_SHARE = {1: 8, 2: 8, 3: 32}
 #: the change counts as contained when it is this small on the box's open sides (relative
 #: to its largest value)
 CONTAINED = 1e-10
-#: after pieces outside a box that did not halve the residual, new boxes centred within
-#: this many of its half-widths go without them (:meth:`BoxFactors.want_pieces`)
-PIECES_BACKOFF = 2
+#: whether a box whose change is not contained tries the pieces outside it
+#: (:mod:`planners._box_exits`); False: the zero-outside box alone, for comparisons
+PIECES = True
 
 
 def _box_system(graph, unknown, diagonal, lo, hi):
@@ -127,21 +127,6 @@ class BoxFactors:
         self._boxes = OrderedDict()
         self.hits = 0
         self.misses = 0
-        self._unpaid = None  # (centre, reach) of the last box whose pieces did not pay
-
-    def want_pieces(self, box):
-        """Whether to use the pieces outside ``box`` (a :class:`_Box`): always where they
-        are made already; for another box not if its centre lies within
-        :data:`PIECES_BACKOFF` half-widths of the last box whose pieces did not pay
-        (:meth:`pieces_paid`; the geometry there is much the same)."""
-        if box.has_exits or self._unpaid is None:
-            return True
-        centre, reach = self._unpaid
-        return bool(np.abs(box.centre - centre).max() > reach)
-
-    def pieces_paid(self, box, paid):
-        """Record whether the pieces made for ``box`` at least halved the residual."""
-        self._unpaid = None if paid else (box.centre, PIECES_BACKOFF * box.half_width)
 
     def for_operator(self, key):
         """This cache, emptied first if ``key`` (what identifies the operator) changed."""
@@ -156,11 +141,12 @@ class BoxFactors:
         if box in self._boxes:
             self._boxes.move_to_end(box)
             self.hits += 1
-            return self._boxes[box]
-        self.misses += 1
-        value = self._boxes[box] = build()
-        if len(self._boxes) > self.capacity:
-            self._boxes.popitem(last=False)
+            value = self._boxes[box]
+        else:
+            self.misses += 1
+            value = self._boxes[box] = build()
+            if len(self._boxes) > self.capacity:
+                self._boxes.popitem(last=False)
         return value
 
 
@@ -168,12 +154,11 @@ class _Box:
     """A box's solved cells, its factor, which cells lie on its open sides, and (made on
     first use, see :mod:`planners._box_exits`) the pieces of free space outside it."""
 
-    def __init__(self, cells, factor, open_side, lo, hi):
+    def __init__(self, cells, factor, open_side):
         self.cells = cells
         self.factor = factor
         self.open_side = open_side
-        self.centre = 0.5 * (np.asarray(lo) + np.asarray(hi))
-        self.half_width = 0.5 * float(np.max(np.asarray(hi) - np.asarray(lo)))
+        self.uses = 0  # box solves with it (counted by _solve_box)
         self._exits = None
 
     @property
@@ -202,7 +187,7 @@ def _factor_box(graph, operator, lo, hi):
     # (1.5x faster than the default COLAMD with pivoting on 65^2 and 129^2 boxes)
     factor = splu(matrix, permc_spec="MMD_AT_PLUS_A", diag_pivot_thresh=0.0,
                   options={"SymmetricMode": True})
-    return _Box(cells, factor, open_side, lo, hi)
+    return _Box(cells, factor, open_side)
 
 
 def _solve_box(graph, operator, changed, delta_rhs, lo, hi, factors=None):
@@ -217,6 +202,7 @@ def _solve_box(graph, operator, changed, delta_rhs, lo, hi, factors=None):
                           lambda: _factor_box(graph, operator, lo, hi))
     if box is None:
         return None
+    box.uses += 1
     cells = box.cells
     rhs = np.zeros(cells.size)
     position = np.searchsorted(cells, changed)
@@ -296,13 +282,14 @@ def local_correction(graph, operator, x0, changed, delta_rhs, radius=None, max_c
             break
         cells, delta, ratio, box = solved
         residual, constants, exits = None, None, None
-        # not contained: the pieces outside the box
-        if ratio > CONTAINED and factors is not None and factors.want_pieces(box):
-            new = not box.has_exits
+        # not contained: the pieces outside the box, where they are made already, where
+        # the box is kept for several moves of a walking plant (its lattice step is 2 or
+        # more), or else once a second move uses it (a 3-D box of radius 4 changes at every
+        # step: a pass over the grid each time would not pay in open space)
+        if ratio > CONTAINED and factors is not None and PIECES and (
+                box.has_exits or radius // 4 >= 2 or box.uses >= 2):
             exits = box.exits(graph, operator)
             pieces = exits.guess(delta)
-            if new:
-                factors.pieces_paid(box, pieces.residual <= 0.5 * pieces.baseline)
             delta, constants, residual = pieces.delta, pieces.constants, pieces.residual / scale
         candidate = (cells, delta, constants, exits, radius, previous, previous_residual)
         if residual is None or residual < best_residual:

@@ -2,7 +2,6 @@
 the box solve against the full Laplacian, the same maps with and without it, and the
 corridor physics that makes it pay."""
 
-from types import SimpleNamespace
 
 import numpy as np
 import pytest
@@ -364,11 +363,11 @@ def test_the_pieces_residual_is_the_whole_residual_and_never_worse(case):
         assert left / np.sqrt(2) < 10 * np.exp(-np.pi * (radius - radius // 8) / 8)
 
 
-def test_pieces_that_do_not_pay_are_not_made_for_the_boxes_nearby(monkeypatch):
-    """In open space the pieces outside a box do not lower the residual much, and a 3-D
-    walk gets a new box at every move: after pieces that did not pay, new boxes centred
-    within PIECES_BACKOFF half-widths of that box go without; far away they are tried
-    again (a corridor elsewhere in the map)."""
+def test_small_boxes_get_their_pieces_on_their_second_use_only(monkeypatch):
+    """A 3-D box (radius 4, lattice step 1) changes at every step of a walking plant, and
+    labelling the grid for its pieces each time would not pay in open space: pieces are made
+    for such a box once a second move uses it (a plant moving back and forth). In 2-D the
+    boxes (radius 16 and more) stay put for several moves: pieces at once."""
     made = []
     real = lc.BoxExits
 
@@ -377,25 +376,23 @@ def test_pieces_that_do_not_pay_are_not_made_for_the_boxes_nearby(monkeypatch):
         return real(*args)
     monkeypatch.setattr(lc, "BoxExits", counting)
     blocked = np.zeros((40, 40, 40), dtype=bool)
-    blocked[20, :30, :] = True  # a wall with a gap: a second piece outside some boxes
+    blocked[20, :30, :] = True  # a wall with a gap
     graph, planner = planner_for(blocked, (10, 20, 20), (39, 39, 39))
-    path = [(10 + k, 20, 20) for k in range(1, 10)] + [(19, 20 - k, 20) for k in range(1, 12)]
+    path = [(10 + k, 20, 20) for k in range(1, 9)]
     for cell in path:
         planner.set_source(graph.index(cell))
         assert planner.update().status == "converged"
-    reach = lc.PIECES_BACKOFF * (lc.LOCAL_RADIUS[3] + 0.5)  # the boxes' half-width: 4.5
-    assert 1 <= len(made) <= len(path) / reach + 2, len(made)
-    # the rule itself
-    factors = lc.BoxFactors()
-
-    def box(centre, exits=False):
-        return SimpleNamespace(has_exits=exits, centre=np.array(centre, float), half_width=4.5)
-    factors.pieces_paid(box((10, 10)), False)
-    assert not factors.want_pieces(box((12, 18)))  # within 2 half-widths: 9 cells
-    assert factors.want_pieces(box((10, 20)))  # beyond
-    assert factors.want_pieces(box((12, 12), exits=True))  # made already: free
-    factors.pieces_paid(box((10, 20)), True)
-    assert factors.want_pieces(box((12, 12)))
+    assert planner._box_factors.misses >= len(path) and not made  # a new box every step
+    for cell in [path[-2], path[-1], path[-2]]:  # back and forth: the boxes come again
+        planner.set_source(graph.index(cell))
+        assert planner.update().status == "converged"
+    assert made
+    blocked, plant, step, goal = corridor_walk_case()
+    made.clear()
+    graph, planner = planner_for(blocked, plant, goal)
+    planner.set_source(graph.index(step))
+    result = planner.update()
+    assert made and result.info["local_shifted"] > 0
 
 
 def test_a_box_with_too_many_pieces_outside_keeps_the_zero_outside_answer(monkeypatch):
