@@ -21,6 +21,17 @@ def planner_for(blocked, source, sink, local=True, rtol=1e-10, periodic=False):
     return graph, planner
 
 
+def plant_move(blocked, plant, step, goal, rtol=1e-8):
+    """A planner converged with the plant at ``plant`` (rtol), the nodes (s, s2, t), the
+    moved cells sorted with their right-hand-side change, and the right-hand side after."""
+    graph, planner = planner_for(blocked, plant, goal, rtol=rtol)
+    s, s2, t = (graph.index(np.array(c)) for c in (plant, step, goal))
+    changed = np.sort(np.array([s, s2]))
+    rhs = np.zeros(graph.n_nodes)
+    rhs[s2], rhs[t] = 1.0, -1.0
+    return graph, planner, (s, s2, t), changed, np.where(changed == s2, 1.0, -1.0), rhs
+
+
 def corridor_case(n=200):
     """A serpentine maze (corridors of 8 between walls of 2) and a plant mid-corridor."""
     blocked = serpentine_maze(n, corridor=8, wall=2)
@@ -261,20 +272,10 @@ def test_a_move_along_a_corridor_shifts_the_map_behind_the_plant_by_one_cells_dr
     at the box's faces, exp(-pi R / w) ~ 1e-10 at R ~ 56."""
     blocked, plant, step, goal = corridor_walk_case()
     width = 8  # corridor_case's serpentine_maze(corridor=8); conductance 1
-    graph = GridGraph(blocked.shape)
-    s, s2, t = (graph.index(np.array(c)) for c in (plant, step, goal))
+    graph, planner, (s, s2, t), changed, delta, rhs = plant_move(blocked, plant, step, goal)
     old = solve_activity(graph, s, t, blocked, method="direct", rtol=1e-13)
-    planner = OnlinePlanner(graph, method="multigrid", rtol=1e-8)
-    planner.set_blocked(blocked)
-    planner.set_source(s)
-    planner.set_sink(t)
-    planner.update()
     op = planner._solver.operator
     laplacian = graph.laplacian(~op.unknown).tocsr()  # the slow twin of the residual
-    rhs = np.zeros(graph.n_nodes)
-    rhs[s2], rhs[t] = 1.0, -1.0
-    changed = np.sort(np.array([s, s2]))
-    delta = np.where(changed == s2, 1.0, -1.0)
     guesses, relative = {}, {}
     for kept in (False, True):
         factors = lc.BoxFactors().for_operator("op") if kept else None
@@ -321,20 +322,11 @@ def test_the_pieces_residual_is_the_whole_residual_and_never_worse(case):
                                 keep_free=[(80, 80), (80, 81), (159, 159)], margin=2)
         plant, step, goal = (80, 80), (80, 81), (159, 159)
         radius = 16
-    graph = GridGraph(blocked.shape)
-    s, s2, t = (graph.index(np.array(c)) for c in (plant, step, goal))
+    graph, planner, (s, s2, t), changed, delta_rhs, rhs = plant_move(blocked, plant, step,
+                                                                     goal)
     old = solve_activity(graph, s, t, blocked, method="direct", rtol=1e-13)
-    planner = OnlinePlanner(graph, method="multigrid")
-    planner.set_blocked(blocked)
-    planner.set_source(s)
-    planner.set_sink(t)
-    planner.update()
     op = planner._solver.operator
     laplacian = graph.laplacian(~op.unknown).tocsr()
-    rhs = np.zeros(graph.n_nodes)
-    rhs[s2], rhs[t] = 1.0, -1.0
-    changed = np.sort(np.array([s, s2]))
-    delta_rhs = np.where(changed == s2, 1.0, -1.0)
     coords = np.array(np.unravel_index(changed, blocked.shape))
     lo, hi = lc.box_bounds(coords, radius, np.array(blocked.shape))
     cells, delta, _, box = lc._solve_box(graph, op, changed, delta_rhs, lo, hi)
@@ -399,16 +391,8 @@ def test_a_box_with_too_many_pieces_outside_keeps_the_zero_outside_answer(monkey
     from planners import _box_exits
 
     blocked, plant, step, goal = corridor_walk_case()
-    graph = GridGraph(blocked.shape)
-    s, s2, t = (graph.index(np.array(c)) for c in (plant, step, goal))
-    planner = OnlinePlanner(graph, method="multigrid")
-    planner.set_blocked(blocked)
-    planner.set_source(s)
-    planner.set_sink(t)
-    planner.update()
+    graph, planner, _, changed, delta_rhs, _ = plant_move(blocked, plant, step, goal)
     op = planner._solver.operator
-    changed = np.sort(np.array([s, s2]))
-    delta_rhs = np.where(changed == s2, 1.0, -1.0)
     lo, hi = lc.box_bounds(np.array(np.unravel_index(changed, blocked.shape)), 64,
                            np.array(blocked.shape))
     cells, delta, _, box = lc._solve_box(graph, op, changed, delta_rhs, lo, hi)
