@@ -177,12 +177,12 @@ def run_case(name, blocked, cycles, repeat, rtol):
 
 
 def print_table(rows):
-    head = (f"{'case':18} {'move':9} {'k':>2} {'it':>3} {'ms':>8} {'/cold':>6} {'residual':>9} "
+    head = (f"{'case':18} {'move':10} {'k':>2} {'it':>3} {'ms':>8} {'/cold':>6} {'residual':>9} "
             f"{'median°':>8} {'path max°':>9} {'path gap':>8} {'reaches':>7}")
     print(head)
     print("-" * len(head))
     for r in rows:
-        print(f"{r['case']:18} {r['move']:9} {r['cycles']:>2} {r['iterations']:>3} "
+        print(f"{r['case']:18} {r['move']:10} {r['cycles']:>2} {r['iterations']:>3} "
               f"{1e3 * r['seconds']:8.1f} {r['fraction']:6.3f} {r['residual']:9.1e} "
               f"{r['median_deg']:8.2g} {r['path_max_deg']:9.2g} {r['path_gap']:8.2g} "
               f"{str(r['reaches_goal']):>7}")
