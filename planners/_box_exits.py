@@ -118,17 +118,17 @@ class BoxExits:
         self._member_piece = shifted[members].astype(np.int32)
         self.n_shifted = int(self._members.size)
         k = others.size
-        own = self._piece >= 0
+        own = self._own = self._piece >= 0  # faces onto a piece that takes a constant
         face_piece = self._piece[own]
         # phi_j: the box's answer to value 1 on piece j's outside cells (0 elsewhere)
         drive = np.zeros((cells.size, k))
         np.add.at(drive, (self._box_at[own], face_piece), self._g[own])
         self._phi = np.asarray(factor.solve(drive)).reshape(cells.size, k)
         # net current into piece i: sum over its faces of g (box value - c_i)
-        self._total_g = np.bincount(face_piece, weights=self._g[own], minlength=k)
+        total_g = np.bincount(face_piece, weights=self._g[own], minlength=k)
         coupling = np.zeros((k, k))
         np.add.at(coupling, face_piece, self._g[own, None] * self._phi[self._box_at[own]])
-        self._system = np.diag(self._total_g) - coupling
+        self._system = np.diag(total_g) - coupling
 
     def guess(self, delta):
         """The better of the zero-outside ``delta`` (the box solve's answer) and its
@@ -139,7 +139,7 @@ class BoxExits:
         before = self._face_residual(current)
         if self.n_shifted == 0:
             return PiecesGuess(delta, None, before, before)
-        own = self._piece >= 0
+        own = self._own
         drive = np.bincount(self._piece[own], weights=current[own],
                             minlength=self._phi.shape[1])
         constants = np.linalg.lstsq(self._system, drive, rcond=None)[0]
