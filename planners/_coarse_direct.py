@@ -48,6 +48,12 @@ def ground_nodes(level, matrix=None):
 
     m = level.to_scipy() if matrix is None else matrix
     n_comp, labels = csgraph.connected_components(m, directed=False)
+    return ground_of_components(level, n_comp, labels)
+
+
+def ground_of_components(level, n_comp, labels):
+    """:func:`ground_nodes` from the components of ``level``'s graph (``n_comp``,
+    ``labels``), which depend on its sparsity pattern only."""
     excess = np.bincount(labels, weights=np.abs(level.excess), minlength=n_comp)
     scale = np.bincount(labels, weights=level.diagonal, minlength=n_comp)
     singular = excess <= 1e-12 * np.maximum(scale, 1e-300)
@@ -101,11 +107,15 @@ class EnvelopePlan:
 
     def __init__(self, level):
         import scipy.sparse as sp
-        from scipy.sparse.csgraph import reverse_cuthill_mckee
+        from scipy.sparse.csgraph import connected_components, reverse_cuthill_mckee
 
         n = level.n
         offdiag = sp.csr_matrix((level.data, level.indices, level.indptr), shape=(n, n))
-        self.ground = ground_nodes(level, offdiag)
+        # what the plan depends on: the pattern (the components and the ordering follow from
+        # it alone) and which components are grounded (see reusable_for)
+        self._indptr, self._indices = level.indptr, level.indices
+        self._components = connected_components(offdiag, directed=False)
+        self.ground = ground_of_components(level, *self._components)
         self.order = reverse_cuthill_mckee(offdiag, symmetric_mode=True).astype(np.int64)
         self.position = np.empty(n, dtype=np.int64)
         self.position[self.order] = np.arange(n)
@@ -114,6 +124,18 @@ class EnvelopePlan:
         self.ptr = np.concatenate([[0], np.cumsum(width)]).astype(np.int64)
         self.size = int(self.ptr[-1] + n)
         self.flops = int(np.sum(width**2))
+
+    def reusable_for(self, level):
+        """Whether this plan is the one ``level`` would get: the same sparsity pattern and
+        the same grounded nodes (the values may differ: an obstacle move changes a few
+        conductances of every coarse level, rarely the pattern). Costs a comparison of the
+        pattern and a pass over the nodes, against an ordering and a components search."""
+        return (
+            level.n == self.position.size
+            and np.array_equal(level.indptr, self._indptr)
+            and np.array_equal(level.indices, self._indices)
+            and np.array_equal(ground_of_components(level, *self._components), self.ground)
+        )
 
 
 class SparseCoarsest:
@@ -358,8 +380,12 @@ class DirectLevelModel:
         )
 
     def choose(self, hierarchy):
-        """The level to factor: a dict with ``level`` (None if none pays), ``solver``, and the
-        model's numbers (``candidates``: level -> (size, flops, C(k), gain))."""
+        """The level to factor: a dict with ``level`` (None if none pays), ``solver``, the
+        model's numbers (``candidates``: level -> (size, flops, C(k), gain)), the plans made
+        (``plans``: level -> :class:`EnvelopePlan`) and how many of them were
+        ``hierarchy.envelope_plans``'s (``plans_reused``: the last set-up's plans, taken
+        where :meth:`EnvelopePlan.reusable_for` the level; the choice is the same either
+        way)."""
         levels = hierarchy.levels
         first, last = hierarchy.first_csr, len(levels) - 1
         info = {"level": None, "solver": None, "candidates": {}}
@@ -377,11 +403,19 @@ class DirectLevelModel:
         info["dense_cost"] = dense
         forced = hierarchy.direct_level
         plans = {}
+        kept = getattr(hierarchy, "envelope_plans", {})  # the last set-up's, by level
+        info["plans"] = {}  # every plan made, for the next set-up of this hierarchy
+        info["plans_reused"] = 0
         for k in range(last, first - 1, -1):
             if forced is not None and k != forced:
                 continue
             lv = levels[k]
-            plan = EnvelopePlan(lv)
+            plan = kept.get(k)
+            if plan is not None and plan.reusable_for(lv):
+                info["plans_reused"] += 1
+            else:
+                plan = EnvelopePlan(lv)
+            info["plans"][k] = plan
             if forced is None and plan.size > self.max_fill_ratio * (lv.indices.size + lv.n):
                 break
             plans[k] = plan

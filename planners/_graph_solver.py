@@ -616,9 +616,15 @@ class AggregationHierarchy:
             level = level.galerkin(aggregate, n_agg)
             self.levels.append(level)
         self.coarsest = None
+        # the orderings of the last choice: a rebuild after an obstacle move reuses those of
+        # the levels whose pattern stayed (EnvelopePlan.reusable_for; 15 of 29 ms of a
+        # rebuild on the 1024^2 serpentine went to ordering its levels again)
+        last = getattr(self, "direct", None)
+        self.envelope_plans = last.pop("plans", {}) if last else {}
         self.direct = None  # what the choice of a sparse direct level found (see _coarse_direct)
         if self.direct_coarse and self.cycle != "K":
             self.direct = choose_direct_level(self)
+            self.envelope_plans = {}
             k = self.direct["level"]
             if k is not None:
                 # the factor replaces the W-cycle below level k

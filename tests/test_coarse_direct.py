@@ -106,6 +106,27 @@ def test_envelope_factor_matches_dense_ldl(sizes, dirichlet):
     assert plan.size == widths.sum() + n and plan.flops == np.sum(widths**2)
 
 
+def test_a_plan_is_reused_only_for_the_same_pattern_and_grounding():
+    # the plan (ordering, envelope, grounded nodes) depends on the pattern and on which
+    # components are pure Neumann, never on the conductances' values
+    rng = np.random.default_rng(7)
+    level = random_level(rng, [20, 14], [False, False])
+    plan = cd.EnvelopePlan(level)
+    a = level.to_scipy()
+    scaled = gs.CSRLevel.from_scipy(a * 1.7, level.excess * 1.7)  # values only
+    assert plan.reusable_for(scaled)
+    fresh = cd.EnvelopePlan(scaled)
+    for name in ("order", "first", "ptr", "ground"):
+        np.testing.assert_array_equal(getattr(plan, name), getattr(fresh, name))
+    clamp = level.excess.copy()
+    clamp[25] = 0.5  # the second component clamped: it is no longer grounded
+    clamped = gs.CSRLevel.from_scipy(a + sp.diags(clamp - level.excess), clamp)
+    assert not plan.reusable_for(clamped)
+    assert not plan.reusable_for(random_level(np.random.default_rng(8), [20, 14],
+                                              [False, False]))  # another pattern
+    assert not plan.reusable_for(random_level(rng, [20, 15], [False, False]))  # another n
+
+
 @pytest.mark.parametrize("sizes, dirichlet", LEVEL_CASES.values(), ids=LEVEL_CASES.keys())
 def test_compiled_solve_matches_splu_and_dense_grounded_solve(sizes, dirichlet):
     rng = np.random.default_rng(3)

@@ -10,7 +10,8 @@ from _problems import assert_same_grid_level, problem
 from hypothesis import assume, given, settings
 from hypothesis import strategies as st
 
-from planners import GridGraph, OnlinePlanner
+from planners import GridGraph, OnlinePlanner, serpentine_maze
+from planners._coarse_direct import SparseCoarsest
 from planners._graph_solver import CSRLevel
 from planners._grid_coarse import PatchedGridLevel
 from planners._multigrid import GridLevel, GridMultigridSolver
@@ -59,6 +60,12 @@ def assert_same_hierarchy(a, b):
     for ga, gb in zip(a.aggregates, b.aggregates, strict=True):
         np.testing.assert_array_equal(ga, gb)
     assert type(a.coarsest) is type(b.coarsest)
+    if isinstance(a.coarsest, SparseCoarsest):  # the direct level's factor (a maze)
+        for name in ("order", "position", "first", "ptr", "ground"):
+            np.testing.assert_array_equal(getattr(a.coarsest.plan, name),
+                                          getattr(b.coarsest.plan, name), err_msg=name)
+        np.testing.assert_array_equal(a.coarsest.envelope, b.coarsest.envelope)
+        np.testing.assert_array_equal(a.coarsest.inv_diag, b.coarsest.inv_diag)
 
 
 def world(grid, seed, density=0.15):
@@ -235,3 +242,27 @@ def test_rebuild_at_a_periodic_seam(extra):
     assert (changed is None) == extra
     if changed is not None:
         assert_same_hierarchy(solver.hierarchy, GridMultigridSolver(after.operator).hierarchy)
+
+
+def test_rebuild_in_a_maze_reuses_the_orderings_of_its_direct_level():
+    # an obstacle moving along a corridor changes a few conductances of every coarse level
+    # but not their patterns: the orderings of the last choice are taken again, and the
+    # set-up, the direct level's factor included, is still a new one's bit for bit
+    maze = serpentine_maze(192, corridor=8, wall=2)
+    graph = GridGraph(maze.shape)
+    free = np.flatnonzero(~maze.reshape(-1))
+    s, t = int(free[0]), int(free[-1])
+    row = int(np.flatnonzero(~maze[:, 96])[40])  # a corridor's row, away from its turns
+    solver = None
+    for column in range(90, 95):
+        mask = maze.copy()
+        mask[row, column] = True
+        op = problem(graph, mask.reshape(-1), "neumann", s, t).operator
+        if solver is None:
+            solver = GridMultigridSolver(op)
+            assert isinstance(solver.hierarchy.coarsest, SparseCoarsest)
+            continue
+        assert solver.rebuild(op) is not None
+        direct = solver.hierarchy.direct
+        assert direct["plans_reused"] == len(direct["plans"]) >= 1
+        assert_same_hierarchy(solver.hierarchy, GridMultigridSolver(op).hierarchy)
