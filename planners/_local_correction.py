@@ -30,6 +30,10 @@ re-planner keeps their factors (:class:`BoxFactors`) until the obstacles change.
 (``benchmarks/bench_planners.py``, best of 3, the plant moving back and forth mid-corridor
 in the serpentine maze, no CG iteration needed), together with results that share the
 unmoved goal's weights: an update took 24 -> 7 ms at 1024^2 and 14 -> 2 ms at 512^2.
+
+After an obstacle move the operator changes and no factor can be kept, and the guess is
+solved in a ball of free space instead of a box (:func:`obstacle_correction`,
+:mod:`planners._local_ball`): it follows a maze's corridors.
 """
 
 from collections import OrderedDict, namedtuple
@@ -37,9 +41,10 @@ from collections import OrderedDict, namedtuple
 import numpy as np
 
 from ._box_exits import BoxExits
+from ._local_ball import ball_correction
 
-__all__ = ["BoxFactors", "LocalGuess", "box_bounds", "local_correction", "local_residual",
-           "LOCAL_RADIUS", "LOCAL_MAX_CELLS"]
+__all__ = ["BoxFactors", "LocalGuess", "box_bounds", "local_correction", "local_limits",
+           "local_residual", "obstacle_correction", "LOCAL_RADIUS", "LOCAL_MAX_CELLS"]
 
 #: half-width of the first box, in cells, by grid dimension; it doubles while the change
 #: it finds dies out quickly towards the box's sides (see :func:`local_correction`)
@@ -238,6 +243,26 @@ def box_bounds(coords, radius, shape):
 LocalGuess = namedtuple("LocalGuess", "cells radius previous previous_residual shifted")
 
 
+def local_limits(graph, operator, radius=None, max_cells=None):
+    """(first radius, most cells) of a local solve, the defaults by the grid's dimension
+    where None (:data:`LOCAL_RADIUS`, :data:`LOCAL_MAX_CELLS`, :data:`LOCAL_SHARE`)."""
+    radius = LOCAL_RADIUS.get(graph.dim, 4) if radius is None else int(radius)
+    if max_cells is None:
+        n_solved = int(np.count_nonzero(operator.unknown))
+        cap = LOCAL_MAX_CELLS.get(graph.dim, 6_000)
+        max_cells = min(cap, n_solved // LOCAL_SHARE.get(graph.dim, 32))
+    return radius, max_cells
+
+
+def obstacle_correction(graph, operator, x0, changed, delta_rhs):
+    """:func:`planners._local_ball.ball_correction` with this module's limits and
+    :data:`CONTAINED`: the first guess after an obstacle move (a ball of free space
+    follows a maze's corridors, where a box would cover the parallel ones too)."""
+    radius, max_cells = local_limits(graph, operator)
+    return ball_correction(graph, operator, x0, changed, delta_rhs, radius, max_cells,
+                           CONTAINED)
+
+
 def local_correction(graph, operator, x0, changed, delta_rhs, radius=None, max_cells=None,
                      previous=None, factors=None, previous_residual=None):
     """Add to ``x0`` (in place) the answer to the right-hand-side change ``delta_rhs`` at
@@ -264,11 +289,7 @@ def local_correction(graph, operator, x0, changed, delta_rhs, radius=None, max_c
     Returns a :data:`LocalGuess`.
     """
     shape = np.array(graph.shape)
-    radius = LOCAL_RADIUS.get(graph.dim, 4) if radius is None else int(radius)
-    if max_cells is None:
-        n_solved = int(np.count_nonzero(operator.unknown))
-        cap = LOCAL_MAX_CELLS.get(graph.dim, 6_000)
-        max_cells = min(cap, n_solved // LOCAL_SHARE.get(graph.dim, 32))
+    radius, max_cells = local_limits(graph, operator, radius, max_cells)
     coords = np.array(np.unravel_index(changed, tuple(shape)))
     scale = float(np.linalg.norm(delta_rhs))
     best = None  # (cells, delta, constants, exits, radius, previous, previous_residual)

@@ -15,7 +15,7 @@ import numpy as np
 from ._graph import check_blocked
 from ._grid import GridGraph
 from ._incremental import components_after_change
-from ._local_correction import BoxFactors, local_residual
+from ._local_correction import BoxFactors, local_residual, obstacle_correction
 from ._local_correction import local_correction as solve_local_change
 from ._refresh import changed_unknowns, dilate, neighbour_index
 from ._solve import (
@@ -428,9 +428,10 @@ class OnlinePlanner:
         return guess.cells
 
     def _correct_obstacle_move(self, problem, x0, changed):
-        """Add the local answer to the warm start's residual after an obstacle move that kept
-        the set-up: it is non-zero only at and next to the cells that joined or left the
-        solved region (and where the plant or goal moved); returns the cells solved."""
+        """Add the local answer to the warm start's residual after an obstacle move on the
+        same grid: it is non-zero only at and next to the cells that joined or left the
+        solved region (and where the plant or goal moved), and it is solved in the ball of
+        free space around them (:mod:`planners._local_ball`); returns the cells solved."""
         old_rhs, old_support, _ = self._rhs
         support = np.union1d(old_support, self._moving_support())
         moved = support[problem.rhs[support] != old_rhs[support]]  # a plant or goal move too
@@ -439,5 +440,5 @@ class OnlinePlanner:
         nonzero = residual != 0.0
         if not nonzero.any():
             return 0
-        return solve_local_change(self.graph, problem.operator, x0, cells[nonzero],
-                                  residual[nonzero]).cells
+        return obstacle_correction(self.graph, problem.operator, x0, cells[nonzero],
+                                   residual[nonzero]).cells

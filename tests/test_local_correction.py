@@ -112,14 +112,22 @@ def test_open_space_move_gives_the_same_map():
     assert np.abs(results[0].activity - results[1].activity).max() < 1e-7 * scale
 
 
-def test_no_correction_after_an_obstacle_change_or_with_dirichlet_walls():
+def test_an_obstacle_change_with_a_plant_move_is_guessed_at_both_and_dirichlet_walls_not():
+    # the operator changes (a wall cell between two dead-end corridors opens) while the
+    # plant moves across its corridor, ~100 cells away: the obstacle move's guess is solved
+    # in the balls of free space around both places (planners._local_ball), where a box
+    # around both would be far over its size cap; both changes die out within their
+    # corridors, so no iteration is left, and the map is a direct solve's
     blocked, plant, step, goal = corridor_case()
     graph, planner = planner_for(blocked, plant, goal)
     moved = blocked.copy()
-    moved[tuple(np.argwhere(blocked)[0])] = False  # the operator changes: no local answer
+    moved[tuple(np.argwhere(blocked)[0])] = False
     planner.set_blocked(moved)
     planner.set_source(graph.index(step))
-    assert planner.update().info["local_cells"] == 0
+    result = planner.update()
+    assert result.info["local_cells"] > 0 and result.iterations == 0
+    fresh = solve_activity(graph, graph.index(step), graph.index(goal), moved, method="direct")
+    assert np.abs(result.activity - fresh.activity).max() < 1e-7 * np.ptp(fresh.activity)
     dirichlet = OnlinePlanner(graph, method="multigrid", boundary="dirichlet")
     dirichlet.set_blocked(blocked)
     dirichlet.set_source(graph.index(plant))

@@ -1,0 +1,162 @@
+"""The first guess after an obstacle move (planners._local_ball): the compiled ball search
+against scipy's shortest paths, the ball's system against the Laplacian restricted to it,
+and the corridor physics that makes a ball pay where a box did not."""
+
+import numpy as np
+import pytest
+from hypothesis import given, settings
+from hypothesis import strategies as st
+from scipy.sparse.csgraph import shortest_path
+
+from planners import GridGraph, OnlinePlanner, serpentine_maze, solve_activity
+from planners import _local_ball as lb
+from planners import _local_correction as lc
+from planners._baselines import free_adjacency
+from planners._refresh import dilate
+
+
+def graph_distance(graph, blocked, seeds):
+    """The slow twin: hops from the nearest seed through free cells (inf: not reached)."""
+    adjacency = free_adjacency(graph, blocked)
+    return shortest_path(adjacency, unweighted=True, indices=seeds).min(axis=0)
+
+
+@settings(max_examples=60, deadline=None)
+@given(shape=st.sampled_from([(9, 11), (1, 13), (6, 5, 7), (2, 9, 3)]),
+       periodic=st.lists(st.booleans(), min_size=3, max_size=3),
+       density=st.sampled_from([0.0, 0.2, 0.4]), seed=st.integers(0, 10_000),
+       n_seeds=st.integers(1, 3), radius=st.integers(0, 7))
+def test_the_ball_is_the_free_cells_within_graph_distance(shape, periodic, density, seed,
+                                                          n_seeds, radius):
+    rng = np.random.default_rng(seed)
+    # (a periodic axis needs 3 cells or more)
+    periodic = [p and n >= 3 for p, n in zip(periodic[: len(shape)], shape, strict=True)]
+    graph = GridGraph(shape, periodic=periodic)
+    blocked = rng.random(graph.n_nodes) < density
+    free = np.flatnonzero(~blocked)
+    if free.size == 0:
+        return
+    seeds = rng.choice(free, min(n_seeds, free.size), replace=False)
+    distance = graph_distance(graph, blocked, seeds)
+    cells, last, opens = lb.grid_ball(graph, ~blocked, seeds, radius, graph.n_nodes)
+    np.testing.assert_array_equal(cells, np.flatnonzero(distance <= radius))
+    np.testing.assert_array_equal(last, np.flatnonzero(distance == radius))
+    assert opens == bool(np.any(distance == radius + 1))
+    too_many = np.count_nonzero(distance <= radius) - 1
+    if too_many >= 1:
+        assert lb.grid_ball(graph, ~blocked, seeds, radius, too_many) is None
+
+
+@pytest.mark.parametrize("periodic", [False, True])
+def test_the_ball_system_is_the_laplacian_restricted_to_the_ball(periodic):
+    rng = np.random.default_rng(3)
+    graph = GridGraph((30, 26), spacing=(1.0, 1.6), periodic=periodic)
+    blocked = rng.random(graph.n_nodes) < 0.2
+    free = np.flatnonzero(~blocked)
+    cells, _, _ = lb.grid_ball(graph, ~blocked, free[[0, -1]], 6, graph.n_nodes)
+    degree = graph.degree(blocked)  # the Neumann diagonal: conductance to free neighbours
+    got = lb._ball_system(graph, degree, cells).toarray()
+    laplacian = graph.laplacian(blocked).tocsr()
+    np.testing.assert_allclose(got, laplacian[cells][:, cells].toarray(), rtol=1e-15)
+
+
+def corridor_obstacle_planner(n=200, local=True):
+    """A planner on a serpentine maze (corridors of 8, walls of 2) converged with a one-cell
+    obstacle mid-corridor, the mask with that obstacle one cell further along it, and the
+    two cells (before, after)."""
+    maze = serpentine_maze(n, corridor=8, wall=2)
+    graph = GridGraph(maze.shape)
+    free = np.flatnonzero(~maze.reshape(-1))
+    row = int(np.flatnonzero(~maze[:, n // 2])[n // 20 * 4 + 3])  # a corridor's row
+    cells = [graph.index(np.array([row, column])) for column in (n // 2, n // 2 + 1)]
+    masks = []
+    for cell in cells:
+        mask = maze.reshape(-1).copy()
+        mask[cell] = True
+        masks.append(mask)
+    planner = OnlinePlanner(graph, method="multigrid", rtol=1e-9, local_correction=local)
+    planner.set_blocked(masks[0])
+    planner.set_source(int(free[0]))
+    planner.set_sink(int(free[-1]))
+    planner.update()
+    return graph, planner, masks[1], cells
+
+
+def test_an_obstacle_moving_along_a_corridor_needs_no_iteration():
+    # along the corridor the change dies out like its slowest transverse mode,
+    # exp(-pi r / w) for a width w: the ball follows the corridor and contains it
+    results = {}
+    for local in (True, False):
+        graph, planner, moved, _ = corridor_obstacle_planner(local=local)
+        planner.set_blocked(moved)
+        results[local] = planner.update()
+    fast, slow = results[True], results[False]
+    assert fast.iterations == 0 < slow.iterations
+    # a ball of radius R in a corridor of 8 holds about 8 (2 R + 1) cells; the square box
+    # reaching as far held the parallel corridors too (3 656 cells at radius 32)
+    assert 0 < fast.info["local_cells"] <= 8 * (2 * 128 + 1)
+    cold = solve_activity(graph, planner._source_idx, planner._sink_idx, moved,
+                          method="direct")
+    np.testing.assert_allclose(fast.activity, cold.activity, atol=1e-7 * np.ptp(cold.activity))
+
+
+def test_the_change_left_on_the_ball_falls_like_the_corridors_slowest_mode():
+    graph, planner, moved, (freed, taken) = corridor_obstacle_planner()
+    old = planner.result.activity
+    planner.set_blocked(moved)
+    planner.update()
+    operator = planner._solver.operator
+    # the warm start: the old map, zero on the new obstacle cell, its neighbours' mean on the
+    # freed one; its residual lives next to the two cells
+    x = old.copy()
+    x[taken] = 0.0
+    around = dilate(graph, [freed])
+    x[freed] = old[around[~moved[around] & (around != freed)]].mean()
+    near = dilate(graph, [freed, taken])
+    rhs = np.zeros(graph.n_nodes)
+    rhs[planner._source_idx], rhs[planner._sink_idx] = 1.0, -1.0
+    residual = lc.local_residual(graph, operator, x, rhs, near)
+    nonzero = residual != 0
+    width = 8
+    for radius in (16, 32, 64):
+        guess = lb.ball_correction(graph, operator, x.copy(), near[nonzero], residual[nonzero],
+                                   radius, 17_000, np.inf)  # the first ball: no doubling
+        assert guess.cells > 0 and guess.radius == radius
+        # cells of the last layer lie at least R - w along the corridor
+        assert guess.edge_ratio <= 10 * np.exp(-np.pi * (radius - width) / width)
+
+
+def test_a_ball_holding_the_whole_pure_neumann_region_is_not_solved():
+    graph = GridGraph((10, 10))
+    free = np.zeros(graph.n_nodes, dtype=bool)
+    planner = OnlinePlanner(graph, method="multigrid")
+    planner.set_blocked(free)
+    planner.set_source(0)
+    planner.set_sink(99)
+    planner.update()
+    operator = planner._solver.operator
+    x = np.zeros(graph.n_nodes)
+    guess = lb.ball_correction(graph, operator, x, np.array([44, 45]), np.array([1.0, -1.0]),
+                               32, 1000, 1e-10)
+    assert guess.cells == 0 and not x.any()
+
+
+def test_in_open_space_the_obstacle_guess_gives_the_same_map():
+    graph = GridGraph((96, 96))
+    runs = []
+    for local in (True, False):
+        planner = OnlinePlanner(graph, method="multigrid", rtol=1e-10, local_correction=local)
+        mask = np.zeros(graph.n_nodes, dtype=bool)
+        mask[graph.index(np.array([48, 40]))] = True
+        planner.set_blocked(mask)
+        planner.set_source(graph.index(np.array([10, 10])))
+        planner.set_sink(graph.index(np.array([85, 85])))
+        planner.update()
+        mask = np.zeros(graph.n_nodes, dtype=bool)
+        mask[graph.index(np.array([48, 41]))] = True
+        planner.set_blocked(mask)
+        runs.append(planner.update())
+    assert runs[0].info["local_cells"] > 0 and runs[1].info["local_cells"] == 0
+    assert runs[0].iterations <= runs[1].iterations
+    np.testing.assert_allclose(runs[0].activity, runs[1].activity,
+                               atol=1e-8 * np.ptp(runs[1].activity))
