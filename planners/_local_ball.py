@@ -32,9 +32,10 @@ from ._refresh import neighbour_index
 
 __all__ = ["BallGuess", "ball_correction", "grid_ball"]
 
-#: :func:`ball_correction`'s result: cells solved (0: none), the ball's radius, and the
-#: largest change on its last layer over the largest change (``inf`` where none solved)
-BallGuess = namedtuple("BallGuess", "cells radius edge_ratio")
+#: :func:`ball_correction`'s result: cells solved (0: none), the ball's radius, the largest
+#: change on its last layer over the largest change (``inf`` where none solved), and that
+#: ratio for the ball half as wide (None if not solved; the next move's ``previous``)
+BallGuess = namedtuple("BallGuess", "cells radius edge_ratio previous")
 
 
 @njit
@@ -133,20 +134,26 @@ def _ball_system(graph, diagonal, cells):
         (np.concatenate(vals), (np.concatenate(rows), np.concatenate(cols))), shape=(m, m))
 
 
-def ball_correction(graph, operator, x0, changed, delta_rhs, radius, max_cells, contained):
-    """Add to ``x0`` (in place) the answer to ``delta_rhs`` at the node indices ``changed``,
-    solved exactly in the ball of free space around them with zero outside.
+def ball_correction(graph, operator, x0, changed, delta_rhs, radius, max_cells, contained,
+                    previous=None):
+    """Add to ``x0`` (in place) the answer to ``delta_rhs`` at the node indices ``changed``
+    (solved cells), solved exactly in the ball of free space around them with zero outside.
 
     The ball starts ``radius`` cells wide and doubles while the change on its last layer,
     relative to its peak, falls by more than ten times per doubling and is above
     ``contained`` (the rule of :func:`planners._local_correction.local_correction`), up to
-    ``max_cells`` cells. Returns a :data:`BallGuess`.
+    ``max_cells`` cells. ``previous``: that ratio for the ball half as wide, if known (a
+    re-planner passes the last move's, and starts from its radius: the geometry around a
+    moving obstacle changes slowly). Returns a :data:`BallGuess`.
     """
     from scipy.sparse.linalg import splu
 
     unknown = operator.unknown
-    best = None  # (cells, delta, radius, ratio)
-    previous = None
+    changed = np.asarray(changed, dtype=np.int64)
+    if not unknown[changed].all():
+        raise ValueError("changed: every cell must be a solved cell (free, in the plant's "
+                         "and goal's component)")
+    best = None  # (cells, delta, radius, ratio, previous)
     while True:
         ball = grid_ball(graph, unknown, changed, radius, max_cells)
         if ball is None:
@@ -164,12 +171,12 @@ def ball_correction(graph, operator, x0, changed, delta_rhs, radius, max_cells, 
         peak = np.abs(delta).max()
         edge = np.abs(delta[np.searchsorted(cells, last)]).max() if opens else 0.0
         ratio = edge / peak if peak > 0 else 0.0
-        best = (cells, delta, radius, ratio)
+        best = (cells, delta, radius, ratio, previous)
         if ratio <= contained or (previous is not None and ratio > 0.1 * previous):
             break
         previous, radius = ratio, 2 * radius
     if best is None:
-        return BallGuess(0, radius, np.inf)
-    cells, delta, radius, ratio = best
+        return BallGuess(0, radius, np.inf, None)
+    cells, delta, radius, ratio, previous = best
     x0[cells] += delta
-    return BallGuess(int(cells.size), radius, ratio)
+    return BallGuess(int(cells.size), radius, ratio, previous)

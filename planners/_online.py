@@ -205,6 +205,7 @@ class OnlinePlanner:
         self._rhs = None  # the last update's right-hand side, its support and solver key
         # (radius, ratio, residual) the last local first guess ended with
         self._local_hint = (None, None, None)
+        self._obstacle_radius = None  # the radius of the last obstacle move's ball
         self._box_factors = BoxFactors()  # its boxes' factors, while the operator stays
         self._local_shifted = 0  # cells outside the last box that the guess shifted
         n = graph.n_nodes
@@ -440,5 +441,7 @@ class OnlinePlanner:
         nonzero = residual != 0.0
         if not nonzero.any():
             return 0
-        return obstacle_correction(self.graph, problem.operator, x0, cells[nonzero],
-                                   residual[nonzero]).cells
+        guess = obstacle_correction(self.graph, problem.operator, x0, cells[nonzero],
+                                    residual[nonzero], last_radius=self._obstacle_radius)
+        self._obstacle_radius = guess.radius if guess.cells else None
+        return guess.cells

@@ -160,3 +160,41 @@ def test_in_open_space_the_obstacle_guess_gives_the_same_map():
     assert runs[0].iterations <= runs[1].iterations
     np.testing.assert_allclose(runs[0].activity, runs[1].activity,
                                atol=1e-8 * np.ptp(runs[1].activity))
+
+
+def test_a_moving_obstacle_starts_from_half_its_last_ball(monkeypatch):
+    # the geometry around a moving obstacle changes slowly: the next ball starts at half the
+    # last one's radius (which lets it shrink again) instead of doubling up from 16 again
+    graph, planner, moved, (freed, taken) = corridor_obstacle_planner()
+    radii = []
+    search = lb.grid_ball
+
+    def spy(graph, unknown, seeds, radius, max_cells):
+        radii[-1].append(radius)
+        return search(graph, unknown, seeds, radius, max_cells)
+
+    monkeypatch.setattr(lb, "grid_ball", spy)
+    back = planner._blocked.copy()
+    for mask in (moved, back, moved):
+        radii.append([])
+        planner.set_blocked(mask)
+        result = planner.update()
+        assert result.iterations == 0
+    first = lc.LOCAL_RADIUS[2]
+    assert radii[0][0] == first and len(radii[0]) >= 2  # doubled until contained
+    for before, now in zip(radii, radii[1:], strict=False):
+        assert now[0] == max(first, before[-1] // 2)
+
+
+def test_a_changed_cell_outside_the_solved_region_is_an_error():
+    graph = GridGraph((10, 10))
+    blocked = np.zeros(graph.n_nodes, dtype=bool)
+    blocked[44] = True
+    planner = OnlinePlanner(graph, method="multigrid")
+    planner.set_blocked(blocked)
+    planner.set_source(0)
+    planner.set_sink(99)
+    planner.update()
+    with pytest.raises(ValueError, match="changed: every cell must be a solved cell"):
+        lb.ball_correction(graph, planner._solver.operator, np.zeros(graph.n_nodes),
+                           np.array([44, 45]), np.array([1.0, -1.0]), 4, 1000, 1e-10)
