@@ -14,28 +14,56 @@ there, the change left on its last layer is 1e-11-2e-9 of its peak, and no CG it
 left. In the open the ball is a diamond of about the box's reach, and the change still
 falls off algebraically: it saves what the box saved.
 
-Unlike the plant's box, a ball is not kept (the operator changes with every obstacle move,
-so its factor would be stale) and the pieces of free space outside it get no constants (an
-obstacle moving along a corridor changes no resistance, so nothing upstream shifts; one
-that narrows the corridor shifts the map behind it, and CG takes that).
+Unlike the plant's box, a ball is not kept: the operator changes with every obstacle move,
+so its factor would be stale. An obstacle moving along a corridor changes no resistance, so
+nothing behind it shifts; one moving across it does (mid-corridor it blocks more current
+than beside a wall), and so does any move with the inflow everywhere (the current it meets
+differs from cell to cell): the map behind shifts by a constant, the change stops dying out
+along the corridor, and the ball alone left 3-4 CG iterations on the serpentine. There the
+pieces of free space outside the ball take a constant change each, as outside the plant's
+box (:mod:`planners._box_exits`), and no iteration is left. They cost a labelling of the
+grid, so they are tried only where the change stops dying out *and* the ball's exits lie
+apart, which a short search outward tells (:func:`_exits_apart`): in the open the faces
+meet within a step or two and no labelling is made.
 
-:func:`grid_ball` is the compiled breadth-first search; its slow twin in the tests is
-scipy's unweighted shortest paths on the free cells' graph.
+:func:`grid_ball` and :func:`_exits_apart` are compiled breadth-first searches; their slow
+twins in the tests are scipy's unweighted shortest paths on the free cells' graph.
 """
 
 from collections import namedtuple
 
 import numpy as np
 
+from ._box_exits import BoxExits
+from ._graph_solver import _find
 from ._jit import njit
 from ._refresh import neighbour_index
 
 __all__ = ["BallGuess", "ball_correction", "grid_ball"]
 
 #: :func:`ball_correction`'s result: cells solved (0: none), the ball's radius, the largest
-#: change on its last layer over the largest change (``inf`` where none solved), and that
-#: ratio for the ball half as wide (None if not solved; the next move's ``previous``)
-BallGuess = namedtuple("BallGuess", "cells radius edge_ratio previous")
+#: change on its last layer over the largest change (``inf`` where none solved), and the
+#: cells outside the ball whose constant changed (0: none)
+BallGuess = namedtuple("BallGuess", "cells radius edge_ratio shifted")
+
+
+@njit
+def _strides(shape):
+    stride = np.ones(len(shape), dtype=np.int64)
+    for a in range(len(shape) - 2, -1, -1):
+        stride[a] = stride[a + 1] * shape[a + 1]
+    return stride
+
+
+@njit
+def _neighbour(cell, axis, step, shape, stride, periodic):
+    """Flat index of ``cell``'s neighbour ``step`` (+-1) along ``axis``, or -1 if none."""
+    c = (cell // stride[axis]) % shape[axis]
+    if 0 <= c + step < shape[axis]:
+        return cell + step * stride[axis]
+    if periodic[axis] and shape[axis] > 1:
+        return cell - step * (shape[axis] - 1) * stride[axis]
+    return -1
 
 
 @njit
@@ -44,14 +72,8 @@ def _ball_search(shape, periodic, unknown, seeds, radius, max_cells):
     distance ``radius``. Returns (cells in order of distance, how many, where the last
     layer starts, whether that layer has an unknown neighbour outside the ball); ``count``
     is ``max_cells + 1`` if the ball holds more than ``max_cells`` cells."""
-    ndim = len(shape)
-    n = 1
-    for a in range(ndim):
-        n *= shape[a]
-    stride = np.ones(ndim, dtype=np.int64)
-    for a in range(ndim - 2, -1, -1):
-        stride[a] = stride[a + 1] * shape[a + 1]
-    seen = np.zeros(n, dtype=np.uint8)
+    stride = _strides(shape)
+    seen = np.zeros(stride[0] * shape[0], dtype=np.uint8)
     queue = np.empty(max_cells, dtype=np.int64)
     count = 0
     for s in seeds:
@@ -66,17 +88,10 @@ def _ball_search(shape, periodic, unknown, seeds, radius, max_cells):
         if start == end:
             break
         for q in range(start, end):
-            cell = queue[q]
-            for a in range(ndim):
-                c = (cell // stride[a]) % shape[a]
+            for a in range(len(shape)):
                 for step in (-1, 1):
-                    if 0 <= c + step < shape[a]:
-                        nb = cell + step * stride[a]
-                    elif periodic[a] and shape[a] > 1:
-                        nb = cell - step * (shape[a] - 1) * stride[a]
-                    else:
-                        continue
-                    if unknown[nb] and not seen[nb]:
+                    nb = _neighbour(queue[q], a, step, shape, stride, periodic)
+                    if nb >= 0 and unknown[nb] and not seen[nb]:
                         if count == max_cells:
                             return queue, max_cells + 1, 0, False
                         seen[nb] = 1
@@ -86,19 +101,65 @@ def _ball_search(shape, periodic, unknown, seeds, radius, max_cells):
     # the last layer's cells with a free neighbour outside: where the ball is open
     opens = False
     for q in range(start, end):
-        cell = queue[q]
-        for a in range(ndim):
-            c = (cell // stride[a]) % shape[a]
+        for a in range(len(shape)):
             for step in (-1, 1):
-                if 0 <= c + step < shape[a]:
-                    nb = cell + step * stride[a]
-                elif periodic[a] and shape[a] > 1:
-                    nb = cell - step * (shape[a] - 1) * stride[a]
-                else:
-                    continue
-                if unknown[nb] and not seen[nb]:
+                nb = _neighbour(queue[q], a, step, shape, stride, periodic)
+                if nb >= 0 and unknown[nb] and not seen[nb]:
                     opens = True
     return queue, count, start, opens
+
+
+@njit
+def _exits_apart(shape, periodic, unknown, cells, depth):
+    """Whether the free cells just outside the ball ``cells`` fall into two or more groups
+    that no path of at most ``depth`` steps outside the ball joins: a search outward from
+    all of them at once, joining groups where they meet (union-find)."""
+    stride = _strides(shape)
+    n = stride[0] * shape[0]
+    inside = np.zeros(n, dtype=np.uint8)
+    for c in cells:
+        inside[c] = 1
+    group = np.zeros(n, dtype=np.int32)  # 1 + the face group a reached outside cell joined
+    cap = 8 * cells.size + 64
+    queue = np.empty(cap, dtype=np.int64)
+    parent = np.arange(cap)
+    count, groups = 0, 0
+    for c in cells:  # every outside neighbour of the ball starts a group of its own
+        for a in range(len(shape)):
+            for step in (-1, 1):
+                nb = _neighbour(c, a, step, shape, stride, periodic)
+                if nb >= 0 and unknown[nb] and not inside[nb] and group[nb] == 0:
+                    if count == cap:
+                        return True
+                    group[nb] = count + 1
+                    queue[count] = nb
+                    count += 1
+                    groups += 1
+    start, end = 0, count
+    for _ in range(depth + 1):  # the first pass joins neighbouring face cells
+        if groups <= 1 or start == end:
+            break
+        for q in range(start, end):
+            cell = queue[q]
+            for a in range(len(shape)):
+                for step in (-1, 1):
+                    nb = _neighbour(cell, a, step, shape, stride, periodic)
+                    if nb < 0 or not unknown[nb] or inside[nb]:
+                        continue
+                    if group[nb] == 0:
+                        if count == cap:
+                            return groups > 1
+                        group[nb] = group[cell]
+                        queue[count] = nb
+                        count += 1
+                    else:
+                        g = _find(parent, group[cell] - 1)
+                        h = _find(parent, group[nb] - 1)
+                        if g != h:
+                            parent[max(g, h)] = min(g, h)
+                            groups -= 1
+        start, end = end, count
+    return groups > 1
 
 
 def grid_ball(graph, unknown, seeds, radius, max_cells):
@@ -135,16 +196,23 @@ def _ball_system(graph, diagonal, cells):
 
 
 def ball_correction(graph, operator, x0, changed, delta_rhs, radius, max_cells, contained,
-                    previous=None):
+                    pieces=True):
     """Add to ``x0`` (in place) the answer to ``delta_rhs`` at the node indices ``changed``
     (solved cells), solved exactly in the ball of free space around them with zero outside.
 
     The ball starts ``radius`` cells wide and doubles while the change on its last layer,
     relative to its peak, falls by more than ten times per doubling and is above
     ``contained`` (the rule of :func:`planners._local_correction.local_correction`), up to
-    ``max_cells`` cells. ``previous``: that ratio for the ball half as wide, if known (a
-    re-planner passes the last move's, and starts from its radius: the geometry around a
-    moving obstacle changes slowly). Returns a :data:`BallGuess`.
+    ``max_cells`` cells.
+
+    Where the change stops dying out and the ball's exits lie apart (no short path outside
+    joins them: a corridor's two ends), the pieces of free space outside take a constant
+    change each (:class:`planners._box_exits.BoxExits`, if ``pieces``): an obstacle that
+    narrows or widens a corridor shifts the map behind it. The ball then grows by the
+    residual the guess leaves on its faces, relative to ``delta_rhs``, as the plant's box
+    does: contained at ``contained``, doubling while it falls more than ten times.
+
+    Returns a :data:`BallGuess`.
     """
     from scipy.sparse.linalg import splu
 
@@ -153,7 +221,12 @@ def ball_correction(graph, operator, x0, changed, delta_rhs, radius, max_cells, 
     if not unknown[changed].all():
         raise ValueError("changed: every cell must be a solved cell (free, in the plant's "
                          "and goal's component)")
-    best = None  # (cells, delta, radius, ratio, previous)
+    scale = float(np.linalg.norm(delta_rhs))
+    shape = np.asarray(graph.shape, dtype=np.int64)
+    periodic = np.asarray(graph.periodic, dtype=np.bool_)
+    best, best_residual = None, np.inf  # (cells, delta, radius, ratio, exits, constants)
+    previous = previous_residual = None
+    shifting = False  # the change stopped dying out and the exits lie apart
     while True:
         ball = grid_ball(graph, unknown, changed, radius, max_cells)
         if ball is None:
@@ -171,12 +244,30 @@ def ball_correction(graph, operator, x0, changed, delta_rhs, radius, max_cells, 
         peak = np.abs(delta).max()
         edge = np.abs(delta[np.searchsorted(cells, last)]).max() if opens else 0.0
         ratio = edge / peak if peak > 0 else 0.0
-        best = (cells, delta, radius, ratio, previous)
-        if ratio <= contained or (previous is not None and ratio > 0.1 * previous):
+        stalled = previous is not None and ratio > 0.1 * previous
+        if pieces and not shifting and ratio > contained and stalled:
+            shifting = bool(_exits_apart(shape, periodic, unknown, cells, radius))
+        residual, exits, constants = None, None, None
+        if shifting:
+            exits = BoxExits(graph, unknown, cells, factor)
+            guess = exits.guess(delta)
+            delta, constants, residual = guess.delta, guess.constants, guess.residual / scale
+        if residual is None or residual < best_residual:
+            best = (cells, delta, radius, ratio, exits, constants)
+            best_residual = np.inf if residual is None else residual
+        if residual is None:
+            if ratio <= contained or stalled:
+                break
+        elif residual <= contained or (previous_residual is not None
+                                       and residual > 0.1 * previous_residual):
             break
-        previous, radius = ratio, 2 * radius
+        previous, previous_residual, radius = ratio, residual, 2 * radius
     if best is None:
-        return BallGuess(0, radius, np.inf, None)
-    cells, delta, radius, ratio, previous = best
+        return BallGuess(0, radius, np.inf, 0)
+    cells, delta, radius, ratio, exits, constants = best
+    shifted = 0
+    if constants is not None:
+        exits.apply(x0, constants)
+        shifted = exits.n_shifted
     x0[cells] += delta
-    return BallGuess(int(cells.size), radius, ratio, previous)
+    return BallGuess(int(cells.size), radius, ratio, shifted)

@@ -444,4 +444,5 @@ class OnlinePlanner:
         guess = obstacle_correction(self.graph, problem.operator, x0, cells[nonzero],
                                     residual[nonzero], last_radius=self._obstacle_radius)
         self._obstacle_radius = guess.radius if guess.cells else None
+        self._local_shifted = guess.shifted
         return guess.cells

@@ -1,6 +1,8 @@
 """The first guess after an obstacle move (planners._local_ball): the compiled ball search
-against scipy's shortest paths, the ball's system against the Laplacian restricted to it,
-and the corridor physics that makes a ball pay where a box did not."""
+and exits check against scipy's shortest paths, the ball's system against the Laplacian
+restricted to it, and the corridor physics that makes a ball pay where a box did not."""
+
+import functools
 
 import numpy as np
 import pytest
@@ -198,3 +200,97 @@ def test_a_changed_cell_outside_the_solved_region_is_an_error():
     with pytest.raises(ValueError, match="changed: every cell must be a solved cell"):
         lb.ball_correction(graph, planner._solver.operator, np.zeros(graph.n_nodes),
                            np.array([44, 45]), np.array([1.0, -1.0]), 4, 1000, 1e-10)
+
+
+def exits_apart_reference(graph, blocked, cells, depth):
+    """Slow twin of _exits_apart: the free cells outside the ball within depth + 1 hops of
+    its outside neighbours (the faces), joined by the edges the search looks along (one
+    end within depth hops); apart when the faces lie in two components or more."""
+    from scipy.sparse.csgraph import connected_components
+
+    outside = ~blocked
+    outside[cells] = False
+    free_edges = free_adjacency(graph, blocked).tocsr()
+    faces = np.unique(free_edges[cells].indices)
+    faces = faces[outside[faces]]  # the free neighbours of the ball outside it
+    adjacency = free_adjacency(graph, ~outside).tocsr()  # paths outside the ball
+    if faces.size <= 1:
+        return False
+    hops = shortest_path(adjacency, unweighted=True, indices=faces).min(axis=0)
+    coo = adjacency.tocoo()
+    near = np.minimum(hops[coo.row], hops[coo.col]) <= depth
+    keep = near & (np.maximum(hops[coo.row], hops[coo.col]) <= depth + 1)
+    joined = adjacency.copy().tocoo()
+    joined.data = np.where(keep, 1.0, 0.0)
+    joined.eliminate_zeros()
+    _, labels = connected_components(joined.tocsr(), directed=False)
+    return np.unique(labels[faces]).size >= 2
+
+
+@settings(max_examples=60, deadline=None)
+@given(shape=st.sampled_from([(14, 16), (7, 6, 8)]), density=st.sampled_from([0.0, 0.3, 0.5]),
+       seed=st.integers(0, 10_000), radius=st.integers(1, 4), depth=st.integers(0, 3),
+       periodic=st.booleans())
+def test_exits_apart_is_whether_a_short_path_outside_joins_the_faces(shape, density, seed,
+                                                                     radius, depth, periodic):
+    rng = np.random.default_rng(seed)
+    graph = GridGraph(shape, periodic=[periodic] + [False] * (len(shape) - 1))
+    blocked = rng.random(graph.n_nodes) < density
+    free = np.flatnonzero(~blocked)
+    if free.size == 0:
+        return
+    cells, _, _ = lb.grid_ball(graph, ~blocked, free[[free.size // 2]], radius, graph.n_nodes)
+    got = lb._exits_apart(np.asarray(shape), np.asarray(graph.periodic), ~blocked, cells, depth)
+    assert bool(got) == exits_apart_reference(graph, blocked, cells, depth)
+
+
+def test_an_obstacle_moving_across_a_corridor_shifts_the_map_behind_it(monkeypatch):
+    # across the corridor the obstacle changes its resistance (mid-corridor it blocks more
+    # current than beside a wall), so the map behind it shifts by a constant: the pieces
+    # outside the ball take it (planners._box_exits) and no iteration is left; without
+    # them CG needs several
+    n = 200
+    maze = serpentine_maze(n, corridor=8, wall=2)
+    graph = GridGraph(maze.shape)
+    free = np.flatnonzero(~maze.reshape(-1))
+    column = n // 2
+    rows = np.flatnonzero(~maze[:, column])
+    corridor = rows[(rows >= rows[40]) & (rows < rows[40] + 8)]  # one corridor's 8 rows
+    masks = []
+    for row in corridor[[3, 1]]:  # from the middle towards the wall
+        mask = maze.copy()
+        mask[row, column] = True
+        masks.append(mask.reshape(-1))
+    results = {}
+    for pieces in (True, False):
+        planner = OnlinePlanner(graph, method="multigrid", rtol=1e-9)
+        planner.set_blocked(masks[0])
+        planner.set_source(int(free[0]))
+        planner.set_sink(int(free[-1]))
+        planner.update()
+        planner.set_blocked(masks[1])
+        monkeypatch.setattr(lc, "ball_correction",
+                            functools.partial(lb.ball_correction, pieces=pieces))
+        results[pieces] = planner.update()
+    fast, slow = results[True], results[False]
+    assert fast.iterations == 0 < slow.iterations
+    assert fast.info["local_shifted"] > 0 and slow.info["local_shifted"] == 0
+    cold = solve_activity(graph, int(free[0]), int(free[-1]), masks[1], method="direct")
+    np.testing.assert_allclose(fast.activity, cold.activity, atol=1e-7 * np.ptp(cold.activity))
+
+
+def test_in_the_open_the_exits_meet_and_no_pieces_are_made(monkeypatch):
+    made = []
+    real = lb.BoxExits
+    monkeypatch.setattr(lb, "BoxExits", lambda *a: made.append(1) or real(*a))
+    graph = GridGraph((96, 96))
+    planner = OnlinePlanner(graph, method="multigrid", rtol=1e-9)
+    for column in (40, 41, 42):
+        mask = np.zeros(graph.n_nodes, dtype=bool)
+        mask[graph.index(np.array([48, column]))] = True
+        planner.set_blocked(mask)
+        planner.set_source(graph.index(np.array([10, 10])))
+        planner.set_sink(graph.index(np.array([85, 85])))
+        result = planner.update()
+        assert result.status == "converged"
+    assert result.info["local_cells"] > 0 and not made
