@@ -173,13 +173,14 @@ def interior_cell(blocked):
     return tuple(free[np.argmin(np.linalg.norm(free - 0.4 * np.array(blocked.shape), axis=1))])
 
 
-def obstacle_masks(blocked, avoid):
+def obstacle_masks(blocked, avoid, axis=None):
     """Two obstacle masks: ``blocked`` plus one obstacle cell in free space near 0.4 of the
-    way along every axis, and the same cell moved one further along the last axis (the
-    obstacle's one-cell move; both cells free before, neither the plant's nor the goal's)."""
+    way along every axis, and the same cell moved one further along ``axis`` (default the
+    last; the obstacle's one-cell move; both cells free before, neither the plant's nor the
+    goal's)."""
     free = np.argwhere(~blocked)
     order = np.argsort(np.linalg.norm(free - 0.4 * np.array(blocked.shape), axis=1))
-    last = blocked.ndim - 1
+    last = blocked.ndim - 1 if axis is None else axis
     for cell in free[order]:
         step = cell.copy()
         step[last] += 1
@@ -336,14 +337,27 @@ def run_case(name, blocked, *, repeat, rtol, with_direct, with_pyamg):
     # local first guess: the default planner (the set-up updated exactly), the baseline of
     # a new set-up per move (rebuild_setup=False), and reuse_setup=True (the coarse levels
     # kept as they were)
-    box_corner, masks = obstacle_masks(blocked, [start_cell, goal_cell])
-    obstacle = {}
-    modes = {"new": {"rebuild_setup": False}, "default": {}, "reuse": {"reuse_setup": True}}
-    for mode, options in modes.items():
+    # The default is timed for a move along every axis (in a corridor a move across it
+    # changes the corridor's resistance, a move along it does not), the slowest counts, and
+    # the other two modes are timed on that axis.
+    def timed(masks, options):
         planner = OnlinePlanner(graph, rtol=rtol, **options)
         planner.set_source(s)
         planner.set_sink(t)
-        obstacle[mode] = time_obstacle_moves(planner, masks, repeat)
+        return time_obstacle_moves(planner, masks, repeat)
+
+    obstacle, obstacle_axes, slowest = {}, [], None
+    for axis in range(blocked.ndim):
+        corner, masks = obstacle_masks(blocked, [start_cell, goal_cell], axis)
+        default = timed(masks, {})
+        obstacle_axes.append({"axis": axis, "cell": [int(c) for c in corner],
+                              "s": default[0], "it": default[2].iterations})
+        if slowest is None or default[0] > obstacle["default"][0]:
+            obstacle["default"], slowest = default, (corner, masks)
+    box_corner, masks = slowest
+    for mode, options in {"new": {"rebuild_setup": False},
+                          "reuse": {"reuse_setup": True}}.items():
+        obstacle[mode] = timed(masks, options)
     # The on-line mode: a fixed budget of cycles per control tick after the move, each time
     # from a converged map (best of ``repeat``: a single sample caught host stalls).
     budget_seconds, budget = np.inf, None
@@ -382,7 +396,8 @@ def run_case(name, blocked, *, repeat, rtol, with_direct, with_pyamg):
         "budget2_s": budget_seconds,
         "budget2_residual": budget.residual,
         "budget2_descent_reaches_goal": bool(budget_path.reached),
-        "obstacle_corner": list(box_corner),
+        "obstacle_corner": [int(c) for c in box_corner],
+        "obstacle_axes": obstacle_axes,
         **{f"obstacle_{mode}_{key}": value
            for mode, (mean, best, last, setups, reuses, updates) in obstacle.items()
            for key, value in (("s", mean), ("best_s", best), ("it", last.iterations),
@@ -441,10 +456,11 @@ def print_table(rows):
           "bit for bit); sweeps = cold time / one single-thread sweep, measured numba / nominal "
           "1.7 Gcell/s; warm: the plant moves by one cell in the map's corner, mid: in its "
           "interior (each along every axis, the slowest shown); obst: a one-cell obstacle "
-          "moves by one cell, mean of 8 updates (the set-up updated exactly, the default), "
-          "new-setup: a new set-up each "
+          "moves by one cell, mean of 8 updates (the set-up updated exactly, the default; "
+          "along every axis, the slowest shown), new-setup: a new set-up each "
           "(rebuild_setup=False), reuse: with reuse_setup=True (including the new set-ups "
-          "it makes); pyamg = best of SA and RS with CG, setup + solve")
+          "it makes; both on the slowest axis); pyamg = best of SA and RS with CG, setup + "
+          "solve")
     for r in rows:
         print(f"  {r['case']}: solver {r['method']}, residual {r['cold_residual']:.1e} "
               f"(warm {r['warm_residual']:.1e}; local first guess over {r['warm_local_cells']} "
@@ -456,7 +472,9 @@ def print_table(rows):
               f"on-line update with 2 cycles {1e3 * r['budget2_s']:.1f} ms, residual "
               f"{r['budget2_residual']:.1e}, descent "
               f"{'reaches' if r['budget2_descent_reaches_goal'] else 'MISSES'} the goal; "
-              f"obstacle at {tuple(r['obstacle_corner'])}: "
+              f"obstacle at {tuple(r['obstacle_corner'])} (by axis: "
+              + ", ".join(f"axis {a['axis']} {1e3 * a['s']:.1f} ms {a['it']} it"
+                          for a in r["obstacle_axes"]) + "): "
               + "; ".join(
                   f"{mode} best {1e3 * r[f'obstacle_{mode}_best_s']:.1f} ms, last "
                   f"{r[f'obstacle_{mode}_it']} it, set-ups {r[f'obstacle_{mode}_setups']} new "
