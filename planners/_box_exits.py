@@ -39,6 +39,7 @@ from collections import namedtuple
 
 import numpy as np
 
+from ._jit import njit
 from ._refresh import neighbour_index
 
 __all__ = ["BoxExits", "PiecesGuess", "MAX_PIECES"]
@@ -96,7 +97,7 @@ class BoxExits:
         self._box_at = np.concatenate(box_at)
         out_at = np.concatenate(out_at)
         self._g = np.concatenate(g_at)
-        _, labels = graph.connected_components(~outside)
+        labels, n_labels = outside_labels(graph, outside)
         piece_of_face = labels[out_at]
         touching = np.unique(piece_of_face)
         self.n_pieces = int(touching.size)
@@ -105,17 +106,14 @@ class BoxExits:
         self._n_face_cells = int(self._cell_of_face.max()) + 1
         if not 2 <= touching.size <= MAX_PIECES + 1:  # the reference and MAX_PIECES more
             return
-        sizes = np.bincount(labels[outside])[touching]
+        sizes = np.bincount(labels, minlength=n_labels + 1)[touching]
         others = touching[np.arange(touching.size) != np.argmax(sizes)]
-        index = np.full(int(labels.max()) + 1, -1, dtype=np.int64)
+        index = np.full(n_labels + 1, -1, dtype=np.int32)
         index[others] = np.arange(others.size)
         self._piece = index[piece_of_face]  # per face: which constant, -1 the reference
-        shifted = index[np.maximum(labels, 0)]
-        shifted[labels < 0] = -1
         # kept with the box: 4-byte indices (the shifted pieces may be half the grid)
-        members = np.flatnonzero(shifted >= 0)
-        self._members = members.astype(np.int32) if graph.n_nodes < 2**31 else members
-        self._member_piece = shifted[members].astype(np.int32)
+        wide = graph.n_nodes >= 2**31
+        self._members, self._member_piece = piece_members(labels, index, wide)
         self.n_shifted = int(self._members.size)
         k = others.size
         own = self._own = self._piece >= 0  # faces onto a piece that takes a constant
@@ -152,10 +150,63 @@ class BoxExits:
 
     def apply(self, x, constants):
         """Add the pieces' constants to ``x`` (n_nodes,) in place."""
-        x[self._members] += constants[self._member_piece]
+        add_constants(x, self._members, self._member_piece, np.asarray(constants, dtype=float))
 
     def _face_residual(self, current):
         """Norm of the residual on the outside cells next to the box, from the currents
         through the faces (box value minus outside value, times g)."""
         per_cell = np.bincount(self._cell_of_face, weights=current, minlength=self._n_face_cells)
         return float(np.sqrt(np.dot(per_cell, per_cell)))
+
+
+def outside_labels(graph, outside):
+    """(labels, count): the connected pieces of the cells ``outside`` (bool, n_nodes),
+    numbered from 1, 0 elsewhere, as a flat int32 array (``scipy.ndimage.label`` on the grid;
+    with periodic axes, :meth:`GridGraph.connected_components`, which merges across them)."""
+    import scipy.ndimage as ndi
+
+    if any(graph.periodic):
+        count, labels = graph.connected_components(~outside)
+        return (labels + 1).astype(np.int32), int(count)
+    structure = ndi.generate_binary_structure(graph.dim, 1)
+    labels, count = ndi.label(outside.reshape(tuple(graph.shape)), structure=structure,
+                              output=np.int32)
+    return labels.reshape(-1), int(count)
+
+
+def piece_members(labels, index, wide):
+    """The cells whose piece takes a constant (``index[label] >= 0``) and that constant's
+    number, in cell order: int32 arrays (int64 cells if ``wide``), two passes over
+    ``labels``."""
+    count = _count_members(labels, index)
+    members = np.empty(count, dtype=np.int64 if wide else np.int32)
+    piece = np.empty(count, dtype=np.int32)
+    _fill_members(labels, index, members, piece)
+    return members, piece
+
+
+@njit
+def _count_members(labels, index):
+    count = 0
+    for v in labels:
+        if index[v] >= 0:
+            count += 1
+    return count
+
+
+@njit
+def _fill_members(labels, index, members, piece):
+    k = 0
+    for cell in range(labels.size):
+        j = index[labels[cell]]
+        if j >= 0:
+            members[k] = cell
+            piece[k] = j
+            k += 1
+
+
+@njit
+def add_constants(x, members, piece, constants):
+    """x[members] += constants[piece], in place."""
+    for k in range(members.size):
+        x[members[k]] += constants[piece[k]]

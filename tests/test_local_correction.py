@@ -411,3 +411,25 @@ def test_a_box_with_too_many_pieces_outside_keeps_the_zero_outside_answer(monkey
     assert capped.n_pieces == pieces.n_pieces and capped.n_shifted == 0
     guess = capped.guess(delta)
     assert guess.constants is None and guess.residual == guess.baseline > 0
+
+
+def test_the_pieces_members_and_constants_match_numpy():
+    # NumPy twins of the compiled passes of BoxExits: the cells of the pieces that take a
+    # constant, which constant, and adding the constants to the map
+    from planners import _box_exits as bx
+
+    rng = np.random.default_rng(5)
+    labels = rng.integers(0, 6, size=5000).astype(np.int32)  # 0: not outside
+    index = np.array([-1, 0, -1, 1, 2, -1], dtype=np.int32)  # pieces 1, 3, 4 take one
+    for wide in (False, True):
+        members, piece = bx.piece_members(labels, index, wide)
+        expect = np.flatnonzero(index[labels] >= 0)
+        np.testing.assert_array_equal(members, expect)
+        np.testing.assert_array_equal(piece, index[labels[expect]])
+        assert members.dtype == (np.int64 if wide else np.int32)
+    x = rng.normal(size=labels.size)
+    want = x.copy()
+    constants = np.array([0.5, -2.0, 3.25])
+    want[members] += constants[piece]
+    bx.add_constants(x, members, piece, constants)
+    np.testing.assert_array_equal(x, want)
