@@ -433,3 +433,19 @@ def test_the_pieces_members_and_constants_match_numpy():
     want[members] += constants[piece]
     bx.add_constants(x, members, piece, constants)
     np.testing.assert_array_equal(x, want)
+
+
+@pytest.mark.parametrize("periodic", [(False, False), (True, False), (False, False, True)])
+def test_outside_labels_are_the_free_cells_components(periodic):
+    from planners import _box_exits as bx
+
+    rng = np.random.default_rng(6)
+    shape = (17, 13) if len(periodic) == 2 else (9, 8, 7)
+    graph = GridGraph(shape, periodic=periodic)
+    outside = rng.random(graph.n_nodes) < 0.5
+    labels, count = bx.outside_labels(graph, outside)
+    n_comp, reference = graph.connected_components(~outside)  # the slow twin: -1 blocked
+    assert count == n_comp and labels.dtype == np.int32
+    np.testing.assert_array_equal(labels == 0, ~outside)
+    pairs = np.unique(np.stack([labels[outside], reference[outside]]), axis=1)
+    assert pairs.shape[1] == count  # the same partition, numbered from 1
