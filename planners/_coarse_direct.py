@@ -32,7 +32,7 @@ import numpy as np
 
 from ._jit import njit
 
-__all__ = ["SparseCoarsest", "ground_nodes", "grounded_matrix"]
+__all__ = ["KeptChoice", "SparseCoarsest", "ground_nodes", "grounded_matrix"]
 
 
 def ground_nodes(level, matrix=None):
@@ -431,6 +431,73 @@ class DirectLevelModel:
         info["level"] = best
         info["solver"] = SparseCoarsest(levels[best], plans[best])
         return info
+
+
+def _choice_inputs(hierarchy):
+    """What the choice reads besides the levels: the cycle's shape and the model's constants."""
+    m = hierarchy.direct_model
+    return (hierarchy.cycle, hierarchy.top_repeats, hierarchy.pre_smooth, hierarchy.post_smooth,
+            hierarchy.first_csr, type(m), m.payback_cycles, m.setup_overhead,
+            m.setup_per_operator_entry, m.setup_per_entry, m.setup_per_flop, m.min_gain,
+            m.max_fill_ratio)
+
+
+class KeptChoice:
+    """The last choice of a direct level and what it followed from, so that a set-up update
+    (an obstacle move) that leaves all of that as it was takes the choice again without
+    building the levels below the factored one (on the 1024^2 serpentine: six levels built,
+    aggregated, planned and thrown away, ~9 of 14 ms of a rebuild).
+
+    Exact: the levels below level ``k`` follow from level ``k``'s pattern, which of its
+    entries are non-zero (the blocks rule reads ``data != 0``) and its block coordinates, as
+    long as the blocks rule made them all (the greedy rule reads the values); with no
+    excess on the levels ``first_csr..k`` (pure Neumann) every component is grounded at its
+    first node, which the pattern fixes too. The plans and the model's numbers are then the
+    same, and so is the choice; only level ``k``'s factor is made again (its values changed).
+    """
+
+    def __init__(self, level, signatures, info, inputs):
+        self.level = level
+        self._signatures = signatures  # j -> (indptr, indices, data != 0, coords)
+        self._info = info
+        self._inputs = inputs
+
+    @classmethod
+    def of(cls, hierarchy, built, below_by_blocks):
+        """The kept choice of ``hierarchy.direct`` (None where it cannot be taken again);
+        ``built``: level -> (level, block coordinates) of the levels just made."""
+        info = hierarchy.direct
+        k = info["level"]
+        if k is None or not below_by_blocks or hierarchy.direct_level is not None:
+            return None
+        signatures = {}
+        for j in range(hierarchy.first_csr, k + 1):
+            level, coords = built[j]
+            if level.excess.any():
+                return None
+            signatures[j] = (level.indptr, level.indices, level.data != 0, coords)
+        kept = {key: info[key] for key in ("level", "candidates", "dense_cost", "plans")}
+        return cls(k, signatures, kept, _choice_inputs(hierarchy))
+
+    def matches(self, j, level, coords, hierarchy):
+        """Whether level ``j`` (with its block coordinates) is the one the choice saw."""
+        sig = self._signatures.get(j)
+        if sig is None or _choice_inputs(hierarchy) != self._inputs:
+            return False
+        indptr, indices, nonzero, seen = sig
+        return (not level.excess.any()
+                and np.array_equal(level.indptr, indptr)
+                and np.array_equal(level.indices, indices)
+                and np.array_equal(level.data != 0, nonzero)
+                and np.array_equal(coords, seen))
+
+    def again(self, level):
+        """The choice's dict for the level ``self.level`` as it is now: its new factor."""
+        plan = self._info["plans"][self.level]
+        if not plan.reusable_for(level):  # the pattern and zero excess fix it (see above)
+            raise RuntimeError("kept direct level: its plan no longer fits (a bug)")
+        return {**self._info, "solver": SparseCoarsest(level, plan),
+                "plans_reused": len(self._info["plans"]), "kept": self}
 
 
 def choose_direct_level(hierarchy):

@@ -60,7 +60,13 @@ from ._cg_vectors import (  # the CG vector kernels (threaded for long vectors)
     residual_step_keep,
     scale_step,
 )
-from ._coarse_direct import DirectLevelModel, choose_direct_level, coarsest_solve, ground_nodes
+from ._coarse_direct import (
+    DirectLevelModel,
+    KeptChoice,
+    choose_direct_level,
+    coarsest_solve,
+    ground_nodes,
+)
 from ._jit import njit
 from ._solver_base import ActivitySolver
 
@@ -589,7 +595,20 @@ class AggregationHierarchy:
     def _coarsen(self, level, coords, rule, keep_work):
         """Aggregate ``level`` (the last of :attr:`levels`) down to the coarsest and set up
         the cycle's state; the work vectors of the first ``keep_work`` levels stay."""
+        last = getattr(self, "direct", None)
+        kept = last.get("kept") if last else None  # the last choice, if it can be taken again
+        built = {}  # level -> (level, block coordinates): what the levels below follow from
+        below_by_blocks = rule == "blocks"
+        taken = False
         while level.n > self.coarsest_size:
+            j = len(self.levels) - 1
+            built[j] = (level, coords)
+            if kept is not None:
+                if not kept.matches(j, level, coords, self):
+                    kept = None
+                elif j == kept.level:
+                    taken = True
+                    break  # the same levels below, and the same choice: not built again
             if rule == "blocks":
                 for _ in range(4):  # halve the cells until the level shrinks enough
                     coords = coords // 2
@@ -604,6 +623,7 @@ class AggregationHierarchy:
                         break
                 else:
                     rule = "greedy"  # cells no longer shrink the level: go topological
+                    below_by_blocks = False
                     continue
                 coords_next = np.zeros((n_agg, coords.shape[1]), dtype=np.int64)
                 coords_next[aggregate] = coords
@@ -616,14 +636,20 @@ class AggregationHierarchy:
             level = level.galerkin(aggregate, n_agg)
             self.levels.append(level)
         self.coarsest = None
+        built[len(self.levels) - 1] = (level, coords)
+        if not taken and kept is not None and len(self.levels) - 1 == kept.level:
+            taken = kept.matches(kept.level, level, coords, self)  # the coarsest itself
         # the orderings of the last choice: a rebuild after an obstacle move reuses those of
         # the levels whose pattern stayed (EnvelopePlan.reusable_for; 15 of 29 ms of a
         # rebuild on the 1024^2 serpentine went to ordering its levels again)
-        last = getattr(self, "direct", None)
         self.envelope_plans = last.pop("plans", {}) if last else {}
         self.direct = None  # what the choice of a sparse direct level found (see _coarse_direct)
         if self.direct_coarse and self.cycle != "K":
-            self.direct = choose_direct_level(self)
+            if taken:
+                self.direct = kept.again(self.levels[-1])
+            else:
+                self.direct = choose_direct_level(self)
+                self.direct["kept"] = KeptChoice.of(self, built, below_by_blocks)
             self.envelope_plans = {}
             k = self.direct["level"]
             if k is not None:

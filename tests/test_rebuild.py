@@ -244,25 +244,40 @@ def test_rebuild_at_a_periodic_seam(extra):
         assert_same_hierarchy(solver.hierarchy, GridMultigridSolver(after.operator).hierarchy)
 
 
-def test_rebuild_in_a_maze_reuses_the_orderings_of_its_direct_level():
+@pytest.mark.parametrize("boundary", ["neumann", "dirichlet"])
+def test_rebuild_in_a_maze_takes_its_direct_level_again(boundary):
     # an obstacle moving along a corridor changes a few conductances of every coarse level
-    # but not their patterns: the orderings of the last choice are taken again, and the
-    # set-up, the direct level's factor included, is still a new one's bit for bit
+    # but not their patterns: with pure Neumann levels the last choice of the direct level
+    # is taken again without building the levels below it (planners._coarse_direct.
+    # KeptChoice), with Dirichlet walls (excess: the grounding reads values) the levels
+    # are built and only the orderings are reused; either way the set-up, the direct
+    # level's factor included, is still a new one's bit for bit
     maze = serpentine_maze(192, corridor=8, wall=2)
     graph = GridGraph(maze.shape)
     free = np.flatnonzero(~maze.reshape(-1))
     s, t = int(free[0]), int(free[-1])
     row = int(np.flatnonzero(~maze[:, 96])[40])  # a corridor's row, away from its turns
-    solver = None
+    solver = kept = None
     for column in range(90, 95):
         mask = maze.copy()
         mask[row, column] = True
-        op = problem(graph, mask.reshape(-1), "neumann", s, t).operator
+        op = problem(graph, mask.reshape(-1), boundary, s, t).operator
         if solver is None:
             solver = GridMultigridSolver(op)
             assert isinstance(solver.hierarchy.coarsest, SparseCoarsest)
+            kept = solver.hierarchy.direct["kept"]
+            assert (kept is None) == (boundary == "dirichlet")
             continue
         assert solver.rebuild(op) is not None
         direct = solver.hierarchy.direct
         assert direct["plans_reused"] == len(direct["plans"]) >= 1
+        assert direct["kept"] is kept  # taken again (neumann), or never kept (dirichlet)
         assert_same_hierarchy(solver.hierarchy, GridMultigridSolver(op).hierarchy)
+    # a 4 x 4 obstacle fills whole blocks: the coarse levels' patterns change, the choice is
+    # made afresh, and the set-up is still a new one's
+    mask = maze.copy()
+    mask[row - 1:row + 3, 60:64] = True
+    op = problem(graph, mask.reshape(-1), boundary, s, t).operator
+    assert solver.rebuild(op) is not None
+    assert solver.hierarchy.direct["kept"] is not kept or kept is None
+    assert_same_hierarchy(solver.hierarchy, GridMultigridSolver(op).hierarchy)
