@@ -42,7 +42,7 @@ import numpy as np
 from ._jit import njit
 from ._refresh import neighbour_index
 
-__all__ = ["BoxExits", "PiecesGuess", "MAX_PIECES"]
+__all__ = ["BoxExits", "PiecesGuess", "MAX_PIECES", "add_guess", "grown_enough"]
 
 #: boxes cutting off more pieces than this get none of their constants: each costs a box
 #: solve and a column of the box's size (the 1024^2 serpentine's 129^2 box cuts off 13; a
@@ -157,6 +157,28 @@ class BoxExits:
         through the faces (box value minus outside value, times g)."""
         per_cell = np.bincount(self._cell_of_face, weights=current, minlength=self._n_face_cells)
         return float(np.sqrt(np.dot(per_cell, per_cell)))
+
+
+def grown_enough(ratio, previous, residual, previous_residual, contained):
+    """The rule that ends a local guess's growth (a plant's box, an obstacle's ball): with
+    no pieces (``residual`` None), once the change on its open sides relative to its peak
+    (``ratio``) is ``contained`` or fell less than ten times since the region half as wide
+    (``previous``); with pieces, the same for the residual left on its faces."""
+    if residual is None:
+        return ratio <= contained or (previous is not None and ratio > 0.1 * previous)
+    return residual <= contained or (previous_residual is not None
+                                     and residual > 0.1 * previous_residual)
+
+
+def add_guess(x0, cells, delta, exits, constants):
+    """Add a local guess to ``x0`` in place: ``delta`` at ``cells`` and, where the pieces
+    outside took ``constants`` (not None), those; returns the cells outside shifted."""
+    shifted = 0
+    if constants is not None:
+        exits.apply(x0, constants)
+        shifted = exits.n_shifted
+    x0[cells] += delta
+    return shifted
 
 
 def outside_labels(graph, outside):

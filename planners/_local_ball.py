@@ -34,7 +34,7 @@ from collections import namedtuple
 
 import numpy as np
 
-from ._box_exits import BoxExits
+from ._box_exits import BoxExits, add_guess, grown_enough
 from ._graph_solver import _find
 from ._jit import njit
 from ._refresh import neighbour_index
@@ -255,19 +255,11 @@ def ball_correction(graph, operator, x0, changed, delta_rhs, radius, max_cells, 
         if residual is None or residual < best_residual:
             best = (cells, delta, radius, ratio, exits, constants)
             best_residual = np.inf if residual is None else residual
-        if residual is None:
-            if ratio <= contained or stalled:
-                break
-        elif residual <= contained or (previous_residual is not None
-                                       and residual > 0.1 * previous_residual):
+        if grown_enough(ratio, previous, residual, previous_residual, contained):
             break
         previous, previous_residual, radius = ratio, residual, 2 * radius
     if best is None:
         return BallGuess(0, radius, np.inf, 0)
     cells, delta, radius, ratio, exits, constants = best
-    shifted = 0
-    if constants is not None:
-        exits.apply(x0, constants)
-        shifted = exits.n_shifted
-    x0[cells] += delta
+    shifted = add_guess(x0, cells, delta, exits, constants)
     return BallGuess(int(cells.size), radius, ratio, shifted)

@@ -40,7 +40,7 @@ from collections import OrderedDict, namedtuple
 
 import numpy as np
 
-from ._box_exits import BoxExits
+from ._box_exits import BoxExits, add_guess, grown_enough
 from ._local_ball import ball_correction
 
 __all__ = ["BoxFactors", "LocalGuess", "box_bounds", "local_correction", "local_limits",
@@ -323,21 +323,13 @@ def local_correction(graph, operator, x0, changed, delta_rhs, radius=None, max_c
             best, best_residual = candidate, (np.inf if residual is None else residual)
         if np.all(lo == 0) and np.all(hi == shape):  # the whole grid
             break
-        if residual is None:
-            if ratio <= CONTAINED or (previous is not None and ratio > 0.1 * previous):
-                break
-        elif residual <= CONTAINED or (previous_residual is not None
-                                       and residual > 0.1 * previous_residual):
+        if grown_enough(ratio, previous, residual, previous_residual, CONTAINED):
             break
         previous, previous_residual, radius = ratio, residual, 2 * radius
     if best is None:
         return LocalGuess(0, radius, None, None, 0)
     cells, delta, constants, exits, used, before, before_residual = best
-    shifted = 0
-    if constants is not None:
-        exits.apply(x0, constants)
-        shifted = exits.n_shifted
-    x0[cells] += delta
+    shifted = add_guess(x0, cells, delta, exits, constants)
     return LocalGuess(int(cells.size), used, before, before_residual, shifted)
 
 
