@@ -434,9 +434,11 @@ class DirectLevelModel:
 
 
 def _choice_inputs(hierarchy):
-    """What the choice reads besides the levels: the cycle's shape and the model's constants."""
+    """What the levels below and the choice read besides the levels: the coarsening's and the
+    cycle's settings and the model's constants."""
     m = hierarchy.direct_model
-    return (hierarchy.cycle, hierarchy.top_repeats, hierarchy.pre_smooth, hierarchy.post_smooth,
+    return (hierarchy.coarsest_size, hierarchy.min_coarsening, hierarchy.cycle,
+            hierarchy.top_repeats, hierarchy.pre_smooth, hierarchy.post_smooth,
             hierarchy.first_csr, type(m), m.payback_cycles, m.setup_overhead,
             m.setup_per_operator_entry, m.setup_per_entry, m.setup_per_flop, m.min_gain,
             m.max_fill_ratio)
