@@ -13,8 +13,9 @@ maps of ``bench_planners.py``:
 * moves: the plant by one cell at the map's corner and in its interior (``interior/a``:
   along axis a; in a corridor a move along it shifts the whole map behind the plant, a move
   across it changes the map only nearby), and a one-cell
-  obstacle moved by one cell (plant at the corner; and, as ``obst/free``, with the inflow
-  spread over every free cell, ``source="free"``, whose map a plant move does not change);
+  obstacle moved by one cell (``obstacle/a``: along axis a, plant at the corner; and, as
+  ``obst/free``, along the last axis with the inflow spread over every free cell,
+  ``source="free"``, whose map a plant move does not change);
   each sample starts from the map converged before the move;
 * columns: the best time of the update, as a fraction of a cold ``solve_activity``; its
   relative residual; the angle between its node speed vectors (:func:`planners.node_velocity`)
@@ -127,7 +128,6 @@ def moves(blocked, graph):
     s2 = graph.index(np.array(moved(blocked, start)))
     mid = interior_cell(blocked)
     m1 = graph.index(np.array(mid))
-    _, masks = obstacle_masks(blocked, [start, goal])
     flat = blocked.reshape(-1)
 
     def plant(node, mask=flat):
@@ -139,12 +139,18 @@ def moves(blocked, graph):
     # the interior move along each axis: in a corridor, across it and along it differ most
     interior = {f"interior/{axis}": (plant(m1), plant(graph.index(np.array(cell))), None)
                 for axis, cell in axis_moves(blocked, mid).items()}
+    # the obstacle's move along each axis: in a corridor a move across it changes the
+    # corridor's resistance (the map behind shifts), a move along it does not
+    obstacle = {}
+    for axis in range(blocked.ndim):
+        _, masks = obstacle_masks(blocked, [start, goal], axis)
+        obstacle[f"obstacle/{axis}"] = (plant(s, masks[0]), plant(s, masks[1]), None)
     return {
         "corner": (plant(s), plant(s2), None),
         **interior,
-        "obstacle": (plant(s, masks[0]), plant(s, masks[1]), None),
+        **obstacle,
         # the inflow spread over every free cell: plant moves change nothing, obstacle moves
-        # change every cell's share
+        # change every cell's share (the move along the last axis)
         "obst/free": (plant("free", masks[0]), plant("free", masks[1]), s),
     }, graph.index(np.array(goal))
 

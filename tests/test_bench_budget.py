@@ -28,7 +28,8 @@ def test_budgeted_updates_are_compared_with_the_converged_map():
     assert median == 0.0 and along == 0.0 and gap == 0.0 and reaches
     rows = bench.run_case("blocks 40²", blocked, cycles=(1, 8), repeat=1, rtol=1e-8)
     assert [(r["move"], r["cycles"]) for r in rows] == [
-        (m, k) for m in ("corner", "interior/0", "interior/1", "obstacle", "obst/free")
+        (m, k) for m in ("corner", "interior/0", "interior/1", "obstacle/0", "obstacle/1",
+                         "obst/free")
         for k in (1, 8)]
     for r in rows:
         assert r["iterations"] <= r["cycles"] and r["seconds"] > 0 and r["reaches_goal"]
