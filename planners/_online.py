@@ -98,7 +98,8 @@ def _neighbour_mean(graph, x, known, cells):
 
 
 def _frozen(weights):
-    """``weights`` made read-only: results of several updates may share the array."""
+    """``weights`` (or their nodes) made read-only: results of several updates may share the
+    array, and a problem keeps what it computed from them with the free space."""
     weights.setflags(write=False)
     return weights
 
@@ -245,7 +246,7 @@ class OnlinePlanner:
             return
         self._source = _frozen(node_weights(resolve_free(source, None, "source"),
                                             self.graph.n_nodes, "source"))
-        self._source_idx = _support(source, self._source)
+        self._source_idx = _frozen(_support(source, self._source))  # (see Problem's kept part)
         self._source_own = _exact_zeros(source)
 
     def set_sink(self, sink):
@@ -310,7 +311,7 @@ class OnlinePlanner:
         if self._source_free and (self._source is None or not self._space_valid):
             # resolved for the mask of the free space in use (valid: the last update's mask)
             free = ~blocked
-            self._source_idx = np.flatnonzero(free)
+            self._source_idx = _frozen(np.flatnonzero(free))
             self._source = _frozen(free / self._source_idx.size)
             self._source_own = True
         for name, idx in (("source", self._source_idx), ("sink", self._sink_idx)):

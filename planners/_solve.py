@@ -137,9 +137,30 @@ class FreeSpace:
         if components is None:
             components = graph.connected_components(blocked)
         self.n_comp, self.labels = components
-        # one entry each (the last live set / operator): every entry holds n-long arrays
+        # one entry each (the last live set / operator / source): every entry holds n-long
+        # arrays
         self._reach = None  # (live key, reached, _ProblemLabels)
         self._setup = None  # (setup key, Operator, Dirichlet rhs or None)
+        self._source = None  # (source weights, their nodes, _SourcePart)
+
+
+class _SourcePart:
+    """What a problem computes from the plant's weights alone, given the free space's labels
+    (``labels``, ``mass``: the weights' components and their mass per component) and, per set
+    of live components (``live_key``), the kept weights, the source array and the inflow per
+    live component (``live``).
+
+    A re-planner keeps one per free space and plant: with the inflow everywhere
+    (``source="free"``) the plant's weights cover every free node, and recomputing these
+    n-long gathers and scatters at every goal move took 23 of 32 ms of an update on the
+    1024^2 serpentine.
+    """
+
+    def __init__(self, labels, source_w, src_idx, n_comp, kept):
+        self.kept = kept  # shared by the problems of one free space and plant
+        self.labels = labels[src_idx]
+        self.mass = np.bincount(self.labels, weights=source_w[src_idx], minlength=n_comp)
+        self.live = None  # (live key, keep, w_src, total, inflow, source-only rhs or None)
 
 
 def _shared(a):
@@ -263,8 +284,9 @@ class Problem:
         # plant and goal occupy few nodes: work on their indices, not on n-long masks
         src_idx = np.flatnonzero(source_w) if source_idx is None else source_idx
         snk_idx = np.flatnonzero(sink_w) if sink_idx is None else sink_idx
-        src_lab, snk_lab = labels[src_idx], labels[snk_idx]  # never -1: checked free
-        src_mass = np.bincount(src_lab, weights=source_w[src_idx], minlength=n_comp)
+        part = self._source_part(space, labels, source_w, src_idx, n_comp)
+        src_lab, snk_lab = part.labels, labels[snk_idx]  # never -1: checked free
+        src_mass = part.mass
         snk_mass = np.bincount(snk_lab, weights=sink_w[snk_idx], minlength=n_comp)
         live = (src_mass > 0) & (snk_mass > 0)
         live_ids = np.flatnonzero(live)
@@ -297,19 +319,25 @@ class Problem:
         self.reached = reached
         new_of = np.full(n_comp, -1, dtype=np.int64)
         new_of[live_ids] = np.arange(live_ids.size)
-        keep_src = live[src_lab]
         keep_snk = live[snk_lab]
         if self.reachable:
-            w_src = source_w[src_idx][keep_src]
-            total = w_src.sum()
-            w_src = w_src / total
-            if own_weights and total == 1.0 and keep_src.all():
-                source = source_w  # already exactly w_src on its support, +0.0 elsewhere
-            else:
-                source = np.zeros(n)
-                source[src_idx[keep_src]] = w_src
-            # per live component the outflow must balance its inflow (solvability)
-            inflow = np.bincount(new_of[src_lab[keep_src]], weights=w_src, minlength=live_ids.size)
+            if part.live is None or part.live[0] != (live_key, own_weights):
+                keep_src = live[src_lab]
+                w_src = source_w[src_idx][keep_src]
+                total = w_src.sum()
+                w_src = w_src / total
+                if own_weights and total == 1.0 and keep_src.all():
+                    source = source_w  # already exactly w_src on its support, +0.0 elsewhere
+                else:
+                    source = np.zeros(n)
+                    source[src_idx[keep_src]] = w_src
+                    if part.kept:  # results of several updates share it
+                        _shared(source)
+                # per live component the outflow must balance its inflow (solvability)
+                inflow = np.bincount(new_of[src_lab[keep_src]], weights=w_src,
+                                     minlength=live_ids.size)
+                part.live = ((live_key, own_weights), keep_src, w_src, source, inflow, None)
+            _, keep_src, w_src, source, inflow, _ = part.live
             lab_snk = new_of[snk_lab[keep_snk]]
             w_snk = sink_w[snk_idx][keep_snk]
             outflow = np.bincount(lab_snk, weights=w_snk, minlength=live_ids.size)
@@ -340,9 +368,13 @@ class Problem:
             if space is not None:
                 space._setup = (self.setup_key, operator, fixed_rhs)
         if boundary == "neumann":
-            # source - sink, written only where either is non-zero (the same numbers)
-            rhs = np.zeros(n)
-            rhs[src_idx[keep_src]] = w_src
+            # source - sink, written only where either is non-zero (the same numbers); the
+            # source's part is kept with the plant's (it is a scatter over its support)
+            if part.live[5] is None:
+                rhs_source = np.zeros(n)
+                rhs_source[src_idx[keep_src]] = w_src
+                part.live = (*part.live[:5], _shared(rhs_source))
+            rhs = part.live[5].copy()
             rhs[clamped] -= w_snk  # clamped: the kept goal nodes, distinct indices
         else:
             rhs = fixed_rhs
@@ -351,6 +383,20 @@ class Problem:
                 self.message = "; ".join(messages)
         self.operator = operator
         self.rhs = rhs
+
+    @staticmethod
+    def _source_part(space, labels, source_w, src_idx, n_comp):
+        """The plant's :class:`_SourcePart`: kept in ``space`` for read-only weights and
+        nodes (a re-planner's, the same arrays until the plant or the mask moves), else made
+        for this problem alone."""
+        kept = space is not None and not (source_w.flags.writeable or src_idx.flags.writeable)
+        if kept and space._source is not None and space._source[0] is source_w \
+                and space._source[1] is src_idx:
+            return space._source[2]
+        part = _SourcePart(labels, source_w, src_idx, n_comp, kept)
+        if kept:
+            space._source = (source_w, src_idx, part)
+        return part
 
     @property
     def labels(self):

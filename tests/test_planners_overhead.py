@@ -474,3 +474,40 @@ def test_pcg_equals_its_textbook_twin_and_reports_the_true_residual(
     r = np.empty_like(b)
     level.residual(x, b, r)
     assert got[2] == np.sqrt(gs.dot(r, r)) / np.sqrt(gs.dot(b, b))
+
+
+@pytest.mark.parametrize("name", [n for n in problems() if problems()[n][3] is not None],
+                         ids=str)
+def test_a_kept_source_part_gives_a_fresh_problems_numbers(name):
+    # a re-planner's problems share what they compute from the plant's (read-only) weights
+    # with the free space; goal moves then reuse it, and every array is a fresh problem's
+    from planners._solve import FreeSpace
+
+    graph, source, sink, blocked, boundary = problems()[name]
+    g, src, snk, b = check_inputs(graph, source, sink, blocked, boundary)
+    src = src.copy()
+    src.setflags(write=False)
+    src_idx = np.flatnonzero(src)
+    src_idx.setflags(write=False)
+    space = FreeSpace(g, b)
+    free = np.flatnonzero(~b)
+    sinks = [snk, *(np.eye(g.n_nodes)[node] for node in free[-3:])]  # the goal moves
+    parts = set()
+    for w in sinks:
+        shared = Problem(g, src, w, b, boundary, space=space, source_idx=src_idx)
+        fresh = Problem(g, src, w, b, boundary)
+        assert shared.reachable == fresh.reachable
+        for field in ("rhs", "source", "sink"):
+            np.testing.assert_array_equal(getattr(shared, field), getattr(fresh, field),
+                                          err_msg=field)
+            np.testing.assert_array_equal(np.signbit(getattr(shared, field)),
+                                          np.signbit(getattr(fresh, field)), err_msg=field)
+        assert shared.message == fresh.message
+        parts.add(id(space._source[2]))
+        if shared.reachable and shared.source is not src:
+            assert not shared.source.flags.writeable  # shared by the problems of the space
+    assert len(parts) == 1  # made once, for every goal
+    writable = src.copy()  # a caller's own array: nothing is kept
+    space_of_writable = FreeSpace(g, b)
+    Problem(g, writable, snk, b, boundary, space=space_of_writable)
+    assert space_of_writable._source is None
