@@ -160,7 +160,8 @@ class _SourcePart:
         self.kept = kept  # shared by the problems of one free space and plant
         self.labels = labels[src_idx]
         self.mass = np.bincount(self.labels, weights=source_w[src_idx], minlength=n_comp)
-        self.live = None  # (live key, keep, w_src, total, inflow, source-only rhs or None)
+        # ((live key, own weights), keep_src, w_src, source, inflow, the source's rhs or None)
+        self.live = None
 
 
 def _shared(a):
@@ -368,13 +369,17 @@ class Problem:
             if space is not None:
                 space._setup = (self.setup_key, operator, fixed_rhs)
         if boundary == "neumann":
-            # source - sink, written only where either is non-zero (the same numbers); the
-            # source's part is kept with the plant's (it is a scatter over its support)
-            if part.live[5] is None:
-                rhs_source = np.zeros(n)
-                rhs_source[src_idx[keep_src]] = w_src
-                part.live = (*part.live[:5], _shared(rhs_source))
-            rhs = part.live[5].copy()
+            # source - sink, written only where either is non-zero (the same numbers); a kept
+            # source part keeps the source's scatter too, and the problem copies it
+            if not part.kept:
+                rhs = np.zeros(n)
+                rhs[src_idx[keep_src]] = w_src
+            else:
+                if part.live[5] is None:
+                    rhs_source = np.zeros(n)
+                    rhs_source[src_idx[keep_src]] = w_src
+                    part.live = (*part.live[:5], _shared(rhs_source))
+                rhs = part.live[5].copy()
             rhs[clamped] -= w_snk  # clamped: the kept goal nodes, distinct indices
         else:
             rhs = fixed_rhs
