@@ -7,7 +7,9 @@ Neumann obstacles, relative residual 1e-8) is solved by
 * ``planners.solve_activity`` cold (``method="auto"``: the grid multigrid), on the threads of
   ``--threads`` (default: ``planners.get_num_threads()``) and, for comparison, on one thread,
 * a warm re-plan after the plant moves by one cell: ``planners.OnlinePlanner.update`` (previous
-  map as the start, solver set-up kept), and for reference ``solve_activity(initial=...)``,
+  map as the start, solver set-up kept), and for reference ``solve_activity(initial=...)``;
+  and after a one-cell obstacle moves by one cell along each axis (the slowest counts),
+  the set-up updated exactly, made anew, or reused,
 * pyamg (smoothed aggregation and Ruge-Stuben, each preconditioning CG; setup + solve, the
   faster of the two is reported) on the same grounded Laplacian,
 * scipy's sparse direct solve (SuperLU, COLAMD ordering; 2-D only: 3-D fill-in is hopeless),

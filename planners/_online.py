@@ -145,13 +145,18 @@ class OnlinePlanner:
         result
         is the same either way (the solve still runs to ``rtol``). After an obstacle move
         on a grid the same is done for the change the move makes: the warm start's residual
-        around the cells that joined or left the solved region is solved in a box there.
+        around the cells that joined or left the solved region is solved in the ball of
+        free space around them (:mod:`planners._local_ball`), which follows a maze's
+        corridors, with the pieces outside it shifted where the move changes a corridor's
+        resistance.
     rebuild_setup : bool, default True
         On grids (2-D, 3-D multigrid), an obstacle move that changes a few cells updates the
         multigrid set-up instead of making a new one: the finest level and the block grid
-        are patched around the change and the smaller levels below are built again
+        are patched around the change and the smaller levels below are built again (on a
+        maze, whose direct coarse level kept its pattern, that level is taken again without
+        the levels below it: :class:`~planners._coarse_direct.KeptChoice`)
         (:meth:`GridMultigridSolver.rebuild`). The set-up, and so every map, is the same bit
-        for bit as a new one, for 13-25 ms instead of ~50 ms at 1024^2 and ~21 instead of
+        for bit as a new one, for 8-25 ms instead of ~50 ms at 1024^2 and ~21 instead of
         ~90 ms at 128^3 (the benchmark's maps). A new one is made where a 2 x 2 (x 2) block
         around the change is cut into pieces (or lies next to one that is) and where more
         than 1/16 of the cells changed.
