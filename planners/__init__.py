@@ -5,6 +5,7 @@ of a graph (a regular grid or a learned one), obstacles blocking it; the descent
 equilibrium map leads from the plant to the goal.
 """
 
+from ._buffers import release_buffers
 from ._graph import Graph
 from ._grid import GridGraph
 from ._memory import avoid_hugepage_stalls
@@ -25,6 +26,7 @@ __all__ = [
     "avoid_hugepage_stalls",
     "get_num_threads",
     "register_solver",
+    "release_buffers",
     "relax",
     "set_num_threads",
     "solve_activity",

@@ -70,6 +70,7 @@ from functools import cache
 
 import numpy as np
 
+from ._buffers import POOL
 from ._graph_solver import _sort_row
 from ._jit import njit
 
@@ -528,7 +529,7 @@ def _aggregate(active, c0, c1, c2, generic):
         labels, counts = _tables2()
         code = np.empty(n_blocks, dtype=np.uint8)
         n_agg = _codes2(n1, n2, a, f1, f2, counts, code)
-        agg = np.empty(a.size, dtype=np.int64)
+        agg = POOL.empty(a.size, dtype=np.int64)
         coords = np.zeros((n_agg, 3), dtype=np.int64)
         _number2(n1, n2, code, labels, counts, agg, coords)
         return agg, n_agg, coords
@@ -537,7 +538,7 @@ def _aggregate(active, c0, c1, c2, generic):
         acode = np.empty(n_blocks, dtype=np.uint8)
         ecode = np.empty(n_blocks, dtype=np.uint16)
         n_agg = _codes3(n0, n1, n2, a, f0, f1, f2, root_bits, popcount, acode, ecode)
-        agg = np.empty(a.size, dtype=np.int64)
+        agg = POOL.empty(a.size, dtype=np.int64)
         coords = np.empty((n_agg, 3), dtype=np.int64)
         _number3(n0, n1, n2, acode, ecode, roots, root_bits, popcount, agg, coords)
         return agg, n_agg, coords
@@ -1450,8 +1451,8 @@ def _galerkin(shape, diag, excess, c0, c1, c2, aggregate, n_aggregates, generic)
     else:
         cap = 6 * d.size + 64
     indptr = np.zeros(n_agg + 1, dtype=np.int64)
-    indices = np.empty(cap, dtype=np.int32)
-    data = np.empty(cap)
+    indices = POOL.empty(cap, dtype=np.int32)
+    data = POOL.empty(cap)
     c_diag = np.zeros(n_agg)
     c_excess = np.zeros(n_agg)
     outputs = (indptr, indices, data, c_diag, c_excess)
@@ -1459,7 +1460,7 @@ def _galerkin(shape, diag, excess, c0, c1, c2, aggregate, n_aggregates, generic)
         nnz = _galerkin_generic(n0, n1, n2, d, ex, f0, f1, f2, agg, n_agg, *outputs)
     else:
         piece = np.empty(n_blocks, dtype=np.int32)
-        face = np.empty((2 if two else 3, n_blocks))
+        face = POOL.empty((2 if two else 3, n_blocks))
         opened = np.zeros((2 if two else 3, n_blocks), dtype=np.uint8)
         if two:
             _faces2(n1, n2, d, ex, f1, f2, agg, piece, face, opened, c_diag, c_excess)

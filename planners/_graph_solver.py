@@ -50,6 +50,7 @@ import time
 
 import numpy as np
 
+from ._buffers import POOL
 from ._cg_vectors import (  # the CG vector kernels (threaded for long vectors)
     all_zero,
     axpy,
@@ -680,7 +681,7 @@ class AggregationHierarchy:
         for lev in range(max(keep_work, 1), len(self.levels)):
             if self.work[lev] is None:
                 n = self.levels[lev].n
-                self.work[lev] = (np.zeros(n, self.dtype), np.zeros(n, self.dtype))
+                self.work[lev] = (POOL.zeros(n, self.dtype), POOL.zeros(n, self.dtype))
         self.kwork = [
             tuple(np.zeros(lv.n, self.dtype) for _ in range(5))
             if self.cycle == "K" and 0 < i < len(self.levels) - 1
@@ -755,7 +756,7 @@ class AggregationHierarchy:
         """Five float64 work vectors of length ``n`` for :func:`pcg`, allocated once."""
         vectors = getattr(self, "_cg_vectors", None)
         if vectors is None or vectors[0].size != n:
-            vectors = tuple(np.empty(n) for _ in range(5))
+            vectors = tuple(POOL.empty(n) for _ in range(5))
             self._cg_vectors = vectors
         return vectors
 

@@ -17,6 +17,8 @@ bands. Work below ``min_cells`` (32 768) cells per band stays on one thread: a h
 worker costs microseconds to tens of microseconds (:mod:`planners._threads`).
 """
 
+import weakref
+
 import numpy as np
 
 from . import _grid2_kernels as g2
@@ -55,7 +57,9 @@ class BandedLevel:
     """
 
     def __init__(self, level, wraps_axis0):
-        self.level = level
+        # a proxy: the level holds this object, and a cycle would keep the level's
+        # grid-sized arrays alive until the garbage collector runs (see planners._buffers)
+        self.level = weakref.proxy(level)
         self.n_rows = level.shape[0]
         self.row_cells = level.n // self.n_rows
         # an odd periodic axis makes the colours touch, which the band argument excludes

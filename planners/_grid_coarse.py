@@ -30,6 +30,7 @@ import numpy as np
 import scipy.sparse as sp
 
 from ._block_setup import block_aggregate, block_galerkin
+from ._buffers import POOL
 from ._graph_solver import CSRLevel
 from ._jit import njit
 
@@ -75,8 +76,8 @@ def structured_coarse_level(fine, aggregate, n_aggregates, coords):
     parent = _node_of_cell(aggregate, node_of_piece)
     zero = np.zeros(shape3)
     c3 = (zero,) * (3 - len(fine.shape)) + tuple(c.reshape(shape3) for c in fine.c)
-    face = np.zeros((3, *blocks3))
-    node_excess = np.zeros(n_grid + n_extra)
+    face = POOL.zeros((3, *blocks3))
+    node_excess = POOL.zeros(n_grid + n_extra)
     used = np.zeros(n_grid, dtype=bool)
     capacity = 6 * int(np.count_nonzero(parent >= n_grid)) + 1
     pairs = np.empty((capacity, 2), dtype=np.int64)

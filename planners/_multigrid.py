@@ -68,6 +68,7 @@ import numpy as np
 from . import _grid2_kernels as g2
 from . import _grid3_kernels as g3
 from ._block_setup import block_aggregate, block_galerkin
+from ._buffers import POOL
 from ._graph_solver import AggregationHierarchy, CSRLevel, pcg
 from ._grid import GridGraph
 from ._grid3_kernels import edge_conductances, edge_mask
@@ -98,7 +99,7 @@ def grid_conductances(graph, unknown):
         lo = [slice(None)] * graph.dim
         hi = [slice(None)] * graph.dim
         lo[a], hi[a] = slice(0, -1), slice(1, None)
-        c = np.zeros(shape)
+        c = POOL.zeros(shape)
         c[tuple(lo)] = np.logical_and(u[tuple(lo)], u[tuple(hi)])
         if graph.periodic[a]:  # the wrap edge (periodic axes have at least 3 cells)
             last = [slice(None)] * graph.dim
@@ -476,7 +477,7 @@ class GridMultigridSolver(ActivitySolver):
             if not b.flags.writeable:  # a shared Dirichlet right-hand side: numba would
                 b = b.copy()  # compile a read-only variant of every kernel it reaches
             # x0 is the solver's own (ActivitySolver.solve copies a caller's array)
-            x = np.zeros(b.size) if x0 is None else np.ascontiguousarray(x0, dtype=float)
+            x = POOL.zeros(b.size) if x0 is None else np.ascontiguousarray(x0, dtype=float)
         else:
             b = np.ascontiguousarray(rhs[nodes])
             x = np.zeros(nodes.size) if x0 is None else np.ascontiguousarray(x0[nodes], dtype=float)

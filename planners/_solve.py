@@ -45,6 +45,7 @@ import time
 
 import numpy as np
 
+from ._buffers import POOL
 from ._graph import Graph, check_blocked
 from ._grid import GridGraph, available_memory_bytes
 from ._jit import njit
@@ -372,7 +373,7 @@ class Problem:
             # source - sink, written only where either is non-zero (the same numbers); a kept
             # source part keeps the source's scatter too, and the problem copies it
             if not part.kept:
-                rhs = np.zeros(n)
+                rhs = POOL.zeros(n)
                 rhs[src_idx[keep_src]] = w_src
             else:
                 if part.live[5] is None:
