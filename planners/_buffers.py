@@ -11,8 +11,8 @@ glibc returns freed large blocks to the system, so every solve pays again).
 array made from it is alive (NumPy views keep their base alive, and so does a compiled
 kernel's reference), which the pool reads off the buffer's reference count. A request takes a
 free buffer of exactly its size (the same grid asks for the same sizes again); the free
-buffers kept are capped (:attr:`BufferPool.max_free_bytes`), the least recently used
-dropped first, and :func:`release_buffers` drops them all. Arrays under
+buffers kept are capped (:attr:`BufferPool.max_free_bytes`, 1 GiB or 1/16 of the memory),
+the least recently used dropped first, and :func:`release_buffers` drops them all. Arrays under
 :data:`MIN_BYTES` come from NumPy directly: its allocator handles them well.
 """
 
@@ -21,12 +21,15 @@ import threading
 
 import numpy as np
 
+from ._grid import available_memory_bytes
+
 __all__ = ["POOL", "BufferPool", "release_buffers"]
 
 #: arrays smaller than this come from NumPy directly
 MIN_BYTES = 1 << 20
-#: default cap on the bytes held in free buffers
-MAX_FREE_BYTES = 1 << 30
+#: default cap on the bytes held in free buffers: 1 GiB, or 1/16 of the machine's memory
+#: where that is less (a 1024^2 solve's pooled arrays take ~100 MiB, a 128^3 one's ~230 MiB)
+MAX_FREE_BYTES = min(1 << 30, available_memory_bytes() // 16)
 
 
 def _refs(buffers, k):
@@ -45,7 +48,8 @@ class BufferPool:
     Parameters
     ----------
     max_free_bytes : int
-        At most this many bytes are kept in buffers no array uses (default 1 GiB).
+        At most this many bytes are kept in buffers no array uses (default
+        :data:`MAX_FREE_BYTES`).
     """
 
     def __init__(self, max_free_bytes=MAX_FREE_BYTES):
