@@ -14,6 +14,8 @@ from dataclasses import dataclass, field
 
 import numpy as np
 
+from ._grid import GridGraph
+
 __all__ = [
     "ShortestPath",
     "shortest_path",
@@ -77,7 +79,16 @@ def edge_lengths(graph):
 
     On periodic axes the positions of the two ends can be a whole period apart; the length is
     then taken as the grid spacing along that axis (the edge joins neighbouring cells).
+    On a :class:`GridGraph` that is every edge's length: the spacing of its axis, without
+    the n-long positions (1001^2: 0.15 s before, per call).
     """
+    if isinstance(graph, GridGraph):  # ``edges`` lists the axes' edges block by block
+        return np.repeat(np.asarray(graph.spacing, dtype=float), graph.axis_edge_counts())
+    return _edge_lengths_from_positions(graph)
+
+
+def _edge_lengths_from_positions(graph):
+    """:func:`edge_lengths` from the ends' positions (any graph; the grids' twin)."""
     positions = np.asarray(graph.positions, dtype=float)
     edges = np.asarray(graph.edges)
     delta = positions[edges[:, 1]] - positions[edges[:, 0]]

@@ -12,6 +12,8 @@ import os
 
 import numpy as np
 
+from ._jit import njit
+
 __all__ = ["load_map", "serpentine_maze", "dfs_maze", "random_blocks", "free_cells"]
 
 
@@ -95,6 +97,80 @@ def serpentine_maze(size, corridor=1, wall=1):
     return blocked
 
 
+#: the four steps of the maze's depth-first search, in the order its options are listed
+STEPS = ((-1, 0), (1, 0), (0, -1), (0, 1))
+#: a draw in [0, 12) taken modulo the number of options (1 to 4, all dividing 12) picks each
+#: option with the same probability
+DRAW_RANGE = 12
+
+
+def _maze_draws(seed, n_r, n_c):
+    """The random numbers of a maze of n_r x n_c cells: one per cell carved (all but the
+    first), drawn at once so that the search itself can be compiled."""
+    return _rng(seed).integers(0, DRAW_RANGE, size=max(n_r * n_c - 1, 0), dtype=np.uint8)
+
+
+@njit
+def _carve(blocked, n_r, n_c, draws):
+    """Randomised depth-first search over the n_r x n_c maze cells (at odd indices of
+    ``blocked``), in place: the next cell is the unvisited neighbour number
+    ``draws[k] % (number of them)`` in :data:`STEPS` order. Python twin:
+    :func:`_carve_reference`."""
+    visited = np.zeros((n_r, n_c), dtype=np.bool_)
+    stack = np.empty((n_r * n_c, 2), dtype=np.int64)
+    options = np.empty(4, dtype=np.int64)
+    top = 0
+    stack[0, 0] = 0
+    stack[0, 1] = 0
+    visited[0, 0] = True
+    blocked[1, 1] = False
+    k = 0
+    while top >= 0:
+        r = stack[top, 0]
+        c = stack[top, 1]
+        m = 0
+        for s in range(4):
+            nr = r + STEPS[s][0]
+            nc = c + STEPS[s][1]
+            if 0 <= nr < n_r and 0 <= nc < n_c and not visited[nr, nc]:
+                options[m] = s
+                m += 1
+        if m == 0:
+            top -= 1
+            continue
+        s = options[draws[k] % m]
+        k += 1
+        nr = r + STEPS[s][0]
+        nc = c + STEPS[s][1]
+        visited[nr, nc] = True
+        blocked[2 * nr + 1, 2 * nc + 1] = False
+        blocked[r + nr + 1, c + nc + 1] = False  # the wall between the two cells
+        top += 1
+        stack[top, 0] = nr
+        stack[top, 1] = nc
+
+
+def _carve_reference(blocked, n_r, n_c, draws):
+    """:func:`_carve` as plain Python (the slow, obvious twin the tests compare with)."""
+    visited = np.zeros((n_r, n_c), dtype=bool)
+    stack = [(0, 0)]
+    visited[0, 0] = True
+    blocked[1, 1] = False
+    draws = iter(draws.tolist())
+    while stack:
+        r, c = stack[-1]
+        options = [(r + dr, c + dc) for dr, dc in STEPS
+                   if 0 <= r + dr < n_r and 0 <= c + dc < n_c and not visited[r + dr, c + dc]]
+        if not options:
+            stack.pop()
+            continue
+        nr, nc = options[next(draws) % len(options)]
+        visited[nr, nc] = True
+        blocked[2 * nr + 1, 2 * nc + 1] = False
+        blocked[r + nr + 1, c + nc + 1] = False
+        stack.append((nr, nc))
+
+
 def dfs_maze(size, seed=None, corridor=1):
     """A perfect maze (a spanning tree of cells) carved by randomised depth-first search.
 
@@ -119,29 +195,9 @@ def dfs_maze(size, seed=None, corridor=1):
     corridor = int(corridor)
     if corridor < 1:
         raise ValueError("corridor must be at least 1")
-    rng = _rng(seed)
     n_r, n_c = (rows - 1) // 2, (cols - 1) // 2
     blocked = np.ones((rows, cols), dtype=bool)
-    visited = np.zeros((n_r, n_c), dtype=bool)
-    stack = [(0, 0)]
-    visited[0, 0] = True
-    blocked[1, 1] = False
-    steps = np.array([(-1, 0), (1, 0), (0, -1), (0, 1)])
-    while stack:
-        r, c = stack[-1]
-        options = [
-            (r + dr, c + dc)
-            for dr, dc in steps
-            if 0 <= r + dr < n_r and 0 <= c + dc < n_c and not visited[r + dr, c + dc]
-        ]
-        if not options:
-            stack.pop()
-            continue
-        nr, nc = options[rng.integers(len(options))]
-        visited[nr, nc] = True
-        blocked[2 * nr + 1, 2 * nc + 1] = False
-        blocked[r + nr + 1, c + nc + 1] = False  # the wall between the two cells
-        stack.append((nr, nc))
+    _carve(blocked, n_r, n_c, _maze_draws(seed, n_r, n_c))
     if corridor > 1:
         blocked = np.repeat(np.repeat(blocked, corridor, axis=0), corridor, axis=1)
     return blocked

@@ -4,6 +4,8 @@ from collections import deque
 
 import numpy as np
 import pytest
+from hypothesis import given, settings
+from hypothesis import strategies as st
 
 from planners import (
     GridGraph,
@@ -227,6 +229,22 @@ def test_dfs_maze_is_a_perfect_maze(seed):
     assert not np.array_equal(blocked, dfs_maze(19, seed=seed + 10))
 
 
+@settings(max_examples=40, deadline=None)
+@given(rows=st.integers(3, 40), cols=st.integers(3, 40), seed=st.integers(0, 2**32 - 1))
+def test_dfs_maze_search_matches_its_python_twin(rows, cols, seed):
+    from planners import _maps
+
+    n_r, n_c = (rows - 1) // 2, (cols - 1) // 2
+    draws = _maps._maze_draws(seed, n_r, n_c)
+    fast, slow = np.ones((rows, cols), dtype=bool), np.ones((rows, cols), dtype=bool)
+    _maps._carve(fast, n_r, n_c, draws)
+    _maps._carve_reference(slow, n_r, n_c, draws)
+    np.testing.assert_array_equal(fast, slow)
+    # a draw in [0, 12) modulo 1..4 options picks each option equally often
+    assert all(np.all(np.bincount(np.arange(_maps.DRAW_RANGE) % m) == _maps.DRAW_RANGE // m)
+               for m in range(1, 5))
+
+
 def test_serpentine_maze_is_one_corridor():
     blocked = serpentine_maze((13, 10), corridor=1, wall=1)
     assert _free_edges(blocked) == int((~blocked).sum()) - 1
@@ -287,3 +305,21 @@ def test_streamline_reaches_the_goal_in_3d_obstacle_fields(seed):
     assert line.reached, line.message
     cells = graph.locate(line.positions, clip=True)
     assert not blocked[tuple(cells.T)].any()
+
+
+@pytest.mark.parametrize("kwargs", [
+    {"shape": (5, 7)},
+    {"shape": (4, 6, 3), "spacing": (0.1, 0.3, 2.0), "periodic": (False, True, True),
+     "origin": (0.1, -3.0, 7.0)},
+    {"shape": (9,), "periodic": True},
+])
+def test_grid_edge_lengths_match_their_positions(kwargs):
+    from planners import _baselines
+
+    shape = kwargs.pop("shape")
+    graph = GridGraph(shape, **kwargs)
+    fast = _baselines.edge_lengths(graph)
+    # the positions' differences round the spacing (0.1 * 3 - 0.1 * 2 is not 0.1)
+    np.testing.assert_allclose(fast, _baselines._edge_lengths_from_positions(graph),
+                               rtol=1e-14)
+    assert fast.shape == (graph.n_edges,)

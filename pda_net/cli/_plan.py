@@ -135,7 +135,9 @@ def run(args):
     }
     if args.json is not None:
         with open(args.json, "w") as handle:
-            json.dump(report, handle)
+            # dumps, not dump: only the one-shot encoder is the C one (a 1001^2 maze's path,
+            # 78 000 cells: 0.47 s in json.dump's Python encoder)
+            handle.write(json.dumps(report))
             handle.write("\n")
     if args.out is not None:
         _figure(graph, result, path, shortest, args)
