@@ -66,7 +66,7 @@ the outputs. In ``GridMultigridSolver`` (patched in for a check, not committed) 
 went 0.101 -> 0.060 s at 1024^2 and 0.185 -> 0.122 s at 128^3 with identical solves.
 """
 
-from functools import cache
+from functools import cache, lru_cache
 
 import numpy as np
 
@@ -74,7 +74,7 @@ from ._buffers import POOL
 from ._graph_solver import _sort_row
 from ._jit import njit
 
-__all__ = ["block_aggregate", "block_galerkin"]
+__all__ = ["block_aggregate", "block_galerkin", "missing_axes"]
 
 # ---------------------------------------------------------------------------------------
 # connectivity tables. Local cell numbers follow the reference's block order:
@@ -492,6 +492,22 @@ def _block_cells(n0, n1, n2, bi, bj, bk, cells):
 
 def _flat(a):
     return np.ascontiguousarray(a).reshape(-1)
+
+
+@lru_cache(maxsize=4)
+def _zero_conductance(shape3):
+    return np.zeros(shape3)
+
+
+def missing_axes(shape):
+    """The conductances of the axes a grid of ``shape`` lacks to be 3-D: a tuple of
+    ``3 - len(shape)`` zero arrays of the 3-D shape ``(1, ..., *shape)``, one array per shape
+    shared by every call (each set-up and rebuild of a 2-D grid asked for 4-5 fresh 8 MiB
+    zero arrays at 1024^2, ~1 ms each to clear). Conductances are only ever read, never
+    written (a read-only flag would not do: numba cannot index a tuple that mixes read-only
+    and writable arrays); a test checks that it stays zero."""
+    shape3 = (1,) * (3 - len(shape)) + tuple(int(s) for s in shape)
+    return (_zero_conductance(shape3),) * (3 - len(shape))
 
 
 def block_aggregate(active, c0, c1, c2):

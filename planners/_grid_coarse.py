@@ -29,7 +29,7 @@ nodes backwards, then the grid's adjoint sweeps), so the cycle stays symmetric.
 import numpy as np
 import scipy.sparse as sp
 
-from ._block_setup import block_aggregate, block_galerkin
+from ._block_setup import block_aggregate, block_galerkin, missing_axes
 from ._buffers import POOL
 from ._graph_solver import CSRLevel
 from ._jit import njit
@@ -74,8 +74,7 @@ def structured_coarse_level(fine, aggregate, n_aggregates, coords):
     if n_extra > MAX_EXTRA * (n_aggregates - n_extra):
         return None
     parent = _node_of_cell(aggregate, node_of_piece)
-    zero = np.zeros(shape3)
-    c3 = (zero,) * (3 - len(fine.shape)) + tuple(c.reshape(shape3) for c in fine.c)
+    c3 = missing_axes(fine.shape) + tuple(c.reshape(shape3) for c in fine.c)
     face = POOL.zeros((3, *blocks3))
     node_excess = POOL.zeros(n_grid + n_extra)
     used = np.zeros(n_grid, dtype=bool)
@@ -120,7 +119,7 @@ def coarsen_structured(level, block_active):
     own (keys: block coordinates, as :func:`planners._block_setup.block_aggregate` gives)."""
     grid = level.grid if isinstance(level, PatchedGridLevel) else level
     shape3 = (1,) * (3 - len(grid.shape)) + grid.shape
-    zeros = (np.zeros(shape3),) * (3 - len(grid.shape))
+    zeros = missing_axes(grid.shape)
     agg, n, keys = block_aggregate(
         block_active.reshape(shape3), *zeros, *(c.reshape(shape3) for c in grid.c)
     )
@@ -262,7 +261,7 @@ class PatchedGridLevel:
         agg_grid = np.ascontiguousarray(aggregate[:ng], dtype=np.int64)
         n_grid_agg = int(agg_grid.max()) + 1
         shape3 = (1,) * (3 - len(grid.shape)) + grid.shape
-        zeros = (np.zeros(shape3),) * (3 - len(grid.shape))
+        zeros = missing_axes(grid.shape)
         # the grid's own operator (true excess, no extra couplings) ...
         c3 = zeros + tuple(c.reshape(shape3) for c in grid.c)
         true_diag = self.grid_excess.reshape(shape3) + sum(

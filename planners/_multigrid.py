@@ -67,7 +67,7 @@ import numpy as np
 
 from . import _grid2_kernels as g2
 from . import _grid3_kernels as g3
-from ._block_setup import block_aggregate, block_galerkin
+from ._block_setup import block_aggregate, block_galerkin, missing_axes
 from ._buffers import POOL
 from ._graph_solver import AggregationHierarchy, CSRLevel, pcg
 from ._grid import GridGraph
@@ -296,7 +296,7 @@ class GridLevel:
 
     def galerkin(self, aggregate, n_aggregates):
         shape3 = (1,) * (3 - len(self.shape)) + self.shape
-        zeros = (np.zeros(shape3),) * (3 - len(self.shape))
+        zeros = missing_axes(self.shape)
         c3 = zeros + tuple(c.reshape(shape3) for c in self.c)
         arrays = block_galerkin(
             np.array(shape3, dtype=np.int64),
@@ -374,7 +374,7 @@ class GridMultigridSolver(ActivitySolver):
             self._finest = GridLevel(shape, op.diagonal, op.excess(), cond)
             shape3 = (1,) * (3 - len(shape)) + shape
             active = op.unknown.reshape(shape3)
-            c3 = [np.zeros(shape3)] * (3 - len(shape)) + [c.reshape(shape3) for c in self._finest.c]
+            c3 = [*missing_axes(shape)] + [c.reshape(shape3) for c in self._finest.c]
             aggregate, n_agg, coords = block_aggregate(active, *c3)
             coarse_grid = None
             if self.structured_coarse:

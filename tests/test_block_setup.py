@@ -194,3 +194,26 @@ def test_benchmark_maps_match_reference(shape, periodic, density, sizes, dirichl
     assert np.any(excess) == dirichlet
     n_agg = check_level(active, diag, excess, conds)
     assert n_agg >= active.sum() / 2 ** len(shape)  # an aggregate has at most 2^d cells
+
+
+@pytest.mark.parametrize("shape", [(40, 36), (300,)])
+def test_missing_axes_stay_zero_through_set_ups_rebuilds_and_refreshes(shape):
+    from planners import GridGraph, OnlinePlanner
+
+    graph = GridGraph(shape)
+    blocked = np.zeros(shape, dtype=bool)
+    if len(shape) == 2:
+        blocked[3:-3, shape[1] // 2] = True
+    grid_shape = shape if len(shape) > 1 else (1, *shape)  # a 1-D grid runs as (1, n)
+    shared = bs.missing_axes(grid_shape)
+    for reuse in (False, True):  # rebuild (exact) and refresh (reuse_setup) of the set-up
+        planner = OnlinePlanner(graph, reuse_setup=reuse)
+        planner.set_source(0)
+        planner.set_sink(graph.n_nodes // 2)
+        for k in range(4):  # an obstacle cell stepping along the last row (past the goal)
+            moved = blocked.copy()
+            moved[(shape[0] - 1,) * (len(shape) - 1) + (shape[-1] - 8 + k,)] = True
+            planner.set_blocked(moved.reshape(-1))
+            assert planner.update().status == "converged"
+    assert shared[0] is bs.missing_axes(grid_shape)[0]
+    assert not shared[0].any()
