@@ -99,14 +99,17 @@ def grid_conductances(graph, unknown):
         lo = [slice(None)] * graph.dim
         hi = [slice(None)] * graph.dim
         lo[a], hi[a] = slice(0, -1), slice(1, None)
-        c = POOL.zeros(shape)
-        c[tuple(lo)] = np.logical_and(u[tuple(lo)], u[tuple(hi)])
+        g = graph.axis_conductance[a]
+        c = POOL.empty(shape)  # every entry written below: one pass, no clearing first
+        np.multiply(np.logical_and(u[tuple(lo)], u[tuple(hi)]), g, out=c[tuple(lo)])
+        last = [slice(None)] * graph.dim
+        last[a] = -1
         if graph.periodic[a]:  # the wrap edge (periodic axes have at least 3 cells)
-            last = [slice(None)] * graph.dim
             first = [slice(None)] * graph.dim
-            last[a], first[a] = -1, 0
-            c[tuple(last)] = np.logical_and(u[tuple(last)], u[tuple(first)])
-        c *= graph.axis_conductance[a]
+            first[a] = 0
+            np.multiply(np.logical_and(u[tuple(last)], u[tuple(first)]), g, out=c[tuple(last)])
+        else:
+            c[tuple(last)] = 0.0
         out.append(c)
     return out
 

@@ -217,3 +217,22 @@ def test_missing_axes_stay_zero_through_set_ups_rebuilds_and_refreshes(shape):
             assert planner.update().status == "converged"
     assert shared[0] is bs.missing_axes(grid_shape)[0]
     assert not shared[0].any()
+
+
+@pytest.mark.parametrize("periodic", [(False, False), (True, False), (False, True, True)])
+def test_grid_conductances_are_the_free_edges_conductances(periodic):
+    shape = (7, 5) if len(periodic) == 2 else (4, 5, 3)
+    # anisotropic spacing: conductance 1 / h^2 differs by axis
+    graph = GridGraph(shape, periodic=periodic, spacing=np.arange(1, len(shape) + 1) * 0.3)
+    unknown = np.random.default_rng(len(periodic)).random(graph.n_nodes) < 0.7
+    conds = mg.grid_conductances(graph, unknown)
+    # the reference: each edge of the graph (blocks axis by axis) between two unknowns
+    edges, counts = graph.edges, graph.axis_edge_counts()
+    start = 0
+    for a, count in enumerate(counts):
+        expected = np.zeros(graph.n_nodes)
+        i, j = edges[start : start + count].T
+        both = unknown[i] & unknown[j]
+        expected[i[both]] = graph.conductance[start : start + count][both]
+        start += count
+        np.testing.assert_array_equal(conds[a].reshape(-1), expected)
