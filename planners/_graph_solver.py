@@ -578,7 +578,29 @@ class AggregationHierarchy:
                 self.first_csr = 2
             self.levels.append(level)
         self.dtype = np.dtype(dtype)
+        self._pending = None  # a deferred rebuild of the levels below (see defer_below_grid)
         self._coarsen(level, coords, rule, 0)
+
+    def defer_below_grid(self, make):
+        """Leave the levels below a structured first coarse level to be made again by
+        ``make()`` (which calls :meth:`rebuild_below_grid` from the grid as it is then) when
+        a cycle first needs them, not now: an update whose warm start already meets the
+        tolerance never cycles (an obstacle moving in a maze, on the 1024^2 serpentine 7.7 of
+        31 ms of an update). A later deferral replaces this one: the levels follow from the
+        grid level alone, so making them once from the last grid is what making them after
+        every change would have left."""
+        self._pending = make
+
+    def settle(self):
+        """Make the deferred levels now, if any (see :meth:`defer_below_grid`)."""
+        make, self._pending = self._pending, None
+        if make is not None:
+            make()
+
+    @property
+    def settled(self):
+        """Whether no rebuild of the levels is deferred."""
+        return self._pending is None
 
     def rebuild_below_grid(self, aggregate, n_aggregates, keys):
         """Make the levels below a structured first coarse level again, from its new
@@ -586,6 +608,7 @@ class AggregationHierarchy:
         the same two top levels builds, for an exact set-up update after an obstacle move."""
         if self.first_csr != 2:
             raise ValueError("rebuild_below_grid needs a structured first coarse level")
+        self._pending = None  # superseded
         del self.levels[2:]
         del self.aggregates[1:]
         self.aggregates.append(aggregate)
@@ -729,10 +752,12 @@ class AggregationHierarchy:
 
     @property
     def n_levels(self):
+        self.settle()
         return len(self.levels)
 
     def operator_complexity(self):
         """Sum of all levels' sizes over the finest size (cost of one V-cycle in fine sweeps)."""
+        self.settle()
         return sum(lv.n for lv in self.levels) / self.levels[0].n
 
     @property
@@ -743,6 +768,7 @@ class AggregationHierarchy:
 
     def precondition(self, r, z):
         """z = B r: one cycle from zero (B symmetric positive definite on the range)."""
+        self.settle()
         if self.dtype == np.float64:
             self._cycle(0, z, r, zero=True)  # the first sweep starts from zero itself
             return

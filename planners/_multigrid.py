@@ -103,10 +103,10 @@ def grid_conductances(graph, unknown):
         c = POOL.empty(shape)  # every entry written below: one pass, no clearing first
         np.multiply(np.logical_and(u[tuple(lo)], u[tuple(hi)]), g, out=c[tuple(lo)])
         last = [slice(None)] * graph.dim
-        last[a] = -1
+        last[a] = slice(-1, None)  # slices, not indices: views even in 1-D
         if graph.periodic[a]:  # the wrap edge (periodic axes have at least 3 cells)
             first = [slice(None)] * graph.dim
-            first[a] = 0
+            first[a] = slice(0, 1)
             np.multiply(np.logical_and(u[tuple(last)], u[tuple(first)]), g, out=c[tuple(last)])
         else:
             c[tuple(last)] = 0.0
@@ -430,6 +430,7 @@ class GridMultigridSolver(ActivitySolver):
             or self.hierarchy.dtype != np.float64
         ):
             return None
+        self.hierarchy.settle()  # stale levels are relative to a complete set-up
         changed = changed_unknowns(old, operator)
         if changed.size:
             if self._stale_cells + changed.size > self.refresh_max_cells:
@@ -446,10 +447,12 @@ class GridMultigridSolver(ActivitySolver):
         self.operator = operator
         return changed
 
-    def rebuild(self, operator):
+    def rebuild(self, operator, defer=False):
         """Take a new ``operator`` on the same grid by updating the set-up exactly: the same
         hierarchy, bit for bit, as a new set-up (:mod:`planners._rebuild`), for a fraction
-        of its cost where a few cells joined or left the solved region.
+        of its cost where a few cells joined or left the solved region. ``defer``: the
+        levels below the block grid are made when a cycle first needs them (a solve that
+        meets the tolerance from its start never does).
 
         Returns the flat indices of those cells, or None, changing nothing, where a new
         set-up is needed: another graph or boundary kind, no structured block grid, a
@@ -468,7 +471,7 @@ class GridMultigridSolver(ActivitySolver):
         ):
             return None
         changed = changed_unknowns(old, operator)
-        if changed.size and not rebuild_structured(self, operator, changed):
+        if changed.size and not rebuild_structured(self, operator, changed, defer):
             return None
         self.operator = operator
         return changed
@@ -493,9 +496,8 @@ class GridMultigridSolver(ActivitySolver):
             out = np.zeros_like(rhs)
             out[nodes] = x
             x = out
-        info = {
-            "levels": self.hierarchy.n_levels,
-            "operator_complexity": self.hierarchy.operator_complexity(),
-            "cycle_seconds": time.perf_counter() - start,
-        }
+        info = {"cycle_seconds": time.perf_counter() - start}
+        if self.hierarchy.settled:  # (not worth making deferred levels for the record)
+            info["levels"] = self.hierarchy.n_levels
+            info["operator_complexity"] = self.hierarchy.operator_complexity()
         return x, iterations, status, residual, info

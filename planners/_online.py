@@ -359,7 +359,8 @@ class OnlinePlanner:
                 changed = self._solver.refresh(problem.operator)
                 refreshed = changed is not None
             if not refreshed and self.rebuild_setup and hasattr(self._solver, "rebuild"):
-                changed = self._solver.rebuild(problem.operator)
+                # the levels below the block grid only when a cycle needs them
+                changed = self._solver.rebuild(problem.operator, defer=True)
                 rebuilt = changed is not None
             if refreshed:
                 self.refreshes += 1

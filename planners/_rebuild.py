@@ -34,9 +34,11 @@ __all__ = ["rebuild_structured"]
 REBUILD_MAX_SHARE = 16
 
 
-def rebuild_structured(solver, operator, changed):
+def rebuild_structured(solver, operator, changed, defer=False):
     """Update ``solver`` (a structured :class:`GridMultigridSolver`) to ``operator``, whose
-    solved cells differ in ``changed``; False, changing nothing, where it cannot."""
+    solved cells differ in ``changed``; False, changing nothing, where it cannot. With
+    ``defer`` the levels below the block grid are made when a cycle first needs them
+    (:meth:`~planners._graph_solver.AggregationHierarchy.defer_below_grid`)."""
     hierarchy = solver.hierarchy
     graph = operator.graph
     if hierarchy.first_csr != 2 or solver._block_active is None or changed.size == 0:
@@ -85,7 +87,13 @@ def rebuild_structured(solver, operator, changed):
     # across a periodic seam, which sum the fine seam's edges between grid nodes: without
     # extra nodes those are all seam edges, whose existence refresh_finest keeps; with them
     # the update refused changes at the seam blocks.
-    hierarchy.rebuild_below_grid(*coarsen_structured(level, solver._block_active))
+    def below():  # from the block grid and its active blocks as they are when it runs
+        hierarchy.rebuild_below_grid(*coarsen_structured(level, solver._block_active))
+
+    if defer:
+        hierarchy.defer_below_grid(below)
+    else:
+        below()
     return True
 
 

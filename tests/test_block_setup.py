@@ -219,9 +219,10 @@ def test_missing_axes_stay_zero_through_set_ups_rebuilds_and_refreshes(shape):
     assert not shared[0].any()
 
 
-@pytest.mark.parametrize("periodic", [(False, False), (True, False), (False, True, True)])
+@pytest.mark.parametrize("periodic", [(False,), (True,), (False, False), (True, False),
+                                      (False, True, True)])
 def test_grid_conductances_are_the_free_edges_conductances(periodic):
-    shape = (7, 5) if len(periodic) == 2 else (4, 5, 3)
+    shape = {1: (9,), 2: (7, 5), 3: (4, 5, 3)}[len(periodic)]
     # anisotropic spacing: conductance 1 / h^2 differs by axis
     graph = GridGraph(shape, periodic=periodic, spacing=np.arange(1, len(shape) + 1) * 0.3)
     unknown = np.random.default_rng(len(periodic)).random(graph.n_nodes) < 0.7

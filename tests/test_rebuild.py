@@ -281,3 +281,65 @@ def test_rebuild_in_a_maze_takes_its_direct_level_again(boundary):
     assert solver.rebuild(op) is not None
     assert solver.hierarchy.direct["kept"] is not kept or kept is None
     assert_same_hierarchy(solver.hierarchy, GridMultigridSolver(op).hierarchy)
+
+
+@pytest.mark.parametrize("shape, size", [((64, 64), 1), ((20, 18, 16), 2)],
+                         ids=["one cell", "2x2x2 box"])
+def test_deferred_rebuilds_settle_to_a_new_setup(shape, size):
+    # several obstacle moves with the levels below the block grid deferred: nothing is made
+    # until a cycle needs it, and then the hierarchy is a new set-up's, bit for bit
+    graph = GridGraph(shape, spacing=np.linspace(0.8, 1.3, len(shape)))
+    corner = [n // 2 - 1 for n in shape]
+    masks = list(box_masks(shape, corner, size, 5))
+    solver = GridMultigridSolver(problem(graph, masks[0], "neumann", 0, graph.n_nodes - 1).operator)
+    below = solver.hierarchy.levels[2:]
+    for mask in masks[1:]:
+        op = problem(graph, mask, "neumann", 0, graph.n_nodes - 1).operator
+        assert solver.rebuild(op, defer=True) is not None
+        assert not solver.hierarchy.settled
+        assert all(a is b for a, b in zip(solver.hierarchy.levels[2:], below, strict=True))
+    last = problem(graph, masks[-1], "neumann", 0, graph.n_nodes - 1)
+    got = run_solver(solver, last, None, 1e-9, None, None, time.perf_counter())
+    assert solver.hierarchy.settled and got.iterations > 0
+    fresh = GridMultigridSolver(last.operator)
+    assert_same_hierarchy(solver.hierarchy, fresh.hierarchy)
+    want = run_solver(fresh, last, None, 1e-9, None, None, time.perf_counter())
+    np.testing.assert_array_equal(got.activity, want.activity)
+
+
+def test_a_solve_that_needs_no_cycle_leaves_the_levels_deferred():
+    graph = GridGraph((48, 48))
+    masks = list(box_masks((48, 48), (20, 20), 1, 2))
+    first = problem(graph, masks[0], "neumann", 0, graph.n_nodes - 1)
+    solver = GridMultigridSolver(first.operator)
+    converged = run_solver(solver, first, None, 1e-10, None, None, time.perf_counter())
+    second = problem(graph, masks[1], "neumann", 0, graph.n_nodes - 1)
+    assert solver.rebuild(second.operator, defer=True) is not None
+    # a start that already meets the tolerance (the solution itself): no cycle
+    exact = run_solver(GridMultigridSolver(second.operator), second, None, 1e-12, None, None,
+                       time.perf_counter())
+    again = run_solver(solver, second, exact.activity, 1e-9, None, None, time.perf_counter())
+    assert again.iterations == 0 and not solver.hierarchy.settled
+    assert "levels" not in again.info  # not made for the record
+    assert converged.info["levels"] >= 3
+    solver.refresh(second.operator)  # a refresh takes a complete set-up
+    assert solver.hierarchy.settled
+
+
+def test_online_obstacle_moves_in_a_maze_defer_the_coarse_levels():
+    blocked = serpentine_maze(128, corridor=8, wall=2)
+    graph = GridGraph(blocked.shape)
+    planner = OnlinePlanner(graph)
+    planner.set_source(graph.index(np.array([0, 0])))
+    planner.set_sink(graph.index(np.array([127, 127])))
+    results = []
+    for column in (60, 61, 60, 61):
+        mask = blocked.copy()
+        mask[44, column] = True  # a cell stepping along a corridor
+        planner.set_blocked(mask.reshape(-1))
+        results.append(planner.update())
+    assert planner.setups == 1 and planner.rebuilds == 3
+    assert results[-1].iterations == 0 and not planner._solver.hierarchy.settled
+    fresh = GridMultigridSolver(planner._solver.operator)
+    planner._solver.hierarchy.settle()
+    assert_same_hierarchy(planner._solver.hierarchy, fresh.hierarchy)
