@@ -24,6 +24,7 @@ from ._jit import njit
 from ._threads import bands, run_bands
 
 __all__ = ["LANES", "SEGMENT", "all_zero", "axpy", "cg_update", "dot", "dot2", "lane_total",
+           "segment_bands", "segment_count",
            "residual_step", "residual_step_keep", "scale_step"]
 
 LANES = 64
@@ -194,70 +195,70 @@ def _axpy_segments(x, p, alpha, lo, hi):
 
 # --- whole vectors: one compiled call below THREADED_SIZE, bands above ---------------------
 @njit
-def _count(n):
+def segment_count(n):
     """Segments of a vector of ``n`` entries (at least one)."""
     return max(-(-n // SEGMENT), 1)
 
 
 @njit
 def _dot_serial(x, y):
-    partial = np.empty(_count(x.size))
+    partial = np.empty(segment_count(x.size))
     _dot_segments(x, y, partial, 0, partial.size)
     return ordered_sum(partial)
 
 
 @njit
 def _dot2_serial(z, r, s):
-    partial_r, partial_s = np.empty(_count(z.size)), np.empty(_count(z.size))
+    partial_r, partial_s = np.empty(segment_count(z.size)), np.empty(segment_count(z.size))
     _dot2_segments(z, r, s, partial_r, partial_s, 0, partial_r.size)
     return ordered_sum(partial_r), ordered_sum(partial_s)
 
 
 @njit
 def _residual_step_serial(r, q, alpha):
-    partial = np.empty(_count(r.size))
+    partial = np.empty(segment_count(r.size))
     _residual_step_segments(r, q, alpha, partial, 0, partial.size)
     return ordered_sum(partial)
 
 
 @njit
 def _residual_step_keep_serial(r, q, alpha, r_old):
-    partial = np.empty(_count(r.size))
+    partial = np.empty(segment_count(r.size))
     _residual_step_keep_segments(r, q, alpha, r_old, partial, 0, partial.size)
     return ordered_sum(partial)
 
 
 @njit
 def _scale_step_serial(x, r, b, a):
-    partial = np.empty(_count(r.size))
+    partial = np.empty(segment_count(r.size))
     _scale_step_segments(x, r, b, a, partial, 0, partial.size)
     return ordered_sum(partial)
 
 
-def _bands(n):
+def segment_bands(n):
     """The segment bands of a vector of ``n`` entries, or None for one compiled call."""
     if n < THREADED_SIZE:
         return None
-    spans = bands(_count(n), SEGMENT, min_rows=1, min_cells=THREADED_SIZE // 2)
+    spans = bands(segment_count(n), SEGMENT, min_rows=1, min_cells=THREADED_SIZE // 2)
     return spans if len(spans) > 1 else None
 
 
 def dot(x, y):
     """x . y (see the module notes for the order of the sum)."""
-    spans = _bands(x.size)
+    spans = segment_bands(x.size)
     if spans is None:
         return _dot_serial(x, y)
-    partial = np.empty(_count(x.size))
+    partial = np.empty(segment_count(x.size))
     run_bands(_dot_segments, (x, y, partial), spans)
     return ordered_sum(partial)
 
 
 def dot2(z, r, s):
     """(z . r, z . s) in one pass over ``z``; each equal bit for bit to :func:`dot`."""
-    spans = _bands(z.size)
+    spans = segment_bands(z.size)
     if spans is None:
         return _dot2_serial(z, r, s)
-    partial_r, partial_s = np.empty(_count(z.size)), np.empty(_count(z.size))
+    partial_r, partial_s = np.empty(segment_count(z.size)), np.empty(segment_count(z.size))
     run_bands(_dot2_segments, (z, r, s, partial_r, partial_s), spans)
     return ordered_sum(partial_r), ordered_sum(partial_s)
 
@@ -266,20 +267,20 @@ def residual_step(r, q, alpha):
     """r -= alpha q; returns r.r (in the order of :func:`dot`).
 
     The matching ``x += alpha p`` waits for :func:`cg_update`, which reads ``p`` anyway."""
-    spans = _bands(r.size)
+    spans = segment_bands(r.size)
     if spans is None:
         return _residual_step_serial(r, q, alpha)
-    partial = np.empty(_count(r.size))
+    partial = np.empty(segment_count(r.size))
     run_bands(_residual_step_segments, (r, q, float(alpha), partial), spans)
     return ordered_sum(partial)
 
 
 def residual_step_keep(r, q, alpha, r_old):
     """:func:`residual_step` that first copies ``r`` into ``r_old`` (flexible CG), one pass."""
-    spans = _bands(r.size)
+    spans = segment_bands(r.size)
     if spans is None:
         return _residual_step_keep_serial(r, q, alpha, r_old)
-    partial = np.empty(_count(r.size))
+    partial = np.empty(segment_count(r.size))
     run_bands(_residual_step_keep_segments, (r, q, float(alpha), r_old, partial), spans)
     return ordered_sum(partial)
 
@@ -287,23 +288,23 @@ def residual_step_keep(r, q, alpha, r_old):
 def scale_step(x, r, b, a):
     """x *= a and r = a r + (1 - a) b (the residual of a x where r = b - A x); returns
     r.r (in the order of :func:`dot`). One pass."""
-    spans = _bands(r.size)
+    spans = segment_bands(r.size)
     if spans is None:
         return _scale_step_serial(x, r, b, float(a))
-    partial = np.empty(_count(r.size))
+    partial = np.empty(segment_count(r.size))
     run_bands(_scale_step_segments, (x, r, b, float(a), partial), spans)
     return ordered_sum(partial)
 
 
 def cg_update(x, p, z, alpha, beta):
     """x += alpha p; then p = z + beta p (one pass over ``p`` for both)"""
-    spans = _bands(p.size) or [(0, _count(p.size))]
+    spans = segment_bands(p.size) or [(0, segment_count(p.size))]
     run_bands(_cg_update_segments, (x, p, z, float(alpha), float(beta)), spans)
 
 
 def axpy(x, p, alpha):
     """x += alpha p"""
-    spans = _bands(x.size) or [(0, _count(x.size))]
+    spans = segment_bands(x.size) or [(0, segment_count(x.size))]
     run_bands(_axpy_segments, (x, p, float(alpha)), spans)
 
 

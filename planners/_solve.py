@@ -46,6 +46,7 @@ import time
 import numpy as np
 
 from ._buffers import POOL
+from ._cg_vectors import SEGMENT, segment_bands, segment_count
 from ._graph import Graph, check_blocked
 from ._grid import GridGraph, available_memory_bytes
 from ._jit import njit
@@ -53,6 +54,7 @@ from ._result import ActivityResult
 from ._solver_base import ActivitySolver, Operator
 from ._solver_direct import DirectSolver
 from ._sources import free_source_info, node_weights, resolve_free
+from ._threads import run_bands
 
 __all__ = ["solve_activity", "SOLVERS", "register_solver", "Problem", "FreeSpace"]
 
@@ -198,16 +200,16 @@ LANES = 64
 
 
 @njit
-def shift_single_component(x, reached, out):
-    """The one-component Neumann map: ``out = x - min(x[reached])`` on the reached nodes and
-    ``max(x[reached]) - min(x[reached])`` elsewhere, in two passes without n-long temporaries.
+def _extremes_segments(x, reached, lows, highs, nans, lo, hi):
+    """Per segment ``lo..hi`` of :data:`~planners._cg_vectors.SEGMENT` entries: the least
+    and largest reached value and whether a reached value is NaN."""
+    for seg in range(lo, hi):
+        a, b = seg * SEGMENT, min((seg + 1) * SEGMENT, x.size)
+        lows[seg], highs[seg], nans[seg] = _extremes_span(x[a:b], reached[a:b])
 
-    NumPy twin: ``y = x[reached]; np.where(reached, x - y.min(), y.max() - y.min())``, bit for
-    bit (minimum and maximum are exact in any order, up to which zero wins when both +0 and -0
-    are present; a NaN among ``x[reached]`` makes every entry NaN, as there). Rounding of
-    ``x - low`` is monotone in ``x``, so ``max(x - low) == fl(max(x) - low)``: the fill value
-    is the largest reached activity exactly.
-    """
+
+@njit(inline="always")
+def _extremes_span(x, reached):
     n = x.size
     lows = np.full(LANES, np.inf)
     highs = np.full(LANES, -np.inf)
@@ -235,12 +237,38 @@ def shift_single_component(x, reached, out):
         low = lows[k] if lows[k] < low else low
         high = highs[k] if highs[k] > high else high
         nan |= nans[k]
-    if nan:
-        low = np.nan
-        high = np.nan
-    top = high - low
-    for i in range(n):
+    return low, high, nan
+
+
+@njit
+def _shift_segments(x, reached, low, top, out, lo, hi):
+    for i in range(lo * SEGMENT, min(hi * SEGMENT, x.size)):
         out[i] = x[i] - low if reached[i] else top
+
+
+def shift_single_component(x, reached, out):
+    """The one-component Neumann map: ``out = x - min(x[reached])`` on the reached nodes and
+    ``max(x[reached]) - min(x[reached])`` elsewhere, in two passes without n-long temporaries,
+    on the planners' threads for long vectors (segments as the CG vectors', whole ones per
+    thread; the extremes are exact in any order, so the result does not depend on the
+    threads: 1024^2, 4.2 ms on one).
+
+    NumPy twin: ``y = x[reached]; np.where(reached, x - y.min(), y.max() - y.min())``, bit for
+    bit (minimum and maximum are exact in any order, up to which zero wins when both +0 and -0
+    are present; a NaN among ``x[reached]`` makes every entry NaN, as there). Rounding of
+    ``x - low`` is monotone in ``x``, so ``max(x - low) == fl(max(x) - low)``: the fill value
+    is the largest reached activity exactly.
+    """
+    count = segment_count(x.size)
+    lows, highs = np.empty(count), np.empty(count)
+    nans = np.empty(count, dtype=np.bool_)
+    spans = segment_bands(x.size) or [(0, count)]
+    run_bands(_extremes_segments, (x, reached, lows, highs, nans), spans)
+    if nans.any():
+        low = high = np.nan
+    else:
+        low, high = lows.min(), highs.max()
+    run_bands(_shift_segments, (x, reached, low, high - low, out), spans)
 
 
 class Problem:

@@ -187,6 +187,25 @@ def test_single_component_shift_matches_numpy_bit_for_bit(n, density):
     assert out[reached].min() == 0.0 and np.all(out[~reached] == out[reached].max())
 
 
+@pytest.mark.parametrize("threads", [1, 2, 3])
+def test_single_component_shift_on_threads_matches_numpy_bit_for_bit(threads):
+    from planners import _threads
+
+    n = 5 * cv.SEGMENT + 77  # long enough for bands of segments
+    rng = np.random.default_rng(threads)
+    x = rng.standard_normal(n) * 1e3
+    reached = rng.random(n) < 0.9
+    before = _threads.get_num_threads()
+    try:
+        _threads.set_num_threads(threads)
+        assert threads == 1 or cv.segment_bands(n) is not None
+        out = np.empty(n)
+        shift_single_component(x, reached, out)
+    finally:
+        _threads.set_num_threads(before)
+    np.testing.assert_array_equal(out, shift_twin(x, reached))
+
+
 @pytest.mark.parametrize(
     "special, where",
     [(np.nan, "reached"), (np.nan, "unreached"), (np.inf, "reached"), (-np.inf, "reached")],
