@@ -106,14 +106,16 @@ class BoxExits:
         self._n_face_cells = int(self._cell_of_face.max()) + 1
         if not 2 <= touching.size <= MAX_PIECES + 1:  # the reference and MAX_PIECES more
             return
-        sizes = np.bincount(labels, minlength=n_labels + 1)[touching]
+        all_sizes = label_sizes(labels, n_labels)
+        sizes = all_sizes[touching]
         others = touching[np.arange(touching.size) != np.argmax(sizes)]
         index = np.full(n_labels + 1, -1, dtype=np.int32)
         index[others] = np.arange(others.size)
         self._piece = index[piece_of_face]  # per face: which constant, -1 the reference
         # kept with the box: 4-byte indices (the shifted pieces may be half the grid)
         wide = graph.n_nodes >= 2**31
-        self._members, self._member_piece = piece_members(labels, index, wide)
+        self._members, self._member_piece = piece_members(labels, index, wide,
+                                                          int(all_sizes[others].sum()))
         self.n_shifted = int(self._members.size)
         k = others.size
         own = self._own = self._piece >= 0  # faces onto a piece that takes a constant
@@ -196,15 +198,27 @@ def outside_labels(graph, outside):
     return labels.reshape(-1), int(count)
 
 
-def piece_members(labels, index, wide):
+def piece_members(labels, index, wide, count=None):
     """The cells whose piece takes a constant (``index[label] >= 0``) and that constant's
-    number, in cell order: int32 arrays (int64 cells if ``wide``), two passes over
-    ``labels``."""
-    count = _count_members(labels, index)
+    number, in cell order: int32 arrays (int64 cells if ``wide``); ``count``, how many there
+    are, if known (the pieces' sizes), else a pass over ``labels`` counts them."""
+    if count is None:
+        count = _count_members(labels, index)
     members = np.empty(count, dtype=np.int64 if wide else np.int32)
     piece = np.empty(count, dtype=np.int32)
     _fill_members(labels, index, members, piece)
     return members, piece
+
+
+@njit
+def label_sizes(labels, n_labels):
+    """Cells per label ``0..n_labels`` (``np.bincount(labels, minlength=n_labels + 1)``,
+    without its conversion of the int32 labels to int64 first: 3.2 against ~0.6 ms at
+    1024^2)."""
+    sizes = np.zeros(n_labels + 1, dtype=np.int64)
+    for v in labels:
+        sizes[v] += 1
+    return sizes
 
 
 @njit

@@ -420,9 +420,11 @@ def test_the_pieces_members_and_constants_match_numpy():
 
     rng = np.random.default_rng(5)
     labels = rng.integers(0, 6, size=5000).astype(np.int32)  # 0: not outside
+    np.testing.assert_array_equal(bx.label_sizes(labels, 7), np.bincount(labels, minlength=8))
     index = np.array([-1, 0, -1, 1, 2, -1], dtype=np.int32)  # pieces 1, 3, 4 take one
-    for wide in (False, True):
-        members, piece = bx.piece_members(labels, index, wide)
+    sizes = bx.label_sizes(labels, 5)
+    for wide, count in ((False, None), (True, None), (False, int(sizes[[1, 3, 4]].sum()))):
+        members, piece = bx.piece_members(labels, index, wide, count)
         expect = np.flatnonzero(index[labels] >= 0)
         np.testing.assert_array_equal(members, expect)
         np.testing.assert_array_equal(piece, index[labels[expect]])
