@@ -2,9 +2,9 @@
 
 The NumPy form (:func:`grid_degree_reference`, two ``np.roll`` copies per axis) took 11-18
 ms at 1024^2 and 32-52 ms at 128^3, as long as a twentieth of a cold solve; the kernels take
-2-3 and 4-5 ms. Both add, per cell, the forward and then the backward edge of each axis in axis
-order, so the values are the same bit for bit (:mod:`planners._refresh` recomputes degrees
-in that order and relies on it).
+1 (2-D: both axes in one pass) and 4-5 ms. Both add, per cell, the forward and then the
+backward edge of each axis in axis order, so the values are the same bit for bit
+(:mod:`planners._refresh` recomputes degrees in that order and relies on it).
 """
 
 import numpy as np
@@ -17,8 +17,15 @@ __all__ = ["grid_degree", "grid_degree_reference"]
 def grid_degree(shape, conductances, periodic, free):
     """Sum of the conductances of the edges between free cells, per cell (flat, float64).
 
-    ``conductances`` and ``periodic``: one per axis; ``free``: bool of ``shape``.
+    ``conductances`` and ``periodic``: one per axis; ``free``: bool of ``shape``. In 2-D
+    both axes in one pass over the rows (:func:`_plane_rows`; 1024^2: ~3.5 -> 1.0 ms, and
+    no faster on two threads).
     """
+    if len(shape) == 2:
+        out = np.empty(shape)
+        _plane_rows(free, float(conductances[0]), float(conductances[1]), bool(periodic[0]),
+                    bool(periodic[1]), out, 0, shape[0])
+        return out.reshape(-1)
     out = np.zeros(shape)
     for axis, n in enumerate(shape):
         outer, inner = int(np.prod(shape[:axis])), int(np.prod(shape[axis + 1 :]))
@@ -29,6 +36,38 @@ def grid_degree(shape, conductances, periodic, free):
             view = (outer, n, inner)
             _middle_axis(free.reshape(view), c, wrap, out.reshape(view))
     return out.reshape(-1)
+
+
+@njit
+def _plane_rows(free, c0, c1, periodic0, periodic1, out, lo, hi):
+    """Rows ``lo..hi`` of a 2-D degree: per cell the forward then the backward edge of axis
+    0, then of axis 1, added to +0.0 in that order (the axis-by-axis passes' order)."""
+    n0, n1 = free.shape
+    for i in range(lo, hi):
+        up = i + 1 if i + 1 < n0 else (0 if periodic0 else -1)
+        down = i - 1 if i > 0 else (n0 - 1 if periodic0 else -1)
+        if up >= 0 and down >= 0:
+            for k in range(n1):
+                f = free[i, k]
+                out[i, k] = (0.0 + c0 * (f & free[up, k])) + c0 * (f & free[down, k])
+        elif up >= 0:
+            for k in range(n1):
+                out[i, k] = (0.0 + c0 * (free[i, k] & free[up, k])) + 0.0
+        elif down >= 0:
+            for k in range(n1):
+                out[i, k] = (0.0 + 0.0) + c0 * (free[i, k] & free[down, k])
+        else:
+            for k in range(n1):
+                out[i, k] = 0.0
+        for k in range(1, n1 - 1):
+            f = free[i, k]
+            out[i, k] = (out[i, k] + c1 * (f & free[i, k + 1])) + c1 * (f & free[i, k - 1])
+        if n1 == 1:
+            continue  # no edge: the reference adds +0.0 twice, which changes nothing
+        first, last = free[i, 0], free[i, n1 - 1]
+        wrap = (first & last) if periodic1 else False
+        out[i, 0] = (out[i, 0] + c1 * (first & free[i, 1])) + c1 * wrap
+        out[i, n1 - 1] = (out[i, n1 - 1] + c1 * wrap) + c1 * (last & free[i, n1 - 2])
 
 
 @njit

@@ -250,3 +250,11 @@ def test_coarse_code_clips_outside_and_rejects_bad_points():
         graph.coarse_code([np.nan, 1.0])
     with pytest.raises(ValueError, match="blocked must have 20 entries"):
         graph.coarse_code([1.0, 1.0], np.zeros(7, bool))
+
+
+@pytest.mark.parametrize("periodic", [(False, False), (True, True), (False, True)])
+def test_compiled_degree_of_a_large_plane_equals_numpy_twin(periodic):
+    # the 2-D kernel (both axes in one pass over the rows) on a map of realistic size
+    free = np.random.default_rng(7).random((601, 333)) >= 0.3
+    np.testing.assert_array_equal(grid_degree(free.shape, (0.7, 1.9), periodic, free),
+                                  grid_degree_reference(free.shape, (0.7, 1.9), periodic, free))
