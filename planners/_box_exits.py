@@ -213,12 +213,20 @@ def piece_members(labels, index, wide, count=None):
 @njit
 def label_sizes(labels, n_labels):
     """Cells per label ``0..n_labels`` (``np.bincount(labels, minlength=n_labels + 1)``,
-    without its conversion of the int32 labels to int64 first: 3.2 against ~0.6 ms at
-    1024^2)."""
-    sizes = np.zeros(n_labels + 1, dtype=np.int64)
-    for v in labels:
-        sizes[v] += 1
-    return sizes
+    without its conversion of the int32 labels to int64 first: 3.2 against ~0.9 ms at
+    1024^2). Four counters per label, one per cell modulo 4: the long runs of one label
+    would otherwise chain every increment to the last (2.2 ms)."""
+    acc = np.zeros((4, n_labels + 1), dtype=np.int64)
+    n = labels.size
+    m = n - n % 4
+    for i in range(0, m, 4):
+        acc[0, labels[i]] += 1
+        acc[1, labels[i + 1]] += 1
+        acc[2, labels[i + 2]] += 1
+        acc[3, labels[i + 3]] += 1
+    for i in range(m, n):
+        acc[0, labels[i]] += 1
+    return acc[0] + acc[1] + acc[2] + acc[3]
 
 
 @njit

@@ -162,9 +162,33 @@ class _SourcePart:
     def __init__(self, labels, source_w, src_idx, n_comp, kept):
         self.kept = kept  # shared by the problems of one free space and plant
         self.labels = labels[src_idx]
-        self.mass = np.bincount(self.labels, weights=source_w[src_idx], minlength=n_comp)
-        # ((live key, own weights), keep_src, w_src, source, inflow, the source's rhs or None)
+        self.mass = weighted_counts(self.labels, source_w, src_idx, n_comp)
+        # ((live key, own weights), keep_src, w_src, source, inflow)
         self.live = None
+
+
+@njit
+def weighted_counts(labels, weights, nodes, n):
+    """``np.bincount(labels, weights=weights[nodes], minlength=n)`` without the gathered
+    weights or widened labels, the same sums in the same order (bit for bit): with the
+    inflow everywhere 840 000 nodes, 6 against ~1 ms."""
+    out = np.zeros(n)
+    for k in range(labels.size):
+        out[labels[k]] += weights[nodes[k]]
+    return out
+
+
+@njit
+def live_inflow(new_of, src_lab, keep_src, w_src, n_live):
+    """``np.bincount(new_of[src_lab[keep_src]], weights=w_src, minlength=n_live)``: the
+    inflow per live component, the same sums in the same order, without the gathers."""
+    out = np.zeros(n_live)
+    k = 0
+    for i in range(src_lab.size):
+        if keep_src[i]:
+            out[new_of[src_lab[i]]] += w_src[k]
+            k += 1
+    return out
 
 
 def _shared(a):
@@ -353,21 +377,21 @@ class Problem:
         if self.reachable:
             if part.live is None or part.live[0] != (live_key, own_weights):
                 keep_src = live[src_lab]
-                w_src = source_w[src_idx][keep_src]
+                every = bool(keep_src.all())  # (the usual case: no boolean gathers then)
+                w_src = source_w[src_idx] if every else source_w[src_idx][keep_src]
                 total = w_src.sum()
                 w_src = w_src / total
-                if own_weights and total == 1.0 and keep_src.all():
+                if own_weights and total == 1.0 and every:
                     source = source_w  # already exactly w_src on its support, +0.0 elsewhere
                 else:
                     source = np.zeros(n)
-                    source[src_idx[keep_src]] = w_src
+                    source[src_idx if every else src_idx[keep_src]] = w_src
                     if part.kept:  # results of several updates share it
                         _shared(source)
                 # per live component the outflow must balance its inflow (solvability)
-                inflow = np.bincount(new_of[src_lab[keep_src]], weights=w_src,
-                                     minlength=live_ids.size)
-                part.live = ((live_key, own_weights), keep_src, w_src, source, inflow, None)
-            _, keep_src, w_src, source, inflow, _ = part.live
+                inflow = live_inflow(new_of, src_lab, keep_src, w_src, live_ids.size)
+                part.live = ((live_key, own_weights), keep_src, w_src, source, inflow)
+            _, keep_src, w_src, source, inflow = part.live
             lab_snk = new_of[snk_lab[keep_snk]]
             w_snk = sink_w[snk_idx][keep_snk]
             outflow = np.bincount(lab_snk, weights=w_snk, minlength=live_ids.size)
@@ -398,17 +422,14 @@ class Problem:
             if space is not None:
                 space._setup = (self.setup_key, operator, fixed_rhs)
         if boundary == "neumann":
-            # source - sink, written only where either is non-zero (the same numbers); a kept
-            # source part keeps the source's scatter too, and the problem copies it
+            # source - sink, written only where either is non-zero (the same numbers); with a
+            # kept source part the source array is that scatter already, and is copied
             if not part.kept:
                 rhs = POOL.zeros(n)
-                rhs[src_idx[keep_src]] = w_src
+                rhs[src_idx[keep_src]] = w_src  # (few nodes: the plant's)
             else:
-                if part.live[5] is None:
-                    rhs_source = np.zeros(n)
-                    rhs_source[src_idx[keep_src]] = w_src
-                    part.live = (*part.live[:5], _shared(rhs_source))
-                rhs = part.live[5].copy()
+                rhs = POOL.empty(n)
+                np.copyto(rhs, source)
             rhs[clamped] -= w_snk  # clamped: the kept goal nodes, distinct indices
         else:
             rhs = fixed_rhs

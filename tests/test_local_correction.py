@@ -420,7 +420,8 @@ def test_the_pieces_members_and_constants_match_numpy():
 
     rng = np.random.default_rng(5)
     labels = rng.integers(0, 6, size=5000).astype(np.int32)  # 0: not outside
-    np.testing.assert_array_equal(bx.label_sizes(labels, 7), np.bincount(labels, minlength=8))
+    for part in (labels, labels[:4999], np.sort(labels)):  # a tail; long runs of one label
+        np.testing.assert_array_equal(bx.label_sizes(part, 7), np.bincount(part, minlength=8))
     index = np.array([-1, 0, -1, 1, 2, -1], dtype=np.int32)  # pieces 1, 3, 4 take one
     sizes = bx.label_sizes(labels, 5)
     for wide, count in ((False, None), (True, None), (False, int(sizes[[1, 3, 4]].sum()))):

@@ -530,3 +530,24 @@ def test_a_kept_source_part_gives_a_fresh_problems_numbers(name):
     space_of_writable = FreeSpace(g, b)
     Problem(g, writable, snk, b, boundary, space=space_of_writable)
     assert space_of_writable._source is None
+
+
+def test_the_source_sums_equal_bincount_bit_for_bit():
+    # the compiled sums of a problem's source part are np.bincount's, in its order
+    from planners._solve import live_inflow, weighted_counts
+
+    rng = np.random.default_rng(3)
+    n, n_comp = 5000, 4
+    weights = rng.random(n) / 7.0
+    nodes = np.sort(rng.choice(n, size=3000, replace=False))
+    labels = rng.integers(0, n_comp, size=nodes.size)
+    np.testing.assert_array_equal(
+        weighted_counts(labels, weights, nodes, n_comp),
+        np.bincount(labels, weights=weights[nodes], minlength=n_comp))
+    keep = rng.random(nodes.size) < 0.8
+    new_of = np.array([1, -1, 0, 2])  # component 1 is not live
+    keep &= new_of[labels] >= 0
+    w = weights[nodes][keep]
+    np.testing.assert_array_equal(
+        live_inflow(new_of, labels, keep, w, 3),
+        np.bincount(new_of[labels[keep]], weights=w, minlength=3))
