@@ -39,6 +39,7 @@ from collections import namedtuple
 
 import numpy as np
 
+from ._buffers import POOL
 from ._jit import njit
 from ._refresh import neighbour_index
 
@@ -193,8 +194,8 @@ def outside_labels(graph, outside):
         count, labels = graph.connected_components(~outside)
         return (labels + 1).astype(np.int32), int(count)
     structure = ndi.generate_binary_structure(graph.dim, 1)
-    labels, count = ndi.label(outside.reshape(tuple(graph.shape)), structure=structure,
-                              output=np.int32)
+    labels = POOL.empty(tuple(graph.shape), np.int32)  # reused: no fresh pages to fault in
+    count = ndi.label(outside.reshape(tuple(graph.shape)), structure=structure, output=labels)
     return labels.reshape(-1), int(count)
 
 
