@@ -59,15 +59,7 @@ def _plane_rows(free, c0, c1, periodic0, periodic1, out, lo, hi):
         else:
             for k in range(n1):
                 out[i, k] = 0.0
-        for k in range(1, n1 - 1):
-            f = free[i, k]
-            out[i, k] = (out[i, k] + c1 * (f & free[i, k + 1])) + c1 * (f & free[i, k - 1])
-        if n1 == 1:
-            continue  # no edge: the reference adds +0.0 twice, which changes nothing
-        first, last = free[i, 0], free[i, n1 - 1]
-        wrap = (first & last) if periodic1 else False
-        out[i, 0] = (out[i, 0] + c1 * (first & free[i, 1])) + c1 * wrap
-        out[i, n1 - 1] = (out[i, n1 - 1] + c1 * wrap) + c1 * (last & free[i, n1 - 2])
+        _last_axis_row(free, c1, periodic1, out, i)
 
 
 @njit
@@ -95,17 +87,23 @@ def _middle_axis(free, c, periodic, out):
 @njit
 def _last_axis(free, c, periodic, out):
     """Adds the edges along the last (contiguous) axis of (outer, n) views."""
-    n0, n = free.shape
-    for i in range(n0):
-        for j in range(1, n - 1):
-            f = free[i, j]
-            out[i, j] = (out[i, j] + c * (f & free[i, j + 1])) + c * (f & free[i, j - 1])
-        if n == 1:
-            continue  # no edge: the reference adds +0.0 twice, which changes nothing
-        first, last = free[i, 0], free[i, n - 1]
-        wrap = (first & last) if periodic else False
-        out[i, 0] = (out[i, 0] + c * (first & free[i, 1])) + c * wrap
-        out[i, n - 1] = (out[i, n - 1] + c * wrap) + c * (last & free[i, n - 2])
+    for i in range(free.shape[0]):
+        _last_axis_row(free, c, periodic, out, i)
+
+
+@njit(inline="always")
+def _last_axis_row(free, c, periodic, out, i):
+    """Adds the edges along the last axis to row ``i`` of (outer, n) views."""
+    n = free.shape[1]
+    for j in range(1, n - 1):
+        f = free[i, j]
+        out[i, j] = (out[i, j] + c * (f & free[i, j + 1])) + c * (f & free[i, j - 1])
+    if n == 1:
+        return  # no edge: the reference adds +0.0 twice, which changes nothing
+    first, last = free[i, 0], free[i, n - 1]
+    wrap = (first & last) if periodic else False
+    out[i, 0] = (out[i, 0] + c * (first & free[i, 1])) + c * wrap
+    out[i, n - 1] = (out[i, n - 1] + c * wrap) + c * (last & free[i, n - 2])
 
 
 def grid_degree_reference(shape, conductances, periodic, free):
