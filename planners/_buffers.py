@@ -2,10 +2,14 @@
 
 A cold solve on a 1024^2 grid allocates ~100 MiB of grid-sized arrays (conductances, the
 aggregate map, the CG and cycle vectors, ...). The operating system maps fresh memory one
-4 KiB page at a time, zeroed at its first touch: ~25 000 page faults per solve on this
-project's machine, with 40-95 ms of system time against a ~0.3 s solve, and the first
-preconditioner application 28-57 ms against 15-20 ms for the later ones (a fresh process's
-glibc returns freed large blocks to the system, so every solve pays again).
+4 KiB page at a time, zeroed at its first touch. Repeated solves paid ~25 000 page faults
+each on this project's machine, 40-95 ms of system time against a ~0.3 s solve: mostly
+because a reference cycle (banded kernels -> their level) kept every solve's arrays until
+the garbage collector ran, so the allocator could not reuse them (fixed in
+:mod:`planners._grid_bands`); with that fixed, glibc still gave ~6 000 pages per solve back
+to the system and took them again. With this pool as well a repeated solve faults none
+(A/B in one process, 10 solves: 1024^2 blocks ~0.30 -> 0.285 s, serpentine 0.216-0.23 ->
+0.204-0.21 s).
 
 :data:`POOL` hands out arrays backed by buffers it keeps: a buffer is free again once no
 array made from it is alive (NumPy views keep their base alive, and so does a compiled

@@ -583,8 +583,8 @@ class AggregationHierarchy:
 
     def defer_below_grid(self, make):
         """Leave the levels below a structured first coarse level to be made again by
-        ``make()`` (which calls :meth:`rebuild_below_grid` from the grid as it is then) when
-        a cycle first needs them, not now: an update whose warm start already meets the
+        ``make(self)`` (which calls :meth:`rebuild_below_grid` from the grid as it is then)
+        when a cycle first needs them, not now: an update whose warm start already meets the
         tolerance never cycles (an obstacle moving in a maze, on the 1024^2 serpentine 7.7 of
         31 ms of an update). A later deferral replaces this one: the levels follow from the
         grid level alone, so making them once from the last grid is what making them after
@@ -595,7 +595,7 @@ class AggregationHierarchy:
         """Make the deferred levels now, if any (see :meth:`defer_below_grid`)."""
         make, self._pending = self._pending, None
         if make is not None:
-            make()
+            make(self)
 
     @property
     def settled(self):

@@ -19,6 +19,8 @@ Otherwise, and where ``refresh_finest`` cannot follow (a periodic seam, a 3-D ax
 its first edge), the caller makes a new set-up.
 """
 
+from functools import partial
+
 import numpy as np
 
 from ._block_setup import _block_cells as cells_of_block
@@ -87,14 +89,17 @@ def rebuild_structured(solver, operator, changed, defer=False):
     # across a periodic seam, which sum the fine seam's edges between grid nodes: without
     # extra nodes those are all seam edges, whose existence refresh_finest keeps; with them
     # the update refused changes at the seam blocks.
-    def below():  # from the block grid and its active blocks as they are when it runs
-        hierarchy.rebuild_below_grid(*coarsen_structured(level, solver._block_active))
-
-    if defer:
-        hierarchy.defer_below_grid(below)
+    if defer:  # (what the hierarchy keeps holds no reference back to it: no cycle)
+        hierarchy.defer_below_grid(partial(_levels_below, level, solver._block_active))
     else:
-        below()
+        _levels_below(level, solver._block_active, hierarchy)
     return True
+
+
+def _levels_below(level, block_active, hierarchy):
+    """Make ``hierarchy``'s levels below the block grid ``level`` again, from it and its
+    active blocks as they are when this runs (both are patched in place)."""
+    hierarchy.rebuild_below_grid(*coarsen_structured(level, block_active))
 
 
 def _near(positions, block, blocks3, periodic3):

@@ -176,3 +176,25 @@ def test_release_buffers_is_public_and_frees_the_planners_pool():
     del gone
     planners.release_buffers()
     assert bf.POOL.free_bytes() == 0 and keep.nbytes == MIB
+
+
+def test_a_planner_left_with_deferred_levels_frees_them_without_the_collector():
+    # an obstacle moving in a maze needs no cycle: the levels below stay deferred, and what
+    # the hierarchy keeps for them must not refer back to it
+    from planners import serpentine_maze
+
+    blocked = serpentine_maze(128, corridor=8, wall=2)
+    graph = GridGraph(blocked.shape)
+
+    def moves():
+        planner = OnlinePlanner(graph)
+        planner.set_source(0)
+        planner.set_sink(graph.n_nodes - 1)
+        for column in (60, 61, 60):
+            mask = blocked.copy()
+            mask[44, column] = True
+            planner.set_blocked(mask.reshape(-1))
+            planner.update()
+        assert not planner._solver.hierarchy.settled
+
+    assert _garbage_after(moves) == []
