@@ -180,6 +180,8 @@ def dfs_maze(size, seed=None, corridor=1):
         Map shape (rows, cols) before scaling by ``corridor``; cells sit at odd indices, so
         odd sizes give a closed outer wall.
     seed : int, numpy.random.Generator or None
+        The generator draws one number per cell carved, all at once (since session 11: a
+        seed gives another maze than with the earlier step-by-step draws).
     corridor : int, default 1
         Each map cell is repeated ``corridor`` times along both axes (wider corridors and
         walls, for smooth streamlines).

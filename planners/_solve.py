@@ -275,7 +275,7 @@ def shift_single_component(x, reached, out):
     ``max(x[reached]) - min(x[reached])`` elsewhere, in two passes without n-long temporaries,
     on the planners' threads for long vectors (segments as the CG vectors', whole ones per
     thread; the extremes are exact in any order, so the result does not depend on the
-    threads: 1024^2, 4.2 ms on one).
+    threads; in a 1024^2 on-line update 4.2 ms before, 2.2 ms on two threads).
 
     NumPy twin: ``y = x[reached]; np.where(reached, x - y.min(), y.max() - y.min())``, bit for
     bit (minimum and maximum are exact in any order, up to which zero wins when both +0 and -0
@@ -426,7 +426,7 @@ class Problem:
             # kept source part the source array is that scatter already, and is copied
             if not part.kept:
                 rhs = POOL.zeros(n)
-                rhs[src_idx[keep_src]] = w_src  # (few nodes: the plant's)
+                rhs[src_idx[keep_src]] = w_src
             else:
                 rhs = POOL.empty(n)
                 np.copyto(rhs, source)
