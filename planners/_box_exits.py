@@ -43,7 +43,8 @@ from ._buffers import POOL
 from ._jit import njit
 from ._refresh import neighbour_index
 
-__all__ = ["BoxExits", "PiecesGuess", "MAX_PIECES", "add_guess", "grown_enough"]
+__all__ = ["BoxExits", "OutsidePieces", "PiecesGuess", "MAX_PIECES", "add_guess",
+           "grown_enough"]
 
 #: boxes cutting off more pieces than this get none of their constants: each costs a box
 #: solve and a column of the box's size (the 1024^2 serpentine's 129^2 box cuts off 13; a
@@ -68,6 +69,9 @@ class BoxExits:
         The box's solved cells (sorted flat indices), as in the box system.
     factor : object with ``solve``
         The box system's factor (zero outside).
+    pieces : OutsidePieces, optional
+        Where the last outside's labelling is kept (an obstacle's ball, move after move);
+        default: labelled afresh.
 
     Attributes
     ----------
@@ -77,7 +81,7 @@ class BoxExits:
         Cells of the pieces other than the reference (their constants apply there).
     """
 
-    def __init__(self, graph, unknown, cells, factor):
+    def __init__(self, graph, unknown, cells, factor, pieces=None):
         shape = tuple(graph.shape)
         inside = np.zeros(graph.n_nodes, dtype=bool)
         inside[cells] = True
@@ -98,25 +102,28 @@ class BoxExits:
         self._box_at = np.concatenate(box_at)
         out_at = np.concatenate(out_at)
         self._g = np.concatenate(g_at)
-        labels, n_labels = outside_labels(graph, outside)
+        if pieces is None:
+            pieces = OutsidePieces()  # labelled afresh, kept nowhere
+        labels, n_labels, all_sizes = pieces.label(graph, outside)
         piece_of_face = labels[out_at]
-        touching = np.unique(piece_of_face)
+        # the pieces in the order the faces first meet them, not by label: the same
+        # constants, in the same order, whatever numbered the pieces (a patched labelling)
+        touching, first = np.unique(piece_of_face, return_index=True)
+        touching = touching[np.argsort(first)]
         self.n_pieces = int(touching.size)
         # the cells next to the box, each once (their residual is what the guesses leave)
         self._cell_of_face = np.unique(out_at, return_inverse=True)[1]
         self._n_face_cells = int(self._cell_of_face.max()) + 1
         if not 2 <= touching.size <= MAX_PIECES + 1:  # the reference and MAX_PIECES more
             return
-        all_sizes = label_sizes(labels, n_labels)
         sizes = all_sizes[touching]
         others = touching[np.arange(touching.size) != np.argmax(sizes)]
         index = np.full(n_labels + 1, -1, dtype=np.int32)
         index[others] = np.arange(others.size)
         self._piece = index[piece_of_face]  # per face: which constant, -1 the reference
         # kept with the box: 4-byte indices (the shifted pieces may be half the grid)
-        wide = graph.n_nodes >= 2**31
-        self._members, self._member_piece = piece_members(labels, index, wide,
-                                                          int(all_sizes[others].sum()))
+        self._members, self._member_piece = pieces.members(others, index,
+                                                           int(all_sizes[others].sum()))
         self.n_shifted = int(self._members.size)
         k = others.size
         own = self._own = self._piece >= 0  # faces onto a piece that takes a constant
@@ -182,6 +189,71 @@ def add_guess(x0, cells, delta, exits, constants):
         shifted = exits.n_shifted
     x0[cells] += delta
     return shifted
+
+
+class OutsidePieces:
+    """The connected pieces of a box's or ball's outside, kept for the next one.
+
+    An obstacle moving back and forth leaves the same outside around its ball, and one
+    moving on changes it only around the ball. So the last labelling is kept: reused as it
+    is where the outside did not change, patched in a box around the cells that changed
+    where that is exact (:func:`planners._incremental.box_relabel`), else labelled afresh
+    (:func:`outside_labels`); and so are the cells of the pieces that take constants, while
+    the labels and those pieces stay. The labels' numbers may then differ from a fresh
+    labelling's, the partition may not (tested); :class:`BoxExits` does not depend on them.
+    Measured on the 1024^2 serpentine (an obstacle moving across the corridor): a labelling
+    and its sizes ~4 ms, comparing the outside with the last ~0.3 ms.
+    """
+
+    def __init__(self):
+        #: how many outsides were labelled afresh, patched, and found unchanged
+        self.counts = {"labelled": 0, "patched": 0, "unchanged": 0}
+        self._outside = None  # bool (n_nodes,): the outside last labelled
+        self._labels = None
+        self._n_labels = 0
+        self._sizes = None  # cells per label, label 0 (not outside) included
+        self._members = None  # (pieces, members, piece of each member) last asked for
+
+    def label(self, graph, outside):
+        """(labels, count, cells per label) of ``outside`` (bool, n_nodes): the pieces
+        numbered from 1, 0 elsewhere (flat int32), as :func:`outside_labels`."""
+        from ._incremental import box_relabel
+
+        last = self._outside
+        if last is not None and last.shape == outside.shape:
+            changed = np.flatnonzero(last != outside)
+            if changed.size == 0:
+                self.counts["unchanged"] += 1
+                return self._labels, self._n_labels, self._sizes
+            patch = box_relabel(graph, last, outside, self._labels, changed, background=0)
+            if patch is not None:
+                box, box_labels = patch
+                view = self._labels.reshape(tuple(graph.shape))[box]
+                bins = self._n_labels + 1
+                self._sizes += (np.bincount(box_labels.ravel(), minlength=bins)
+                                - np.bincount(view.ravel(), minlength=bins))
+                view[...] = box_labels
+                last[changed] = outside[changed]
+                self._members = None
+                self.counts["patched"] += 1
+                return self._labels, self._n_labels, self._sizes
+        self._labels, self._n_labels = outside_labels(graph, outside)
+        self._sizes = label_sizes(self._labels, self._n_labels)
+        self._outside = outside.copy()
+        self._members = None
+        self.counts["labelled"] += 1
+        return self._labels, self._n_labels, self._sizes
+
+    def members(self, pieces, index, count):
+        """:func:`piece_members` of the last labelling for the labels ``pieces`` (numbered
+        by ``index``, in that order), kept while the labels and those pieces stay."""
+        kept = self._members
+        if kept is not None and np.array_equal(kept[0], pieces):
+            return kept[1], kept[2]
+        wide = self._labels.size >= 2**31
+        members, piece = piece_members(self._labels, index, wide, count)
+        self._members = (pieces.copy(), members, piece)
+        return members, piece
 
 
 def outside_labels(graph, outside):

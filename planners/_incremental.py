@@ -12,7 +12,7 @@ obstacle move needs, is recomputed: its compiled kernel, :mod:`planners._degree`
 import numpy as np
 import scipy.ndimage as ndi
 
-__all__ = ["components_after_change"]
+__all__ = ["box_relabel", "components_after_change"]
 
 #: a component patch looks at the changed cells' bounding box grown by this many cells
 COMPONENT_MARGIN = 2
@@ -23,7 +23,31 @@ COMPONENT_MAX_BOX = 1 << 16
 def components_after_change(graph, old_blocked, old_components, blocked,
                             margin=COMPONENT_MARGIN, max_box=COMPONENT_MAX_BOX):
     """``(n_comp, labels)`` of ``blocked`` from those of ``old_blocked``, or None if that
-    cannot be shown cheaply.
+    cannot be shown cheaply (see :func:`box_relabel`; blocked cells are labelled -1)."""
+    n_comp, old_labels = old_components
+    changed = np.flatnonzero(old_blocked != blocked)
+    if changed.size == 0:
+        return n_comp, old_labels
+    patch = box_relabel(graph, old_blocked, blocked, old_labels, changed, background=-1,
+                        masks_free=False, margin=margin, max_box=max_box)
+    if patch is None:
+        return None
+    box, box_labels = patch
+    labels = old_labels.copy()
+    labels.reshape(tuple(graph.shape))[box] = box_labels
+    return n_comp, labels
+
+
+def box_relabel(graph, old_mask, new_mask, labels, changed, background, masks_free=True,
+                margin=COMPONENT_MARGIN, max_box=COMPONENT_MAX_BOX):
+    """The connected components of the free cells after a change, from their labels before,
+    in a box around the changed cells: ``(box, box_labels)`` (a tuple of slices and the
+    labels in it, ``background`` where not free), or None if that cannot be shown cheaply.
+    Outside the box the labels stand.
+
+    ``old_mask``, ``new_mask``: bool (n_nodes,), the free cells (``masks_free``) or the
+    blocked ones; ``labels``: the components before, ``background`` where not free;
+    ``changed``: the flat indices where the masks differ (not empty).
 
     Let B be the bounding box of the changed cells grown by ``margin``, and its rim the cells
     of B with a neighbour outside B (unchanged cells). Paths between cells outside B are the
@@ -35,10 +59,6 @@ def components_after_change(graph, old_blocked, old_components, blocked,
     their piece touches. Anything else (a piece cut off or sealed in the box, two pieces
     joined, a box too large or reaching across a periodic seam): None.
     """
-    n_comp, old_labels = old_components
-    changed = np.flatnonzero(old_blocked != blocked)
-    if changed.size == 0:
-        return n_comp, old_labels
     shape = tuple(graph.shape)
     coords = np.unravel_index(changed, shape)
     lo = [int(c.min()) - margin for c in coords]
@@ -63,20 +83,20 @@ def components_after_change(graph, old_blocked, old_components, blocked,
     box = tuple(slice(l, h) for l, h in zip(lo, hi, strict=True))
     structure = ndi.generate_binary_structure(len(shape), 1)
     pieces = []
-    for mask in (old_blocked, blocked):
-        free = ~mask.reshape(shape)[box]
-        labels, count = ndi.label(free, structure=structure)
-        if np.unique(labels[rim & free]).size != count:
+    for mask in (old_mask, new_mask):
+        free = mask.reshape(shape)[box]
+        if not masks_free:
+            free = ~free
+        box_pieces, count = ndi.label(free, structure=structure)
+        if np.unique(box_pieces[rim & free]).size != count:
             return None  # a piece of free space in the box does not touch its rim
-        pieces.append(labels)
+        pieces.append(box_pieces)
     old_piece, new_piece = pieces[0][rim], pieces[1][rim]  # the rim is unchanged: same cells
     on = old_piece > 0
     pairs = np.unique(np.stack([old_piece[on], new_piece[on]]), axis=1)
     if not (pairs.shape[1] == np.unique(pairs[0]).size == np.unique(pairs[1]).size):
         return None  # the rim's groups changed: a component split or merged
-    labels = old_labels.copy()
-    box_labels = labels.reshape(shape)[box]
-    label_of_piece = np.full(pieces[1].max() + 1, -1, dtype=labels.dtype)
-    label_of_piece[new_piece[on]] = box_labels[rim][on]
-    box_labels[...] = label_of_piece[pieces[1]]
-    return n_comp, labels
+    old_box = labels.reshape(shape)[box]
+    label_of_piece = np.full(pieces[1].max() + 1, background, dtype=labels.dtype)
+    label_of_piece[new_piece[on]] = old_box[rim][on]
+    return box, label_of_piece[pieces[1]]

@@ -196,7 +196,7 @@ def _ball_system(graph, diagonal, cells):
 
 
 def ball_correction(graph, operator, x0, changed, delta_rhs, radius, max_cells, contained,
-                    pieces=True):
+                    pieces=True, outside=None):
     """Add to ``x0`` (in place) the answer to ``delta_rhs`` at the node indices ``changed``
     (solved cells), solved exactly in the ball of free space around them with zero outside.
 
@@ -211,6 +211,8 @@ def ball_correction(graph, operator, x0, changed, delta_rhs, radius, max_cells, 
     narrows or widens a corridor shifts the map behind it. The ball then grows by the
     residual the guess leaves on its faces, relative to ``delta_rhs``, as the plant's box
     does: contained at ``contained``, doubling while it falls more than ten times.
+    ``outside``: an :class:`~planners._box_exits.OutsidePieces` that keeps the pieces'
+    labelling from one move to the next.
 
     Returns a :data:`BallGuess`.
     """
@@ -249,7 +251,7 @@ def ball_correction(graph, operator, x0, changed, delta_rhs, radius, max_cells, 
             shifting = bool(_exits_apart(shape, periodic, unknown, cells, radius))
         residual, exits, constants = None, None, None
         if shifting:
-            exits = BoxExits(graph, unknown, cells, factor)
+            exits = BoxExits(graph, unknown, cells, factor, outside)
             guess = exits.guess(delta)
             delta, constants, residual = guess.delta, guess.constants, guess.residual / scale
         if residual is None or residual < best_residual:

@@ -254,19 +254,21 @@ def local_limits(graph, operator, radius=None, max_cells=None):
     return radius, max_cells
 
 
-def obstacle_correction(graph, operator, x0, changed, delta_rhs, last_radius=None):
+def obstacle_correction(graph, operator, x0, changed, delta_rhs, last_radius=None,
+                        outside=None):
     """:func:`planners._local_ball.ball_correction` with this module's limits and
     :data:`CONTAINED`: the first guess after an obstacle move (a ball of free space
     follows a maze's corridors, where a box would cover the parallel ones too).
 
     ``last_radius``: the radius the last obstacle move's ball ended with. The ball then
     starts from half of it (the geometry around a moving obstacle changes slowly, and half
-    lets it shrink again): on the 1024^2 serpentine one factorisation instead of three."""
+    lets it shrink again): on the 1024^2 serpentine one factorisation instead of three.
+    ``outside``: an :class:`~planners._box_exits.OutsidePieces` kept from move to move."""
     radius, max_cells = local_limits(graph, operator)
     if last_radius is not None:
         radius = max(radius, int(last_radius) // 2)
     return ball_correction(graph, operator, x0, changed, delta_rhs, radius, max_cells,
-                           CONTAINED)
+                           CONTAINED, outside=outside)
 
 
 def local_correction(graph, operator, x0, changed, delta_rhs, radius=None, max_cells=None,

@@ -12,6 +12,7 @@ import time
 
 import numpy as np
 
+from ._box_exits import OutsidePieces
 from ._graph import check_blocked
 from ._grid import GridGraph
 from ._incremental import components_after_change
@@ -212,6 +213,7 @@ class OnlinePlanner:
         # (radius, ratio, residual) the last local first guess ended with
         self._local_hint = (None, None, None)
         self._obstacle_radius = None  # the radius of the last obstacle move's ball
+        self._outside_pieces = OutsidePieces()  # the pieces outside that ball, kept
         self._box_factors = BoxFactors()  # its boxes' factors, while the operator stays
         self._local_shifted = 0  # cells outside the last box that the guess shifted
         n = graph.n_nodes
@@ -449,7 +451,8 @@ class OnlinePlanner:
         if not nonzero.any():
             return 0
         guess = obstacle_correction(self.graph, problem.operator, x0, cells[nonzero],
-                                    residual[nonzero], last_radius=self._obstacle_radius)
+                                    residual[nonzero], last_radius=self._obstacle_radius,
+                                    outside=self._outside_pieces)
         self._obstacle_radius = guess.radius if guess.cells else None
         self._local_shifted = guess.shifted
         return guess.cells
