@@ -12,6 +12,8 @@ obstacle move needs, is recomputed: its compiled kernel, :mod:`planners._degree`
 import numpy as np
 import scipy.ndimage as ndi
 
+from ._buffers import POOL
+
 __all__ = ["box_relabel", "components_after_change"]
 
 #: a component patch looks at the changed cells' bounding box grown by this many cells
@@ -33,7 +35,8 @@ def components_after_change(graph, old_blocked, old_components, blocked,
     if patch is None:
         return None
     box, box_labels = patch
-    labels = old_labels.copy()
+    labels = POOL.empty(old_labels.shape, old_labels.dtype)  # no fresh pages to fault in
+    np.copyto(labels, old_labels)
     labels.reshape(tuple(graph.shape))[box] = box_labels
     return n_comp, labels
 

@@ -13,9 +13,11 @@ import time
 import numpy as np
 
 from ._box_exits import OutsidePieces
+from ._buffers import POOL
 from ._graph import check_blocked
 from ._grid import GridGraph
 from ._incremental import components_after_change
+from ._jit import njit
 from ._local_correction import BoxFactors, local_residual, obstacle_correction
 from ._local_correction import local_correction as solve_local_change
 from ._refresh import changed_unknowns, dilate, neighbour_index
@@ -51,10 +53,12 @@ def warm_start(graph, previous, previous_reached, unknown):
     the arm's configuration space frees (64^3) had no solved neighbour and started at 0,
     which put the start's residual at 14 times the right-hand side's.
     """
-    if previous_reached is unknown:  # same solved region (the planner shares the array)
-        return np.where(unknown, previous, 0.0)
+    # one pass into a reused buffer (np.where's fresh 8 MiB at 1024^2: 1.4 ms -> ~0.4)
+    x0 = POOL.empty(previous.size)
+    n_new = _keep_known(previous, previous_reached, unknown, x0)
+    if n_new == 0:  # same solved region, or one that only lost cells
+        return x0
     known = previous_reached & unknown
-    x0 = np.where(known, previous, 0.0)
     new = unknown & ~known
     if isinstance(graph, GridGraph):
         # on a grid from the new cells' neighbours only (two n-long products cost ~25 ms at
@@ -79,6 +83,18 @@ def warm_start(graph, previous, previous_reached, unknown):
             known |= filled
             new &= ~filled
     return x0
+
+
+@njit
+def _keep_known(previous, reached, unknown, out):
+    """``out = np.where(reached & unknown, previous, 0.0)``; returns how many ``unknown``
+    nodes were not ``reached`` (the new ones)."""
+    n_new = 0
+    for i in range(out.size):
+        keep = reached[i] and unknown[i]
+        out[i] = previous[i] if keep else 0.0
+        n_new += unknown[i] and not reached[i]
+    return n_new
 
 
 def _neighbour_mean(graph, x, known, cells):
