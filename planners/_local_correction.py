@@ -40,7 +40,7 @@ from collections import OrderedDict, namedtuple
 
 import numpy as np
 
-from ._box_exits import BoxExits, add_guess, grown_enough
+from ._box_exits import BoxExits, OutsidePieces, add_guess, grown_enough
 from ._local_ball import ball_correction
 
 __all__ = ["BoxFactors", "LocalGuess", "box_bounds", "local_correction", "local_limits",
@@ -130,6 +130,7 @@ class BoxFactors:
         self.capacity = int(capacity)
         self._key = None
         self._boxes = OrderedDict()
+        self.outside = OutsidePieces()  # the last box's outside, labelled (its pieces)
         self.hits = 0
         self.misses = 0
 
@@ -170,9 +171,9 @@ class _Box:
     def has_exits(self):
         return self._exits is not None
 
-    def exits(self, graph, operator):
+    def exits(self, graph, operator, outside=None):
         if self._exits is None:
-            self._exits = BoxExits(graph, operator.unknown, self.cells, self.factor)
+            self._exits = BoxExits(graph, operator.unknown, self.cells, self.factor, outside)
         return self._exits
 
 
@@ -317,7 +318,7 @@ def local_correction(graph, operator, x0, changed, delta_rhs, radius=None, max_c
         # step: a pass over the grid each time would not pay in open space)
         if ratio > CONTAINED and factors is not None and PIECES and (
                 box.has_exits or radius // 4 >= 2 or box.uses >= 2):
-            exits = box.exits(graph, operator)
+            exits = box.exits(graph, operator, factors.outside)
             pieces = exits.guess(delta)
             delta, constants, residual = pieces.delta, pieces.constants, pieces.residual / scale
         candidate = (cells, delta, constants, exits, radius, previous, previous_residual)

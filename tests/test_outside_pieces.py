@@ -176,3 +176,29 @@ def test_an_obstacle_moving_across_a_corridor_keeps_its_pieces():
         np.testing.assert_array_equal(results[0].activity, results[1].activity)
     counts = kept[0]._outside_pieces.counts
     assert counts["unchanged"] >= 2 and counts["patched"] >= 1
+
+
+def test_a_plant_walking_along_a_corridor_keeps_its_boxes_pieces():
+    # the boxes of a walking plant are kept, and a new (or doubled) box's outside is the
+    # last one's patched around the box; the maps are those of a fresh labelling
+    maze = serpentine_maze(200, corridor=8, wall=2)
+    graph = GridGraph(maze.shape)
+    free = np.flatnonzero(~maze.reshape(-1))
+    row = int(np.flatnonzero(~maze[:, 100])[43])  # mid-corridor
+    planners = []
+    for _ in range(2):
+        planner = OnlinePlanner(graph, method="multigrid", rtol=1e-9)
+        planner.set_blocked(maze.reshape(-1))
+        planner.set_sink(int(free[-1]))
+        planners.append(planner)
+    planners[1]._box_factors.outside = None  # BoxExits then labels afresh
+    for column in range(60, 140, 3):
+        results = []
+        for planner in planners:
+            planner.set_source(graph.index(np.array([row, column])))
+            results.append(planner.update())
+        assert results[0].status == results[1].status == "converged"
+        assert results[0].info["local_shifted"] == results[1].info["local_shifted"]
+        np.testing.assert_array_equal(results[0].activity, results[1].activity)
+    counts = planners[0]._box_factors.outside.counts
+    assert counts["patched"] + counts["unchanged"] >= 1 and sum(counts.values()) >= 2
