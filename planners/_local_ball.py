@@ -42,9 +42,12 @@ from ._refresh import neighbour_index
 __all__ = ["BallGuess", "ball_correction", "grid_ball"]
 
 #: :func:`ball_correction`'s result: cells solved (0: none), the ball's radius, the largest
-#: change on its last layer over the largest change (``inf`` where none solved), and the
-#: cells outside the ball whose constant changed (0: none)
-BallGuess = namedtuple("BallGuess", "cells radius edge_ratio shifted")
+#: change on its last layer over the largest change (``inf`` where none solved), the cells
+#: outside the ball whose constant changed (0: none), and the measures of the ball half as
+#: wide that decided it (its ``edge_ratio`` and pieces' residual; None where the ball
+#: started at its radius with none given)
+BallGuess = namedtuple("BallGuess",
+                       "cells radius edge_ratio shifted previous previous_residual")
 
 
 @njit
@@ -196,7 +199,7 @@ def _ball_system(graph, diagonal, cells):
 
 
 def ball_correction(graph, operator, x0, changed, delta_rhs, radius, max_cells, contained,
-                    pieces=True, outside=None):
+                    pieces=True, outside=None, previous=None, previous_residual=None):
     """Add to ``x0`` (in place) the answer to ``delta_rhs`` at the node indices ``changed``
     (solved cells), solved exactly in the ball of free space around them with zero outside.
 
@@ -212,7 +215,9 @@ def ball_correction(graph, operator, x0, changed, delta_rhs, radius, max_cells, 
     residual the guess leaves on its faces, relative to ``delta_rhs``, as the plant's box
     does: contained at ``contained``, doubling while it falls more than ten times.
     ``outside``: an :class:`~planners._box_exits.OutsidePieces` that keeps the pieces'
-    labelling from one move to the next.
+    labelling from one move to the next. ``previous``, ``previous_residual``: the measures
+    of the ball half as wide as ``radius``, if known (from the last move), which the rule
+    compares the first ball with.
 
     Returns a :data:`BallGuess`.
     """
@@ -226,8 +231,8 @@ def ball_correction(graph, operator, x0, changed, delta_rhs, radius, max_cells, 
     scale = float(np.linalg.norm(delta_rhs))
     shape = np.asarray(graph.shape, dtype=np.int64)
     periodic = np.asarray(graph.periodic, dtype=np.bool_)
-    best, best_residual = None, np.inf  # (cells, delta, radius, ratio, exits, constants)
-    previous = previous_residual = None
+    best, best_residual = None, np.inf  # (cells, delta, radius, ratio, exits, constants,
+    # and the measures of the ball half as wide)
     shifting = False  # the change stopped dying out and the exits lie apart
     while True:
         ball = grid_ball(graph, unknown, changed, radius, max_cells)
@@ -255,13 +260,13 @@ def ball_correction(graph, operator, x0, changed, delta_rhs, radius, max_cells, 
             guess = exits.guess(delta)
             delta, constants, residual = guess.delta, guess.constants, guess.residual / scale
         if residual is None or residual < best_residual:
-            best = (cells, delta, radius, ratio, exits, constants)
+            best = (cells, delta, radius, ratio, exits, constants, previous, previous_residual)
             best_residual = np.inf if residual is None else residual
         if grown_enough(ratio, previous, residual, previous_residual, contained):
             break
         previous, previous_residual, radius = ratio, residual, 2 * radius
     if best is None:
-        return BallGuess(0, radius, np.inf, 0)
-    cells, delta, radius, ratio, exits, constants = best
+        return BallGuess(0, radius, np.inf, 0, None, None)
+    cells, delta, radius, ratio, exits, constants, previous, previous_residual = best
     shifted = add_guess(x0, cells, delta, exits, constants)
-    return BallGuess(int(cells.size), radius, ratio, shifted)
+    return BallGuess(int(cells.size), radius, ratio, shifted, previous, previous_residual)

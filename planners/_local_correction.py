@@ -255,21 +255,28 @@ def local_limits(graph, operator, radius=None, max_cells=None):
     return radius, max_cells
 
 
-def obstacle_correction(graph, operator, x0, changed, delta_rhs, last_radius=None,
-                        outside=None):
+def obstacle_correction(graph, operator, x0, changed, delta_rhs, last=None, outside=None):
     """:func:`planners._local_ball.ball_correction` with this module's limits and
     :data:`CONTAINED`: the first guess after an obstacle move (a ball of free space
     follows a maze's corridors, where a box would cover the parallel ones too).
 
-    ``last_radius``: the radius the last obstacle move's ball ended with. The ball then
-    starts from half of it (the geometry around a moving obstacle changes slowly, and half
-    lets it shrink again): on the 1024^2 serpentine one factorisation instead of three.
-    ``outside``: an :class:`~planners._box_exits.OutsidePieces` kept from move to move."""
+    ``last``: the last obstacle move's :data:`~planners._local_ball.BallGuess` (the
+    geometry around a moving obstacle changes slowly). Where that ball was decided against
+    the one half as wide, this one starts at its radius with those measures: one ball and
+    factorisation instead of two (1024^2 serpentine, across or along a corridor). Else it
+    starts from half of its radius, which lets it shrink again. ``outside``: an
+    :class:`~planners._box_exits.OutsidePieces` kept from move to move."""
     radius, max_cells = local_limits(graph, operator)
-    if last_radius is not None:
-        radius = max(radius, int(last_radius) // 2)
+    previous = previous_residual = None
+    if last is not None and last.cells:
+        if last.previous is not None:
+            radius = max(radius, int(last.radius))
+            previous, previous_residual = last.previous, last.previous_residual
+        else:
+            radius = max(radius, int(last.radius) // 2)
     return ball_correction(graph, operator, x0, changed, delta_rhs, radius, max_cells,
-                           CONTAINED, outside=outside)
+                           CONTAINED, outside=outside, previous=previous,
+                           previous_residual=previous_residual)
 
 
 def local_correction(graph, operator, x0, changed, delta_rhs, radius=None, max_cells=None,

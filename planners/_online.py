@@ -38,6 +38,11 @@ __all__ = ["OnlinePlanner", "warm_start"]
 #: would be larger than the local solve's cap anyway)
 OBSTACLE_LOCAL_MAX_CHANGED = 4096
 
+#: every this many obstacle moves, the ball starts from half the last one's radius even
+#: where that one's radius was needed (see :func:`~planners._local_correction.
+#: obstacle_correction`), so that it can shrink where the geometry became simpler
+OBSTACLE_REPROBE = 8
+
 #: largest general graph for which ``method="auto"`` re-plans with a reused factorisation
 ONLINE_DIRECT_MAX_NODES = 300_000
 
@@ -228,7 +233,8 @@ class OnlinePlanner:
         self._rhs = None  # the last update's right-hand side, its support and solver key
         # (radius, ratio, residual) the last local first guess ended with
         self._local_hint = (None, None, None)
-        self._obstacle_radius = None  # the radius of the last obstacle move's ball
+        self._obstacle_ball = None  # the last obstacle move's ball (a BallGuess)
+        self._obstacle_moves = 0  # obstacle moves with a ball so far
         self._outside_pieces = OutsidePieces()  # the pieces outside that ball, kept
         self._box_factors = BoxFactors()  # its boxes' factors, while the operator stays
         self._local_shifted = 0  # cells outside the last box that the guess shifted
@@ -466,9 +472,14 @@ class OnlinePlanner:
         nonzero = residual != 0.0
         if not nonzero.any():
             return 0
+        last = self._obstacle_ball
+        self._obstacle_moves += 1
+        if last is not None and self._obstacle_moves % OBSTACLE_REPROBE == 0:
+            # from half the last radius now and then, without its measures: it may shrink
+            last = last._replace(previous=None, previous_residual=None)
         guess = obstacle_correction(self.graph, problem.operator, x0, cells[nonzero],
-                                    residual[nonzero], last_radius=self._obstacle_radius,
+                                    residual[nonzero], last=last,
                                     outside=self._outside_pieces)
-        self._obstacle_radius = guess.radius if guess.cells else None
+        self._obstacle_ball = guess if guess.cells else None
         self._local_shifted = guess.shifted
         return guess.cells

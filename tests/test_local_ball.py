@@ -164,9 +164,12 @@ def test_in_open_space_the_obstacle_guess_gives_the_same_map():
                                atol=1e-8 * np.ptp(runs[1].activity))
 
 
-def test_a_moving_obstacle_starts_from_half_its_last_ball(monkeypatch):
-    # the geometry around a moving obstacle changes slowly: the next ball starts at half the
-    # last one's radius (which lets it shrink again) instead of doubling up from 16 again
+def test_a_moving_obstacle_starts_where_its_last_ball_ended(monkeypatch):
+    # the geometry around a moving obstacle changes slowly: where the last ball was decided
+    # against the one half as wide, the next starts at its radius with those measures (one
+    # ball, not two), and every OBSTACLE_REPROBE moves from half of it, so that it may shrink
+    from planners._online import OBSTACLE_REPROBE
+
     graph, planner, moved, (freed, taken) = corridor_obstacle_planner()
     radii = []
     search = lb.grid_ball
@@ -177,15 +180,16 @@ def test_a_moving_obstacle_starts_from_half_its_last_ball(monkeypatch):
 
     monkeypatch.setattr(lb, "grid_ball", spy)
     back = planner._blocked.copy()
-    for mask in (moved, back, moved):
+    for k in range(OBSTACLE_REPROBE + 2):
         radii.append([])
-        planner.set_blocked(mask)
+        planner.set_blocked(moved if k % 2 == 0 else back)
         result = planner.update()
         assert result.iterations == 0
     first = lc.LOCAL_RADIUS[2]
     assert radii[0][0] == first and len(radii[0]) >= 2  # doubled until contained
-    for before, now in zip(radii, radii[1:], strict=False):
-        assert now[0] == max(first, before[-1] // 2)
+    final = radii[0][-1]
+    for move, now in enumerate(radii[1:], start=2):
+        assert now == ([final // 2, final] if move % OBSTACLE_REPROBE == 0 else [final])
 
 
 def test_a_changed_cell_outside_the_solved_region_is_an_error():
