@@ -21,8 +21,9 @@ corridor: residual 2.7e-3 -> 2.4e-10, 5 -> 0 iterations.
 
 Both guesses leave a residual only on the outside cells next to the box (inside the box both
 solve the box's rows exactly, and further out the old map still holds), computed here from
-the box's faces alone; the one with the smaller residual is taken, so in open space, where
-the outside is one piece or the pieces are not corridors, nothing changes.
+the box's faces alone; the pieces' constants are taken where they at least halve it
+(:data:`KEEP_BELOW`), so in open space, where the outside is one piece or the pieces are not
+corridors, nothing changes.
 
 Cost, once per box and operator (kept with the box's factor by
 :class:`~planners._local_correction.BoxFactors`): labelling the outside (a pass over the grid:
@@ -43,13 +44,18 @@ from ._buffers import POOL
 from ._jit import njit
 from ._refresh import neighbour_index
 
-__all__ = ["BoxExits", "OutsidePieces", "PiecesGuess", "MAX_PIECES", "add_guess",
-           "grown_enough"]
+__all__ = ["BoxExits", "KEEP_BELOW", "OutsidePieces", "PiecesGuess", "MAX_PIECES",
+           "add_guess", "grown_enough"]
 
 #: boxes cutting off more pieces than this get none of their constants: each costs a box
 #: solve and a column of the box's size (the 1024^2 serpentine's 129^2 box cuts off 13; a
 #: box among random blocks, many small pockets that do not pay)
 MAX_PIECES = 64
+
+#: the pieces' constants are taken where they leave less than this share of the face
+#: residual without them: one CG iteration cuts it ~10 times, so less would not save one,
+#: and where nothing outside shifts they only move the residual by round-off
+KEEP_BELOW = 0.5
 
 #: :meth:`BoxExits.guess`: the box's change, the constants of the shifted pieces (None:
 #: the zero-outside answer is kept), the norm of the residual left on the outside cells next
@@ -154,8 +160,8 @@ class BoxExits:
         improved = delta + self._phi @ constants
         outside_value = np.where(own, constants[np.maximum(self._piece, 0)], 0.0)
         after = self._face_residual(self._g * (improved[self._box_at] - outside_value))
-        if not after < before:
-            return PiecesGuess(delta, None, before, before)
+        if not after < KEEP_BELOW * before:  # (constants of round-off size, where the box's
+            return PiecesGuess(delta, None, before, before)  # outside does not shift at all)
         return PiecesGuess(improved, constants, after, before)
 
     def apply(self, x, constants):

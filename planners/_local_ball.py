@@ -38,6 +38,7 @@ from ._box_exits import BoxExits, add_guess, grown_enough
 from ._graph_solver import _find
 from ._jit import njit
 from ._refresh import neighbour_index
+from ._spd_factor import factor_spd
 
 __all__ = ["BallGuess", "ball_correction", "grid_ball"]
 
@@ -221,8 +222,6 @@ def ball_correction(graph, operator, x0, changed, delta_rhs, radius, max_cells, 
 
     Returns a :data:`BallGuess`.
     """
-    from scipy.sparse.linalg import splu
-
     unknown = operator.unknown
     changed = np.asarray(changed, dtype=np.int64)
     if not unknown[changed].all():
@@ -243,8 +242,7 @@ def ball_correction(graph, operator, x0, changed, delta_rhs, radius, max_cells, 
         leak = np.asarray(matrix.sum(axis=1)).ravel()  # to outside cells and clamps
         if not np.any(leak > 1e-12 * matrix.diagonal().max()):
             break  # the whole of a pure-Neumann component: singular
-        factor = splu(matrix, permc_spec="MMD_AT_PLUS_A", diag_pivot_thresh=0.0,
-                      options={"SymmetricMode": True})
+        factor = factor_spd(matrix)  # a corridor's ball: a narrow band
         rhs = np.zeros(cells.size)
         rhs[np.searchsorted(cells, changed)] = delta_rhs
         delta = factor.solve(rhs)

@@ -42,6 +42,7 @@ import numpy as np
 
 from ._box_exits import BoxExits, OutsidePieces, add_guess, grown_enough
 from ._local_ball import ball_correction
+from ._spd_factor import factor_spd
 
 __all__ = ["BoxFactors", "LocalGuess", "box_bounds", "local_correction", "local_limits",
            "local_residual", "obstacle_correction", "LOCAL_RADIUS", "LOCAL_MAX_CELLS"]
@@ -180,8 +181,6 @@ class _Box:
 def _factor_box(graph, operator, lo, hi):
     """The :class:`_Box` of ``lo:hi``, or None where the box holds no solved cell or the
     whole solved region (a singular pure-Neumann problem)."""
-    from scipy.sparse.linalg import splu
-
     cells, matrix, open_side = _box_system(graph, operator.unknown, operator.diagonal, lo, hi)
     if cells.size == 0:
         return None
@@ -189,10 +188,10 @@ def _factor_box(graph, operator, lo, hi):
     leak = np.asarray(matrix.sum(axis=1)).ravel()
     if not np.any(leak > 1e-12 * matrix.diagonal().max()):
         return None
-    # symmetric positive definite: symmetric mode, no pivoting, minimum degree on A + A^T
-    # (1.5x faster than the default COLAMD with pivoting on 65^2 and 129^2 boxes)
-    factor = splu(matrix, permc_spec="MMD_AT_PLUS_A", diag_pivot_thresh=0.0,
-                  options={"SymmetricMode": True})
+    # symmetric positive definite: a band where it is narrow (a box on a corridor), else
+    # SuperLU with symmetric mode, no pivoting, minimum degree on A + A^T (1.5x faster than
+    # the default COLAMD with pivoting on 65^2 and 129^2 boxes)
+    factor = factor_spd(matrix)
     return _Box(cells, factor, open_side)
 
 
