@@ -22,12 +22,13 @@ the least recently used dropped first, and :func:`release_buffers` drops them al
 
 import sys
 import threading
+from contextlib import contextmanager
 
 import numpy as np
 
 from ._grid import available_memory_bytes
 
-__all__ = ["POOL", "BufferPool", "release_buffers"]
+__all__ = ["POOL", "SCRATCH", "BufferPool", "ZeroedScratch", "release_buffers"]
 
 #: arrays smaller than this come from NumPy directly
 MIN_BYTES = 1 << 20
@@ -143,7 +144,40 @@ class BufferPool:
 POOL = BufferPool()
 
 
+class ZeroedScratch:
+    """Grid-sized arrays of zeros lent to compiled searches that touch few of their entries
+    and set those back to zero before they return (a ball's search marks a few thousand of
+    a million cells): the next borrower needs no pass over the grid and no fresh pages.
+    Measured (the 512^2 serpentine's ball of 2 019 cells): the exits' search 0.67 ms with
+    its two n-long arrays made afresh, most of it faulting their pages in. One set of
+    arrays per thread; an array whose borrower raised is dropped, not lent again.
+    """
+
+    def __init__(self):
+        self._local = threading.local()
+
+    @contextmanager
+    def borrow(self, n, dtype):
+        """An array of ``n`` zeros of ``dtype``; the borrower must leave it all zero."""
+        store = self._local.__dict__.setdefault("arrays", {})
+        key = (int(n), np.dtype(dtype).str)
+        array = store.pop(key, None)  # a nested borrow of the same kind gets another
+        if array is None:
+            array = np.zeros(int(n), dtype)
+        yield array
+        store[key] = array  # (not reached if the borrower raised)
+
+    def release(self):
+        """Drop this thread's arrays."""
+        self._local.__dict__.pop("arrays", None)
+
+
+#: the planners' zeroed scratch arrays
+SCRATCH = ZeroedScratch()
+
+
 def release_buffers():
-    """Return the planners' kept free work buffers to the system (they are made again by
-    the next solve that needs them)."""
+    """Return the planners' kept free work buffers (and this thread's scratch arrays) to
+    the system; they are made again by the next solve that needs them."""
     POOL.release()
+    SCRATCH.release()

@@ -23,10 +23,10 @@ along the corridor, and the ball alone left 3-4 CG iterations on the serpentine.
 pieces of free space outside the ball take a constant change each, as outside the plant's
 box (:mod:`planners._box_exits`), and no iteration is left. They cost a labelling of the
 grid, so they are tried only where the change stops dying out *and* the ball's exits lie
-apart, which a short search outward tells (:func:`_exits_apart`): in the open the faces
+apart, which a short search outward tells (:func:`exits_apart`): in the open the faces
 meet within a step or two and no labelling is made.
 
-:func:`grid_ball` and :func:`_exits_apart` are compiled breadth-first searches; their slow
+:func:`grid_ball` and :func:`exits_apart` are compiled breadth-first searches; their slow
 twins in the tests are scipy's unweighted shortest paths on the free cells' graph.
 """
 
@@ -35,6 +35,7 @@ from collections import namedtuple
 import numpy as np
 
 from ._box_exits import BoxExits, add_guess, grown_enough
+from ._buffers import SCRATCH
 from ._graph_solver import _find
 from ._jit import njit
 from ._refresh import neighbour_index
@@ -59,31 +60,61 @@ def _strides(shape):
     return stride
 
 
-@njit
-def _neighbour(cell, axis, step, shape, stride, periodic):
-    """Flat index of ``cell``'s neighbour ``step`` (+-1) along ``axis``, or -1 if none."""
-    c = (cell // stride[axis]) % shape[axis]
-    if 0 <= c + step < shape[axis]:
-        return cell + step * stride[axis]
-    if periodic[axis] and shape[axis] > 1:
-        return cell - step * (shape[axis] - 1) * stride[axis]
-    return -1
+@njit(inline="always")
+def _neighbours(cell, shape, stride, periodic, out):
+    """``out[2 a]``, ``out[2 a + 1]``: the flat index of ``cell``'s neighbour -1 and +1
+    along axis ``a``, or -1 if none, with one division per axis for all of them. (Before,
+    each neighbour was found apart, two divisions each, in a loop over a tuple of steps;
+    the 512^2 serpentine's ball of 2 019 cells: the exits' search 0.65 -> 0.09 ms, the
+    ball's 0.33 -> 0.06 ms.)"""
+    rest = cell
+    for a in range(len(shape) - 1, -1, -1):
+        n, s = shape[a], stride[a]
+        q = rest // n
+        c = rest - q * n
+        rest = q
+        wraps = periodic[a] and n > 1
+        out[2 * a] = cell - s if c > 0 else (cell + (n - 1) * s if wraps else -1)
+        out[2 * a + 1] = cell + s if c < n - 1 else (cell - (n - 1) * s if wraps else -1)
 
 
 @njit
-def _ball_search(shape, periodic, unknown, seeds, radius, max_cells):
+def _ball_search(shape, periodic, unknown, seeds, radius, max_cells, seen):
     """Breadth-first search over the ``unknown`` cells of a grid from ``seeds``, to graph
     distance ``radius``. Returns (cells in order of distance, how many, where the last
     layer starts, whether that layer has an unknown neighbour outside the ball); ``count``
-    is ``max_cells + 1`` if the ball holds more than ``max_cells`` cells."""
+    is ``max_cells + 1`` if the ball holds more than ``max_cells`` cells. ``seen``: n
+    zeros (uint8), left as they were."""
     stride = _strides(shape)
-    seen = np.zeros(stride[0] * shape[0], dtype=np.uint8)
+    nbs = np.empty(2 * len(shape), dtype=np.int64)
     queue = np.empty(max_cells, dtype=np.int64)
+    count, start, end, full = _ball_layers(shape, stride, periodic, unknown, seeds, radius,
+                                           max_cells, seen, queue)
+    # the last layer's cells with a free neighbour outside: where the ball is open
+    opens = False
+    if not full:
+        for q in range(start, end):
+            _neighbours(queue[q], shape, stride, periodic, nbs)
+            for nb in nbs:
+                if nb >= 0 and unknown[nb] and not seen[nb]:
+                    opens = True
+    for q in range(count):
+        seen[queue[q]] = 0
+    if full:
+        return queue, max_cells + 1, 0, False
+    return queue, count, start, opens
+
+
+@njit
+def _ball_layers(shape, stride, periodic, unknown, seeds, radius, max_cells, seen, queue):
+    """The layers of :func:`_ball_search` into ``queue``, marking ``seen``: (cells queued,
+    start and end of the last layer, whether the ball has more than ``max_cells``)."""
+    nbs = np.empty(2 * len(shape), dtype=np.int64)
     count = 0
     for s in seeds:
         if unknown[s] and not seen[s]:
             if count == max_cells:
-                return queue, max_cells + 1, 0, False
+                return count, 0, 0, True
             seen[s] = 1
             queue[count] = s
             count += 1
@@ -92,87 +123,99 @@ def _ball_search(shape, periodic, unknown, seeds, radius, max_cells):
         if start == end:
             break
         for q in range(start, end):
-            for a in range(len(shape)):
-                for step in (-1, 1):
-                    nb = _neighbour(queue[q], a, step, shape, stride, periodic)
-                    if nb >= 0 and unknown[nb] and not seen[nb]:
-                        if count == max_cells:
-                            return queue, max_cells + 1, 0, False
-                        seen[nb] = 1
-                        queue[count] = nb
-                        count += 1
-        start, end = end, count
-    # the last layer's cells with a free neighbour outside: where the ball is open
-    opens = False
-    for q in range(start, end):
-        for a in range(len(shape)):
-            for step in (-1, 1):
-                nb = _neighbour(queue[q], a, step, shape, stride, periodic)
+            _neighbours(queue[q], shape, stride, periodic, nbs)
+            for nb in nbs:
                 if nb >= 0 and unknown[nb] and not seen[nb]:
-                    opens = True
-    return queue, count, start, opens
+                    if count == max_cells:
+                        return count, 0, 0, True
+                    seen[nb] = 1
+                    queue[count] = nb
+                    count += 1
+        start, end = end, count
+    return count, start, end, False
 
 
 @njit
-def _exits_apart(shape, periodic, unknown, cells, depth):
+def _exits_apart(shape, periodic, unknown, cells, depth, inside, group):
     """Whether the free cells just outside the ball ``cells`` fall into two or more groups
     that no path of at most ``depth`` steps outside the ball joins: a search outward from
-    all of them at once, joining groups where they meet (union-find)."""
+    all of them at once, joining groups where they meet (union-find). ``inside`` (uint8)
+    and ``group`` (int32): n zeros, left as they were."""
     stride = _strides(shape)
-    n = stride[0] * shape[0]
-    inside = np.zeros(n, dtype=np.uint8)
     for c in cells:
         inside[c] = 1
-    group = np.zeros(n, dtype=np.int32)  # 1 + the face group a reached outside cell joined
     cap = 8 * cells.size + 64
     queue = np.empty(cap, dtype=np.int64)
+    apart, count = _exits_search(shape, stride, periodic, unknown, cells, depth, inside,
+                                 group, queue)
+    for q in range(count):
+        group[queue[q]] = 0
+    for c in cells:
+        inside[c] = 0
+    return apart
+
+
+@njit
+def _exits_search(shape, stride, periodic, unknown, cells, depth, inside, group, queue):
+    """The search of :func:`_exits_apart` (``group``: 1 + the face group a reached outside
+    cell joined, the cells in ``queue``): (whether apart, cells queued)."""
+    cap = queue.size
     parent = np.arange(cap)
+    nbs = np.empty(2 * len(shape), dtype=np.int64)
     count, groups = 0, 0
     for c in cells:  # every outside neighbour of the ball starts a group of its own
-        for a in range(len(shape)):
-            for step in (-1, 1):
-                nb = _neighbour(c, a, step, shape, stride, periodic)
-                if nb >= 0 and unknown[nb] and not inside[nb] and group[nb] == 0:
-                    if count == cap:
-                        return True
-                    group[nb] = count + 1
-                    queue[count] = nb
-                    count += 1
-                    groups += 1
+        _neighbours(c, shape, stride, periodic, nbs)
+        for nb in nbs:
+            if nb >= 0 and unknown[nb] and not inside[nb] and group[nb] == 0:
+                if count == cap:
+                    return True, count
+                group[nb] = count + 1
+                queue[count] = nb
+                count += 1
+                groups += 1
     start, end = 0, count
     for _ in range(depth + 1):  # the first pass joins neighbouring face cells
         if groups <= 1 or start == end:
             break
         for q in range(start, end):
             cell = queue[q]
-            for a in range(len(shape)):
-                for step in (-1, 1):
-                    nb = _neighbour(cell, a, step, shape, stride, periodic)
-                    if nb < 0 or not unknown[nb] or inside[nb]:
-                        continue
-                    if group[nb] == 0:
-                        if count == cap:
-                            return groups > 1
-                        group[nb] = group[cell]
-                        queue[count] = nb
-                        count += 1
-                    else:
-                        g = _find(parent, group[cell] - 1)
-                        h = _find(parent, group[nb] - 1)
-                        if g != h:
-                            parent[max(g, h)] = min(g, h)
-                            groups -= 1
+            _neighbours(cell, shape, stride, periodic, nbs)
+            for nb in nbs:
+                if nb < 0 or not unknown[nb] or inside[nb]:
+                    continue
+                if group[nb] == 0:
+                    if count == cap:
+                        return groups > 1, count
+                    group[nb] = group[cell]
+                    queue[count] = nb
+                    count += 1
+                else:
+                    g = _find(parent, group[cell] - 1)
+                    h = _find(parent, group[nb] - 1)
+                    if g != h:
+                        parent[max(g, h)] = min(g, h)
+                        groups -= 1
         start, end = end, count
-    return groups > 1
+    return groups > 1, count
+
+
+def exits_apart(graph, unknown, cells, depth):
+    """:func:`_exits_apart` on ``graph`` (a grid), with zeroed scratch arrays."""
+    with SCRATCH.borrow(graph.n_nodes, np.uint8) as inside, \
+            SCRATCH.borrow(graph.n_nodes, np.int32) as group:
+        return bool(_exits_apart(np.asarray(graph.shape, dtype=np.int64),
+                                 np.asarray(graph.periodic, dtype=np.bool_), unknown,
+                                 np.asarray(cells, dtype=np.int64), int(depth), inside, group))
 
 
 def grid_ball(graph, unknown, seeds, radius, max_cells):
     """The cells of ``graph`` (a grid) within graph distance ``radius`` of ``seeds``, through
     ``unknown`` cells only: (cells sorted, the last layer's cells sorted, whether that layer
     touches unknown cells outside), or None if there are more than ``max_cells``."""
-    queue, count, last, opens = _ball_search(
-        np.asarray(graph.shape, dtype=np.int64), np.asarray(graph.periodic, dtype=np.bool_),
-        unknown, np.asarray(seeds, dtype=np.int64), int(radius), int(max_cells))
+    with SCRATCH.borrow(graph.n_nodes, np.uint8) as seen:
+        queue, count, last, opens = _ball_search(
+            np.asarray(graph.shape, dtype=np.int64), np.asarray(graph.periodic, dtype=np.bool_),
+            unknown, np.asarray(seeds, dtype=np.int64), int(radius), int(max_cells), seen)
     if count > max_cells:
         return None
     return np.sort(queue[:count]), np.sort(queue[last:count]), bool(opens)
@@ -228,8 +271,6 @@ def ball_correction(graph, operator, x0, changed, delta_rhs, radius, max_cells, 
         raise ValueError("changed: every cell must be a solved cell (free, in the plant's "
                          "and goal's component)")
     scale = float(np.linalg.norm(delta_rhs))
-    shape = np.asarray(graph.shape, dtype=np.int64)
-    periodic = np.asarray(graph.periodic, dtype=np.bool_)
     best, best_residual = None, np.inf  # (cells, delta, radius, ratio, exits, constants,
     # and the measures of the ball half as wide)
     shifting = False  # the change stopped dying out and the exits lie apart
@@ -251,7 +292,7 @@ def ball_correction(graph, operator, x0, changed, delta_rhs, radius, max_cells, 
         ratio = edge / peak if peak > 0 else 0.0
         stalled = previous is not None and ratio > 0.1 * previous
         if pieces and not shifting and ratio > contained and stalled:
-            shifting = bool(_exits_apart(shape, periodic, unknown, cells, radius))
+            shifting = exits_apart(graph, unknown, cells, radius)
         residual, exits, constants = None, None, None
         if shifting:
             exits = BoxExits(graph, unknown, cells, factor, outside)

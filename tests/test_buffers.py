@@ -198,3 +198,25 @@ def test_a_planner_left_with_deferred_levels_frees_them_without_the_collector():
         assert not planner._solver.hierarchy.settled
 
     assert _garbage_after(moves) == []
+
+
+def test_zeroed_scratch_lends_one_array_per_borrower_and_drops_it_on_an_error():
+    from planners._buffers import ZeroedScratch
+
+    scratch = ZeroedScratch()
+    with scratch.borrow(10, np.int32) as a:
+        assert a.dtype == np.int32 and a.shape == (10,) and not a.any()
+        with scratch.borrow(10, np.int32) as b:
+            assert b is not a  # nested: another array
+    with scratch.borrow(10, np.int32) as again:
+        assert again is a or again is b
+        kept = again
+    with pytest.raises(RuntimeError), scratch.borrow(10, np.int32) as c:
+        assert c is kept or c is not None
+        c[3] = 1  # a borrower that fails may leave marks: never lent again
+        raise RuntimeError
+    with scratch.borrow(10, np.int32) as d:
+        assert not d.any()
+    scratch.release()
+    with scratch.borrow(10, np.int32) as e:
+        assert not e.any()

@@ -244,7 +244,7 @@ def test_exits_apart_is_whether_a_short_path_outside_joins_the_faces(shape, dens
     if free.size == 0:
         return
     cells, _, _ = lb.grid_ball(graph, ~blocked, free[[free.size // 2]], radius, graph.n_nodes)
-    got = lb._exits_apart(np.asarray(shape), np.asarray(graph.periodic), ~blocked, cells, depth)
+    got = lb.exits_apart(graph, ~blocked, cells, depth)
     assert bool(got) == exits_apart_reference(graph, blocked, cells, depth)
 
 
@@ -298,3 +298,24 @@ def test_in_the_open_the_exits_meet_and_no_pieces_are_made(monkeypatch):
         result = planner.update()
         assert result.status == "converged"
     assert result.info["local_cells"] > 0 and not made
+
+
+def test_the_searches_leave_their_scratch_arrays_zero():
+    # grid_ball and exits_apart borrow n-long arrays of zeros and must set back every
+    # entry they marked, also when the ball is over its cap (planners._buffers.SCRATCH)
+    from planners._buffers import SCRATCH
+
+    rng = np.random.default_rng(4)
+    for shape in ((30, 40), (9, 10, 11)):
+        graph = GridGraph(shape, periodic=[True] + [False] * (len(shape) - 1))
+        blocked = rng.random(graph.n_nodes) < 0.3
+        free = np.flatnonzero(~blocked)
+        for radius, cap in ((3, graph.n_nodes), (6, 40), (50, graph.n_nodes)):
+            ball = lb.grid_ball(graph, ~blocked, free[[0, free.size // 2]], radius, cap)
+            if ball is not None:
+                lb.exits_apart(graph, ~blocked, ball[0], radius)
+        arrays = SCRATCH._local.arrays
+        assert {(graph.n_nodes, np.dtype(np.uint8).str),
+                (graph.n_nodes, np.dtype(np.int32).str)} <= set(arrays)
+        for array in arrays.values():
+            assert not array.any()
