@@ -14,7 +14,7 @@ import scipy.ndimage as ndi
 
 from ._buffers import POOL
 
-__all__ = ["box_relabel", "components_after_change"]
+__all__ = ["box_relabel", "components_after_change", "patch_components"]
 
 #: a component patch looks at the changed cells' bounding box grown by this many cells
 COMPONENT_MARGIN = 2
@@ -26,10 +26,19 @@ def components_after_change(graph, old_blocked, old_components, blocked,
                             margin=COMPONENT_MARGIN, max_box=COMPONENT_MAX_BOX):
     """``(n_comp, labels)`` of ``blocked`` from those of ``old_blocked``, or None if that
     cannot be shown cheaply (see :func:`box_relabel`; blocked cells are labelled -1)."""
+    patch = patch_components(graph, old_blocked, old_components, blocked, margin, max_box)
+    return None if patch is None else patch[:2]
+
+
+def patch_components(graph, old_blocked, old_components, blocked, margin=COMPONENT_MARGIN,
+                     max_box=COMPONENT_MAX_BOX):
+    """:func:`components_after_change` with the box the labels may differ in:
+    ``(n_comp, labels, box)``, ``box`` a tuple of slices (None: the same mask, and the
+    labels are the old array), or None."""
     n_comp, old_labels = old_components
     changed = np.flatnonzero(old_blocked != blocked)
     if changed.size == 0:
-        return n_comp, old_labels
+        return n_comp, old_labels, None
     patch = box_relabel(graph, old_blocked, blocked, old_labels, changed, background=-1,
                         masks_free=False, margin=margin, max_box=max_box)
     if patch is None:
@@ -38,7 +47,7 @@ def components_after_change(graph, old_blocked, old_components, blocked,
     labels = POOL.empty(old_labels.shape, old_labels.dtype)  # no fresh pages to fault in
     np.copyto(labels, old_labels)
     labels.reshape(tuple(graph.shape))[box] = box_labels
-    return n_comp, labels
+    return n_comp, labels, box
 
 
 def box_relabel(graph, old_mask, new_mask, labels, changed, background, masks_free=True,

@@ -16,7 +16,7 @@ from ._box_exits import OutsidePieces
 from ._buffers import POOL
 from ._graph import check_blocked
 from ._grid import GridGraph
-from ._incremental import components_after_change
+from ._incremental import patch_components
 from ._jit import njit
 from ._local_correction import BoxFactors, local_residual, obstacle_correction
 from ._local_correction import local_correction as solve_local_change
@@ -348,11 +348,13 @@ class OnlinePlanner:
             if inside.size:
                 raise ValueError(f"{name} node {int(inside[0])} is blocked (inside an obstacle)")
         if not self._space_valid:
-            components, old = None, self._space
+            components, previous, old = None, None, self._space
             if old is not None and isinstance(self.graph, GridGraph):  # labels patched
-                components = components_after_change(
-                    self.graph, old.blocked, (old.n_comp, old.labels), blocked)
-            self._space = FreeSpace(self.graph, blocked, components)
+                patch = patch_components(self.graph, old.blocked, (old.n_comp, old.labels),
+                                         blocked)
+                if patch is not None:
+                    components, previous = patch[:2], (old, patch[2])
+            self._space = FreeSpace(self.graph, blocked, components, previous)
             self._space_valid = True
             self._versions += 1
             self._space_version = self._versions

@@ -32,6 +32,7 @@ from ._jit import njit
 
 __all__ = [
     "block_topology_kept",
+    "box_degree",
     "box_stencil",
     "changed_unknowns",
     "dilate",
@@ -151,31 +152,55 @@ def box_stencil(graph, operator, lo, hi):
     shape = tuple(graph.shape)
     dim = len(shape)
     u = _box_with_halo(graph, operator.unknown, lo, hi)
-    conductances, degree = [], np.zeros(tuple(hi - lo))
-    for axis in range(dim):
-        a = [slice(None)] * dim
-        b = [slice(None)] * dim
-        a[axis], b[axis] = slice(0, -1), slice(1, None)
-        # the edge (cell, cell + e_axis) over the halo (False beyond a border: no edge there)
-        forward = u[tuple(a)] & u[tuple(b)]
-        fwd = [slice(1, -1)] * dim
-        bwd = [slice(1, -1)] * dim
-        fwd[axis], bwd[axis] = slice(1, None), slice(0, -1)
-        fwd, bwd = forward[tuple(fwd)], forward[tuple(bwd)]
+    conductances = []
+    for axis, (fwd, _) in enumerate(_box_edges(u)):
         g = graph.axis_conductance[axis]
         c = np.zeros(fwd.shape)  # grid_conductances' arithmetic: 0/1, then times g
         c[...] = fwd
         c *= g
         conductances.append(c)
-        # GridGraph.degree's sum, term by term in its order (bit-identical row sums)
-        degree += g * fwd
-        degree += g * bwd
+    degree = _edge_degree(graph, u)
     diag = np.ascontiguousarray(operator.diagonal.reshape(shape)[_slices(lo, hi)])
     if operator.singular:
         excess = np.zeros(diag.shape)
     else:
         excess = np.where(u[(slice(1, -1),) * dim], diag - degree, 0.0)
     return conductances, excess, inverse_or_zero(diag)
+
+
+def _box_edges(u):
+    """Per axis, whether each cell of the box has its forward and its backward edge, from
+    ``u`` over the box with a halo (:func:`_box_with_halo`): the edge (cell, cell + e_axis)
+    joins two solved cells (False beyond a border: no edge there)."""
+    dim = u.ndim
+    out = []
+    for axis in range(dim):
+        a = [slice(None)] * dim
+        b = [slice(None)] * dim
+        a[axis], b[axis] = slice(0, -1), slice(1, None)
+        forward = u[tuple(a)] & u[tuple(b)]
+        fwd = [slice(1, -1)] * dim
+        bwd = [slice(1, -1)] * dim
+        fwd[axis], bwd[axis] = slice(1, None), slice(0, -1)
+        out.append((forward[tuple(fwd)], forward[tuple(bwd)]))
+    return out
+
+
+def _edge_degree(graph, u):
+    """GridGraph.degree's sum over the box of ``u`` (with its halo), term by term in its
+    order: the forward then the backward edge of each axis, in axis order (bit-identical)."""
+    degree = np.zeros(tuple(n - 2 for n in u.shape))
+    for axis, (fwd, bwd) in enumerate(_box_edges(u)):
+        g = graph.axis_conductance[axis]
+        degree += g * fwd
+        degree += g * bwd
+    return degree
+
+
+def box_degree(graph, unknown, lo, hi):
+    """``graph.degree(~unknown)`` over the box ``lo:hi`` only (of the box's shape), bit for
+    bit (tested): what an obstacle move changes of the operator's diagonal."""
+    return _edge_degree(graph, _box_with_halo(graph, unknown, lo, hi))
 
 
 def _slices(lo, hi):

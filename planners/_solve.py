@@ -132,9 +132,15 @@ class FreeSpace:
         The obstacle mask; must not be modified afterwards.
     components : tuple (n_comp, labels), optional
         ``graph.connected_components(blocked)`` if already known.
+    previous : tuple (FreeSpace, box), optional
+        The free space of the last mask on the same grid and the box (a tuple of slices;
+        None: the same mask) outside which the two masks and labels agree, as
+        :func:`~planners._incremental.patch_components` gives them. The first problem then
+        patches that space's reached region and operator diagonal in the box instead of
+        computing them over the grid (1024^2: ~0.7 and ~1.7 ms), bit for bit the same.
     """
 
-    def __init__(self, graph, blocked, components=None):
+    def __init__(self, graph, blocked, components=None, previous=None):
         self.graph = graph
         self.blocked = blocked
         if components is None:
@@ -145,6 +151,49 @@ class FreeSpace:
         self._reach = None  # (live key, reached, _ProblemLabels)
         self._setup = None  # (setup key, Operator, Dirichlet rhs or None)
         self._source = None  # (source weights, their nodes, _SourcePart)
+        # (box, the last space's _reach, its _setup), until the first problem used them
+        self._patch = None
+        if previous is not None and isinstance(graph, GridGraph):
+            old, box = previous
+            self._patch = (box, old._reach, old._setup)
+
+    def patched_reached(self, live_key, live_id):
+        """The reached region of the one live component ``live_id`` from the last space's,
+        where it had the same live set, else None."""
+        if self._patch is None or self._patch[1] is None or self._patch[1][0] != live_key:
+            return None
+        box, (_, old, _) = self._patch[0], self._patch[1]
+        if box is None:
+            return old  # the same mask: the same region (read-only, shared)
+        reached = POOL.empty(old.shape, bool)
+        np.copyto(reached, old)
+        shape = tuple(self.graph.shape)
+        reached.reshape(shape)[box] = self.labels.reshape(shape)[box] == live_id
+        return reached
+
+    def patched_degree(self, setup_key, reached):
+        """The Neumann operator's diagonal (the degree over ``reached``) from the last
+        space's operator, where it had the same set-up key, else None. The cells whose
+        degree can change are those of the box grown by one; a box that would grow across
+        a periodic seam is not patched."""
+        if self._patch is None or self._patch[2] is None or self._patch[2][0] != setup_key:
+            return None
+        box, old = self._patch[0], self._patch[2][1].diagonal
+        if box is None:
+            return old
+        from ._refresh import box_degree
+
+        shape = tuple(self.graph.shape)
+        lo = np.array([max(b.start - 1, 0) for b in box])
+        hi = np.array([min(b.stop + 1, n) for b, n in zip(box, shape, strict=True)])
+        for axis, n in enumerate(shape):
+            if self.graph.periodic[axis] and (box[axis].start == 0 or box[axis].stop == n):
+                return None
+        diagonal = POOL.empty(old.shape)
+        np.copyto(diagonal, old)
+        grown = tuple(slice(int(a), int(b)) for a, b in zip(lo, hi, strict=True))
+        diagonal.reshape(shape)[grown] = box_degree(self.graph, reached, lo, hi)
+        return diagonal
 
 
 class _SourcePart:
@@ -358,7 +407,10 @@ class Problem:
         else:
             shared = space is not None
             if live_ids.size == 1:  # the usual case: one component, no table look-ups
-                reached = labels == live_ids[0]
+                reached = None if space is None else space.patched_reached(live_key,
+                                                                           live_ids[0])
+                if reached is None:
+                    reached = labels == live_ids[0]
                 self._labels = _ProblemLabels(reached, shared=shared)  # built if ever needed
             else:
                 new_id = np.full(n_comp + 1, -1, dtype=np.int64)  # index -1 -> trailing -1
@@ -409,6 +461,8 @@ class Problem:
         self.sink = sink
         self.message = "; ".join(messages)
         if not self.reachable:
+            if space is not None:
+                space._patch = None
             self.operator = None
             self.setup_key = None
             self.rhs = np.zeros(n)
@@ -418,9 +472,12 @@ class Problem:
         if space is not None and space._setup is not None and space._setup[0] == self.setup_key:
             _, operator, fixed_rhs = space._setup
         else:
-            operator, fixed_rhs = self._assemble(graph, blocked, boundary, reached, clamped)
+            operator, fixed_rhs = self._assemble(graph, blocked, boundary, reached, clamped,
+                                                 space)
             if space is not None:
                 space._setup = (self.setup_key, operator, fixed_rhs)
+        if space is not None:
+            space._patch = None  # the last space's arrays: not kept any longer
         if boundary == "neumann":
             # source - sink, written only where either is non-zero (the same numbers); with a
             # kept source part the source array is that scatter already, and is copied
@@ -459,11 +516,13 @@ class Problem:
         ndarray of int64 (n_nodes,), built on first use."""
         return self._labels()
 
-    def _assemble(self, graph, blocked, boundary, reached, clamped):
+    def _assemble(self, graph, blocked, boundary, reached, clamped, space=None):
         """(Operator, Dirichlet right-hand side or None): the obstacle-dependent parts."""
         if boundary == "neumann":
             # degree(~reached) is already 0 outside the reached nodes
-            diagonal = graph.degree(~reached)
+            diagonal = None if space is None else space.patched_degree(self.setup_key, reached)
+            if diagonal is None:
+                diagonal = graph.degree(~reached)
             operator = Operator(graph, reached, diagonal, self._labels, True, self.n_components)
             return operator, None
         unknown = reached.copy()

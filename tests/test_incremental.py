@@ -6,7 +6,7 @@ import pytest
 from hypothesis import given, settings
 from hypothesis import strategies as st
 
-from planners import GridGraph, OnlinePlanner
+from planners import GridGraph, OnlinePlanner, solve_activity
 from planners._incremental import components_after_change
 
 
@@ -133,3 +133,67 @@ def test_online_obstacle_moves_patch_the_labels():
     mask[15, 10] = True  # the door shuts: the goal is now out of reach
     planner.set_blocked(mask)
     assert not planner.update().reachable
+
+
+@settings(max_examples=80, deadline=None)
+@given(grid=grids(max_dim=3), density=st.floats(0.0, 0.4), seed=st.integers(0, 2**31),
+       steps=st.lists(st.tuples(st.integers(0, 3), st.integers(0, 2)), min_size=1,
+                      max_size=3))
+def test_a_patched_space_gives_a_fresh_problems_region_and_diagonal(grid, density, seed,
+                                                                     steps):
+    # a free space made from the last one (its labels patched in a box) patches the
+    # problem's reached region and Neumann diagonal there: bit for bit a fresh problem's
+    from planners._incremental import patch_components
+    from planners._solve import FreeSpace, Problem
+
+    graph, blocked, rng = world(grid, density, seed)
+    free = np.flatnonzero(~blocked)
+    if free.size < 2:
+        return
+    source, sink = np.zeros(graph.n_nodes), np.zeros(graph.n_nodes)
+    source[free[0]], sink[free[-1]] = 1.0, 1.0
+    space = FreeSpace(graph, blocked)
+    Problem(graph, source, sink, blocked, "neumann", space=space)
+    for count, spread in steps:
+        after = changed_nearby(graph, blocked, rng, count, spread)
+        after[[free[0], free[-1]]] = False  # plant and goal stay free
+        patch = patch_components(graph, blocked, (space.n_comp, space.labels), after)
+        if patch is None:
+            space = FreeSpace(graph, after)
+        else:
+            space = FreeSpace(graph, after, patch[:2], previous=(space, patch[2]))
+        shared = Problem(graph, source, sink, after, "neumann", space=space)
+        fresh = Problem(graph, source, sink, after, "neumann")
+        assert shared.reachable == fresh.reachable
+        if fresh.reachable:
+            np.testing.assert_array_equal(shared.reached, fresh.reached)
+            np.testing.assert_array_equal(shared.operator.diagonal, fresh.operator.diagonal)
+        assert space._patch is None  # the last space's arrays are let go
+        blocked = after
+
+
+def test_an_obstacle_move_patches_the_region_and_diagonal_in_a_box(monkeypatch):
+    # on the planner's path the region and the diagonal are patched, not made afresh
+    import planners._grid as grid_module
+
+    graph, blocked = corridor_world()
+    planner = OnlinePlanner(graph)
+    planner.set_source(graph.index(np.array([2, 2])))
+    planner.set_sink(graph.index(np.array([27, 27])))
+    planner.set_blocked(blocked)
+    planner.update()
+    calls = []
+    real = grid_module.GridGraph.degree
+    monkeypatch.setattr(grid_module.GridGraph, "degree",
+                        lambda self, b=None: calls.append(1) or real(self, b))
+    for column in (5, 6):
+        mask = blocked.copy()
+        mask[5, column] = True
+        planner.set_blocked(mask)
+        result = planner.update()
+        assert result.status == "converged"
+    assert not calls
+    fresh = solve_activity(graph, graph.index(np.array([2, 2])), graph.index(np.array([27, 27])),
+                           mask, method="direct")
+    np.testing.assert_allclose(result.activity, fresh.activity,
+                               atol=1e-7 * np.ptp(fresh.activity))
