@@ -37,6 +37,7 @@ __all__ = [
     "changed_unknowns",
     "dilate",
     "neighbour_index",
+    "neighbour_index_reference",
     "refresh_aggregate",
     "refresh_finest",
 ]
@@ -48,7 +49,41 @@ def changed_unknowns(old, new):
 
 
 def neighbour_index(coords, axis, step, shape, periodic):
-    """Flat index of each cell's neighbour ``step`` along ``axis`` and whether it exists."""
+    """Flat index of each cell's neighbour ``step`` along ``axis`` and whether it exists
+    (where not: the index with that coordinate clipped to the grid), for ``coords`` of shape
+    (dim, m). Compiled: the NumPy form (:func:`neighbour_index_reference`) took ~30 us a
+    call on a few thousand cells, and an obstacle move made ~22 calls."""
+    coords = np.asarray(coords, dtype=np.int64)
+    index = np.empty(coords.shape[1], dtype=np.int64)
+    valid = np.empty(coords.shape[1], dtype=bool)
+    _neighbour_index(coords, int(axis), int(step), np.asarray(shape, dtype=np.int64),
+                     np.asarray(periodic, dtype=np.bool_), index, valid)
+    return index, valid
+
+
+@njit
+def _neighbour_index(coords, axis, step, shape, periodic, index, valid):
+    dim, m = coords.shape
+    n = shape[axis]
+    for k in range(m):
+        flat = 0
+        ok = True
+        for a in range(dim):
+            c = coords[a, k]
+            if a == axis:
+                c += step
+                if periodic[a]:
+                    c %= n  # (Python's modulo: non-negative)
+                elif c < 0 or c >= n:
+                    ok = False
+                    c = min(max(c, 0), n - 1)
+            flat = flat * shape[a] + c
+        index[k] = flat
+        valid[k] = ok
+
+
+def neighbour_index_reference(coords, axis, step, shape, periodic):
+    """:func:`neighbour_index` in NumPy (the slow, obvious twin)."""
     c = coords.copy()
     c[axis] += step
     if periodic[axis]:

@@ -324,3 +324,22 @@ def test_a_reused_setup_that_cost_iterations_is_not_reused_again():
     planner.set_blocked(box(3))
     r = planner.update()
     assert not r.info["refreshed"] and planner.setups == 2
+
+
+@settings(max_examples=80, deadline=None)
+@given(shape=st.lists(st.integers(1, 7), min_size=1, max_size=3), seed=st.integers(0, 2**31),
+       data=st.data())
+def test_neighbour_index_is_its_numpy_twin(shape, seed, data):
+    from planners._refresh import neighbour_index, neighbour_index_reference
+
+    shape = tuple(shape)
+    periodic = tuple(data.draw(st.booleans()) for _ in shape)
+    rng = np.random.default_rng(seed)
+    cells = rng.integers(0, int(np.prod(shape)), size=rng.integers(0, 30))
+    coords = np.array(np.unravel_index(cells, shape)).reshape(len(shape), -1)
+    for axis in range(len(shape)):
+        for step in (-1, 1):
+            got = neighbour_index(coords, axis, step, shape, periodic)
+            want = neighbour_index_reference(coords, axis, step, shape, periodic)
+            np.testing.assert_array_equal(got[0], want[0])
+            np.testing.assert_array_equal(got[1], want[1])
