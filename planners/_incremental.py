@@ -4,9 +4,11 @@ An obstacle move on a 1024^2 grid changes a handful of cells, but labelling the 
 components of free space costs ~9 ms (~22 ms at 128^3), as much as a multigrid set-up's
 larger steps. Here the old labels are kept where it can be proven that no component split,
 merged, appeared or vanished, and patched in a box around the changed cells; otherwise the
-caller is told (None) and labels afresh. (The weighted degree, the other n-long array an
-obstacle move needs, is recomputed: its compiled kernel, :mod:`planners._degree`, takes
-~2 ms at 1024^2, and a patch saved at most 1-3 ms of it.)
+caller is told (None) and labels afresh. The box in which the labels may differ is what
+the re-planner's next problem patches too (:class:`planners._solve.FreeSpace` with
+``previous``): the reached region and the Neumann diagonal (the weighted degree), which
+cost ~0.7 and ~1.7 ms over a 1024^2 grid. The same rim argument patches the labels of a
+local guess's outside (:class:`planners._box_exits.OutsidePieces`, :func:`box_relabel`).
 """
 
 import numpy as np
