@@ -982,7 +982,7 @@ def scale_start(x, b, r, rr):
     return scale_step(x, r, b, xb / xax)  # b - A (a x) = a r + (1 - a) b
 
 
-def pcg(level, hierarchy, b, x, rtol, max_iter, deadline, restarts=3):
+def pcg(level, hierarchy, b, x, rtol, max_iter, deadline, restarts=3, zero=None):
     """Preconditioned conjugate gradients on ``level`` (the finest), in place on ``x``.
 
     The recurrence residual can drift from the true one; when the recurrence says converged
@@ -997,6 +997,8 @@ def pcg(level, hierarchy, b, x, rtol, max_iter, deadline, restarts=3):
 
     A non-zero start is first scaled to its best multiple in the energy norm
     (:func:`scale_start`), so that a warm start is never worse than a cold one in that norm.
+    ``zero``: whether ``x`` is known to be all zero (None: look; a cold start's scan of
+    every entry took ~1.8 ms at 1024^2).
 
     Returns (iterations, status, relative residual of the final x).
     """
@@ -1011,7 +1013,7 @@ def pcg(level, hierarchy, b, x, rtol, max_iter, deadline, restarts=3):
     # from x = 0 (a cold start) the residual b - A x is b itself, bit for bit (every product
     # with a zero is a zero; only a -0.0 in b could come back as +0.0, and right-hand sides
     # built by Problem hold none): a copy instead of a pass of the stencil and a dot
-    zero_start = all_zero(x)
+    zero_start = all_zero(x) if zero is None else bool(zero)
     target = (rtol * bnorm) ** 2
     iterations = 0
     flexible = hierarchy.flexible  # nonlinear/rounded preconditioner: flexible CG

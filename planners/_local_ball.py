@@ -223,7 +223,70 @@ def grid_ball(graph, unknown, seeds, radius, max_cells):
 
 def _ball_system(graph, diagonal, cells):
     """The operator's rows and columns at the sorted ``cells``, couplings to cells outside
-    dropped (their conductance stays in the diagonal: zero values outside), as CSC."""
+    dropped (their conductance stays in the diagonal: zero values outside), as CSC with
+    sorted indices (symmetric: its arrays are its CSR arrays too). Compiled
+    (:func:`_ball_rows`): scipy's assembly from coordinates took ~0.25 ms for a corridor's
+    ball of 2 000 cells; :func:`_ball_system_reference` is the NumPy twin."""
+    import scipy.sparse as sp
+
+    m = cells.size
+    shape = np.asarray(graph.shape, dtype=np.int64)
+    indptr = np.empty(m + 1, dtype=np.int64)
+    indices = np.empty(m * (2 * shape.size + 1), dtype=np.int64)
+    data = np.empty(indices.size)
+    with SCRATCH.borrow(graph.n_nodes, np.int32) as where:
+        nnz = _ball_rows(np.asarray(cells, dtype=np.int64), shape, _strides(shape),
+                         np.asarray(graph.periodic, dtype=np.bool_),
+                         np.asarray(graph.axis_conductance, dtype=float), diagonal, where,
+                         indptr, indices, data)
+    matrix = sp.csc_matrix((data[:nnz], indices[:nnz], indptr), shape=(m, m))
+    matrix.has_sorted_indices = True
+    return matrix
+
+
+@njit
+def _ball_rows(cells, shape, stride, periodic, g, diagonal, where, indptr, indices, data):
+    """The rows of :func:`_ball_system`: per cell its diagonal and -g to each neighbour in
+    the ball, columns in order (a periodic axis has 3 cells at least, so the two
+    neighbours along an axis differ); returns the entries written. ``where``: n zeros
+    (int32), left as they were (1 + each cell's row while it runs: no bisection, which
+    took ~30 ns a look-up)."""
+    dim = shape.size
+    nbs = np.empty(2 * dim, dtype=np.int64)
+    cols = np.empty(2 * dim + 1, dtype=np.int64)
+    vals = np.empty(2 * dim + 1)
+    m = cells.size
+    for i in range(m):
+        where[cells[i]] = i + 1
+    nnz = 0
+    for i in range(m):
+        cols[0], vals[0] = i, diagonal[cells[i]]
+        k = 1
+        _neighbours(cells[i], shape, stride, periodic, nbs)
+        for side in range(2 * dim):
+            nb = nbs[side]
+            if nb >= 0 and where[nb] > 0:
+                cols[k], vals[k] = where[nb] - 1, -g[side // 2]
+                k += 1
+        for p in range(1, k):  # insertion sort of the few columns
+            c, v = cols[p], vals[p]
+            q = p - 1
+            while q >= 0 and cols[q] > c:
+                cols[q + 1], vals[q + 1] = cols[q], vals[q]
+                q -= 1
+            cols[q + 1], vals[q + 1] = c, v
+        indptr[i] = nnz
+        indices[nnz:nnz + k] = cols[:k]
+        data[nnz:nnz + k] = vals[:k]
+        nnz += k
+    indptr[m] = nnz
+    for i in range(m):
+        where[cells[i]] = 0
+    return nnz
+
+
+def _ball_system_reference(graph, diagonal, cells):
+    """:func:`_ball_system` assembled from coordinates by scipy (the slow, obvious twin)."""
     import scipy.sparse as sp
 
     shape = tuple(graph.shape)

@@ -490,7 +490,8 @@ class GridMultigridSolver(ActivitySolver):
         self.hierarchy.scale = self.correction_scale
         start = time.perf_counter()
         iterations, status, residual = pcg(
-            self._finest, self.hierarchy, b, x, rtol, max_iter, deadline
+            self._finest, self.hierarchy, b, x, rtol, max_iter, deadline,
+            zero=True if x0 is None else None,
         )
         if nodes is not None:
             out = np.zeros_like(rhs)

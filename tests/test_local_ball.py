@@ -49,6 +49,29 @@ def test_the_ball_is_the_free_cells_within_graph_distance(shape, periodic, densi
         assert lb.grid_ball(graph, ~blocked, seeds, radius, too_many) is None
 
 
+@settings(max_examples=80, deadline=None)
+@given(shape=st.lists(st.integers(1, 9), min_size=1, max_size=3), seed=st.integers(0, 2**31),
+       radius=st.integers(0, 5), data=st.data())
+def test_the_compiled_ball_system_is_its_scipy_twin(shape, seed, radius, data):
+    shape = tuple(shape)
+    periodic = tuple(data.draw(st.booleans()) and n >= 3 for n in shape)  # (3 at least)
+    rng = np.random.default_rng(seed)
+    graph = GridGraph(shape, spacing=rng.uniform(0.5, 2.0, len(shape)), periodic=periodic)
+    blocked = rng.random(graph.n_nodes) < 0.25
+    free = np.flatnonzero(~blocked)
+    if free.size == 0:
+        return
+    cells, _, _ = lb.grid_ball(graph, ~blocked, free[[0]], radius, graph.n_nodes)
+    degree = graph.degree(blocked)
+    got = lb._ball_system(graph, degree, cells)
+    want = lb._ball_system_reference(graph, degree, cells)
+    np.testing.assert_array_equal(got.toarray(), want.toarray())
+    checked = got.copy()
+    checked.has_sorted_indices = False
+    checked.sort_indices()  # what the flag claims: the columns are in order already
+    np.testing.assert_array_equal(checked.indices, got.indices)
+
+
 @pytest.mark.parametrize("periodic", [False, True])
 def test_the_ball_system_is_the_laplacian_restricted_to_the_ball(periodic):
     rng = np.random.default_rng(3)
@@ -301,8 +324,9 @@ def test_in_the_open_the_exits_meet_and_no_pieces_are_made(monkeypatch):
 
 
 def test_the_searches_leave_their_scratch_arrays_zero():
-    # grid_ball and exits_apart borrow n-long arrays of zeros and must set back every
-    # entry they marked, also when the ball is over its cap (planners._buffers.SCRATCH)
+    # grid_ball, exits_apart and the ball's system borrow n-long arrays of zeros and must
+    # set back every entry they marked, also when the ball is over its cap
+    # (planners._buffers.SCRATCH)
     from planners._buffers import SCRATCH
 
     rng = np.random.default_rng(4)
@@ -314,6 +338,7 @@ def test_the_searches_leave_their_scratch_arrays_zero():
             ball = lb.grid_ball(graph, ~blocked, free[[0, free.size // 2]], radius, cap)
             if ball is not None:
                 lb.exits_apart(graph, ~blocked, ball[0], radius)
+                lb._ball_system(graph, graph.degree(blocked), ball[0])
         arrays = SCRATCH._local.arrays
         assert {(graph.n_nodes, np.dtype(np.uint8).str),
                 (graph.n_nodes, np.dtype(np.int32).str)} <= set(arrays)
