@@ -15,6 +15,8 @@ else the sparse LU; both answer ``solve(b)`` for a vector or the columns of a ma
 
 import numpy as np
 
+from ._jit import njit
+
 __all__ = ["BANDED_MAX_WORK", "BandedCholesky", "factor_spd"]
 
 #: largest ``n (w + 1)^2`` factorised as a band (about a millisecond of ``pbtrf``); above,
@@ -30,16 +32,14 @@ class BandedCholesky:
     Raises ``numpy.linalg.LinAlgError`` where the matrix is not positive definite.
     """
 
-    def __init__(self, matrix, perm, bandwidth):
+    def __init__(self, matrix, perm, bandwidth, position=None):
         from scipy.linalg import cholesky_banded
 
-        coo = matrix.tocoo()
-        position = np.empty_like(perm)
-        position[perm] = np.arange(perm.size)
-        row, col = position[coo.row], position[coo.col]
-        upper = row <= col
+        if position is None:
+            position = np.empty_like(perm)
+            position[perm] = np.arange(perm.size)
         band = np.zeros((bandwidth + 1, perm.size))
-        band[bandwidth + row[upper] - col[upper], col[upper]] = coo.data[upper]
+        _fill_band(matrix.indptr, matrix.indices, matrix.data, position, band)
         self.perm = perm
         self.bandwidth = bandwidth
         self._factor = cholesky_banded(band, lower=False, check_finite=False)
@@ -65,15 +65,38 @@ def factor_spd(matrix, max_work=BANDED_MAX_WORK):
     from scipy.sparse.linalg import splu
 
     matrix = sp.csc_matrix(matrix)
+    matrix.sum_duplicates()  # (nothing to do where the format is canonical, as here)
     n = matrix.shape[0]
     # a symmetric CSC matrix's arrays are its CSR arrays as well: no conversion
     pattern = sp.csr_matrix((matrix.data, matrix.indices, matrix.indptr), shape=matrix.shape)
     perm = reverse_cuthill_mckee(pattern, symmetric_mode=True).astype(np.int64)
     position = np.empty_like(perm)
     position[perm] = np.arange(n)
-    major = np.repeat(np.arange(n), np.diff(matrix.indptr))  # each entry's column
-    bandwidth = int(np.abs(position[major] - position[matrix.indices]).max(initial=0))
+    bandwidth = int(_bandwidth(matrix.indptr, matrix.indices, position))
     if n * (bandwidth + 1) ** 2 <= max_work:
-        return BandedCholesky(matrix, perm, bandwidth)
+        return BandedCholesky(matrix, perm, bandwidth, position)
     return splu(matrix, permc_spec="MMD_AT_PLUS_A", diag_pivot_thresh=0.0,
                 options={"SymmetricMode": True})
+
+
+@njit
+def _bandwidth(indptr, indices, position):
+    """Largest ``|position[row] - position[column]|`` over the entries of a CSC matrix."""
+    width = 0
+    for col in range(indptr.size - 1):
+        for k in range(indptr[col], indptr[col + 1]):
+            width = max(width, abs(position[indices[k]] - position[col]))
+    return width
+
+
+@njit
+def _fill_band(indptr, indices, data, position, band):
+    """LAPACK's upper band storage of the symmetric CSC matrix in the order ``position``:
+    ``band[w + i - j, j] = A[i, j]`` for ``i <= j`` (rows and columns renumbered)."""
+    w = band.shape[0] - 1
+    for col in range(indptr.size - 1):
+        j = position[col]
+        for k in range(indptr[col], indptr[col + 1]):
+            i = position[indices[k]]
+            if i <= j:
+                band[w + i - j, j] = data[k]
