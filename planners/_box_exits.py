@@ -215,6 +215,7 @@ class OutsidePieces:
         #: how many outsides were labelled afresh, patched, and found unchanged
         self.counts = {"labelled": 0, "patched": 0, "unchanged": 0}
         self._outside = None  # bool (n_nodes,): the outside last labelled
+        self._grid = None  # (shape, periodic) of its grid
         self._labels = None
         self._n_labels = 0
         self._sizes = None  # cells per label, label 0 (not outside) included
@@ -226,7 +227,8 @@ class OutsidePieces:
         from ._incremental import box_relabel
 
         last = self._outside
-        if last is not None and last.shape == outside.shape:
+        grid = (tuple(graph.shape), tuple(graph.periodic))
+        if last is not None and self._grid == grid:
             changed = np.flatnonzero(last != outside)
             if changed.size == 0:
                 self.counts["unchanged"] += 1
@@ -246,6 +248,7 @@ class OutsidePieces:
         self._labels, self._n_labels = outside_labels(graph, outside)
         self._sizes = label_sizes(self._labels, self._n_labels)
         self._outside = outside.copy()
+        self._grid = grid
         self._members = None
         self.counts["labelled"] += 1
         return self._labels, self._n_labels, self._sizes

@@ -33,10 +33,12 @@ def components_after_change(graph, old_blocked, old_components, blocked,
 
 
 def patch_components(graph, old_blocked, old_components, blocked, margin=COMPONENT_MARGIN,
-                     max_box=COMPONENT_MAX_BOX):
+                     max_box=COMPONENT_MAX_BOX, in_place=False):
     """:func:`components_after_change` with the box the labels may differ in:
     ``(n_comp, labels, box)``, ``box`` a tuple of slices (None: the same mask, and the
-    labels are the old array), or None."""
+    labels are the old array), or None. ``in_place``: the old labels are patched and
+    returned (their owner lets go of the old ones: a re-planner's last free space), not
+    a copy (8 MiB at 1024^2)."""
     n_comp, old_labels = old_components
     changed = np.flatnonzero(old_blocked != blocked)
     if changed.size == 0:
@@ -46,8 +48,10 @@ def patch_components(graph, old_blocked, old_components, blocked, margin=COMPONE
     if patch is None:
         return None
     box, box_labels = patch
-    labels = POOL.empty(old_labels.shape, old_labels.dtype)  # no fresh pages to fault in
-    np.copyto(labels, old_labels)
+    labels = old_labels
+    if not in_place:
+        labels = POOL.empty(old_labels.shape, old_labels.dtype)  # no fresh pages to fault in
+        np.copyto(labels, old_labels)
     labels.reshape(tuple(graph.shape))[box] = box_labels
     return n_comp, labels, box
 

@@ -350,8 +350,9 @@ class OnlinePlanner:
         if not self._space_valid:
             components, previous, old = None, None, self._space
             if old is not None and isinstance(self.graph, GridGraph):  # labels patched
+                # in place: the last space is let go here (its labels are nobody else's)
                 patch = patch_components(self.graph, old.blocked, (old.n_comp, old.labels),
-                                         blocked)
+                                         blocked, in_place=True)
                 if patch is not None:
                     components, previous = patch[:2], (old, patch[2])
             self._space = FreeSpace(self.graph, blocked, components, previous)

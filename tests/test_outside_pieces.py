@@ -202,3 +202,13 @@ def test_a_plant_walking_along_a_corridor_keeps_its_boxes_pieces():
         np.testing.assert_array_equal(results[0].activity, results[1].activity)
     counts = planners[0]._box_factors.outside.counts
     assert counts["patched"] + counts["unchanged"] >= 1 and sum(counts.values()) >= 2
+
+
+def test_another_grid_of_as_many_cells_is_labelled_afresh():
+    pieces = bx.OutsidePieces()
+    wide, tall = GridGraph((6, 10)), GridGraph((10, 6))
+    outside = np.ones(60, dtype=bool)
+    outside[[5, 15, 25, 35, 45, 55]] = False  # a wall in the wide grid, posts in the tall one
+    for graph in (wide, tall, wide):
+        assert_fresh_partition(graph, outside, *pieces.label(graph, outside))
+    assert pieces.counts["labelled"] == 3
