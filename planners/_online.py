@@ -58,7 +58,8 @@ def warm_start(graph, previous, previous_reached, unknown):
     the arm's configuration space frees (64^3) had no solved neighbour and started at 0,
     which put the start's residual at 14 times the right-hand side's.
     """
-    # one pass into a reused buffer (np.where's fresh 8 MiB at 1024^2: 1.4 ms -> ~0.4)
+    # one pass into a reused buffer, not np.where and two masks (a random 1M mask: 3.1 ->
+    # 0.7 ms; in a maze's obstacle move at 1024^2 the same within the noise of an update)
     x0 = POOL.empty(previous.size)
     n_new = _keep_known(previous, previous_reached, unknown, x0)
     if n_new == 0:  # same solved region, or one that only lost cells
