@@ -207,8 +207,8 @@ class OutsidePieces:
     (:func:`outside_labels`); and so are the cells of the pieces that take constants, while
     the labels and those pieces stay. The labels' numbers may then differ from a fresh
     labelling's, the partition may not (tested); :class:`BoxExits` does not depend on them.
-    Measured on the 1024^2 serpentine (an obstacle moving across the corridor): a labelling
-    and its sizes ~4 ms, comparing the outside with the last ~0.3 ms.
+    Measured at 1024^2: on the serpentine (an obstacle moving across the corridor) a
+    labelling 3.5 ms and its sizes 0.7 ms; comparing an outside with the last 0.17 ms.
     """
 
     def __init__(self):
