@@ -147,10 +147,10 @@ POOL = BufferPool()
 class ZeroedScratch:
     """Grid-sized arrays of zeros lent to compiled searches that touch few of their entries
     and set those back to zero before they return (a ball's search marks a few thousand of
-    a million cells): the next borrower needs no pass over the grid and no fresh pages.
-    Measured (the 512^2 serpentine's ball of 2 019 cells): the exits' search 0.67 ms with
-    its two n-long arrays made afresh, most of it faulting their pages in. One set of
-    arrays per thread; an array whose borrower raised is dropped, not lent again.
+    a million cells): the next borrower needs no pass over the grid and no fresh pages
+    (``np.zeros`` of a 1024^2 int32 array: 0.09 ms a call, and a ball's searches and system
+    take three such arrays per obstacle move). One set of arrays per thread; an array whose
+    borrower raised is dropped, not lent again.
     """
 
     def __init__(self):

@@ -7,7 +7,8 @@ and a banded Cholesky (LAPACK's ``pbtrf``) costs ``n w^2`` for ``n`` cells and b
 diamond in the open (where the band is as wide as the region), spends most of its time on
 the ordering at these sizes. Measured (1024^2 and 512^2 serpentine, corridors 8 wide, one
 core, best of 20): a ball of 975 cells, bandwidth 9: 0.63 ms (splu) against 0.06 (ordering)
-+ 0.17 ms (banded); 2 019 cells, bandwidth 8: 1.47 against 0.09 + 0.30 ms.
++ 0.17 ms (banded); 2 019 cells, bandwidth 8: 1.47 against 0.09 + 0.30 ms, and 0.27 ms in
+all for :func:`factor_spd` once the band's fill was compiled.
 
 :func:`factor_spd` takes the band where ``n (w + 1)^2`` is below :data:`BANDED_MAX_WORK`,
 else the sparse LU; both answer ``solve(b)`` for a vector or the columns of a matrix.
