@@ -51,8 +51,8 @@ def changed_unknowns(old, new):
 def neighbour_index(coords, axis, step, shape, periodic):
     """Flat index of each cell's neighbour ``step`` along ``axis`` and whether it exists
     (where not: the index with that coordinate clipped to the grid), for ``coords`` of shape
-    (dim, m). Compiled: the NumPy form (:func:`neighbour_index_reference`) took ~30 us a
-    call on a few thousand cells, and an obstacle move made ~22 calls."""
+    (dim, m). Compiled: the NumPy form (:func:`neighbour_index_reference`) took 8 us a call
+    on 5 cells and 16 us on 2 000 (against 2 and 5 us), and an obstacle move makes ~22."""
     coords = np.asarray(coords, dtype=np.int64)
     index = np.empty(coords.shape[1], dtype=np.int64)
     valid = np.empty(coords.shape[1], dtype=bool)
