@@ -187,14 +187,15 @@ def box_stencil(graph, operator, lo, hi):
     shape = tuple(graph.shape)
     dim = len(shape)
     u = _box_with_halo(graph, operator.unknown, lo, hi)
+    edges = _box_edges(u)
     conductances = []
-    for axis, (fwd, _) in enumerate(_box_edges(u)):
+    for axis, (fwd, _) in enumerate(edges):
         g = graph.axis_conductance[axis]
         c = np.zeros(fwd.shape)  # grid_conductances' arithmetic: 0/1, then times g
         c[...] = fwd
         c *= g
         conductances.append(c)
-    degree = _edge_degree(graph, u)
+    degree = _edge_degree(graph, edges)
     diag = np.ascontiguousarray(operator.diagonal.reshape(shape)[_slices(lo, hi)])
     if operator.singular:
         excess = np.zeros(diag.shape)
@@ -221,11 +222,11 @@ def _box_edges(u):
     return out
 
 
-def _edge_degree(graph, u):
-    """GridGraph.degree's sum over the box of ``u`` (with its halo), term by term in its
+def _edge_degree(graph, edges):
+    """GridGraph.degree's sum over a box from its :func:`_box_edges`, term by term in its
     order: the forward then the backward edge of each axis, in axis order (bit-identical)."""
-    degree = np.zeros(tuple(n - 2 for n in u.shape))
-    for axis, (fwd, bwd) in enumerate(_box_edges(u)):
+    degree = np.zeros(edges[0][0].shape)
+    for axis, (fwd, bwd) in enumerate(edges):
         g = graph.axis_conductance[axis]
         degree += g * fwd
         degree += g * bwd
@@ -235,7 +236,7 @@ def _edge_degree(graph, u):
 def box_degree(graph, unknown, lo, hi):
     """``graph.degree(~unknown)`` over the box ``lo:hi`` only (of the box's shape), bit for
     bit (tested): what an obstacle move changes of the operator's diagonal."""
-    return _edge_degree(graph, _box_with_halo(graph, unknown, lo, hi))
+    return _edge_degree(graph, _box_edges(_box_with_halo(graph, unknown, lo, hi)))
 
 
 def _slices(lo, hi):
