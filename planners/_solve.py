@@ -50,6 +50,7 @@ from ._cg_vectors import SEGMENT, segment_bands, segment_count
 from ._graph import Graph, check_blocked
 from ._grid import GridGraph, available_memory_bytes
 from ._jit import njit
+from ._refresh import box_degree
 from ._result import ActivityResult
 from ._solver_base import ActivitySolver, Operator
 from ._solver_direct import DirectSolver
@@ -181,14 +182,12 @@ class FreeSpace:
         box, old = self._patch[0], self._patch[2][1].diagonal
         if box is None:
             return old
-        from ._refresh import box_degree
-
         shape = tuple(self.graph.shape)
-        lo = np.array([max(b.start - 1, 0) for b in box])
-        hi = np.array([min(b.stop + 1, n) for b, n in zip(box, shape, strict=True)])
         for axis, n in enumerate(shape):
             if self.graph.periodic[axis] and (box[axis].start == 0 or box[axis].stop == n):
                 return None
+        lo = np.array([max(b.start - 1, 0) for b in box])
+        hi = np.array([min(b.stop + 1, n) for b, n in zip(box, shape, strict=True)])
         diagonal = POOL.empty(old.shape)
         np.copyto(diagonal, old)
         grown = tuple(slice(int(a), int(b)) for a, b in zip(lo, hi, strict=True))
