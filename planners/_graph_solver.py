@@ -371,6 +371,11 @@ class CSRLevel:
     def residual(self, x, b, out):
         csr_residual(self.indptr, self.indices, self.data, self.excess, x, b, out)
 
+    def residual_norms(self, x, b, out):
+        """out = b - A x; returns (out . out, b . b)."""
+        self.residual(x, b, out)
+        return dot(out, out), dot(b, b)
+
     def residual_restrict(self, x, b, aggregate, coarse):
         csr_residual_restrict(
             self.indptr, self.indices, self.data, self.excess, x, b, aggregate, coarse
@@ -1006,14 +1011,18 @@ def pcg(level, hierarchy, b, x, rtol, max_iter, deadline, restarts=3, zero=None)
         max_iter = PCG_ITERATION_CAP
     n = b.size
     r, z, q, p, r_old = hierarchy.cg_vectors(n)  # kept between solves: no page faults
-    bb = dot(b, b)
-    bnorm = np.sqrt(bb)
-    if bnorm == 0.0:
-        return 0, "converged", 0.0
     # from x = 0 (a cold start) the residual b - A x is b itself, bit for bit (every product
     # with a zero is a zero; only a -0.0 in b could come back as +0.0, and right-hand sides
     # built by Problem hold none): a copy instead of a pass of the stencil and a dot
     zero_start = all_zero(x) if zero is None else bool(zero)
+    start_rr = None  # a warm start's r . r, from the pass that gives b . b
+    if zero_start:
+        bb = dot(b, b)
+    else:
+        start_rr, bb = level.residual_norms(x, b, r)
+    bnorm = np.sqrt(bb)
+    if bnorm == 0.0:
+        return 0, "converged", 0.0
     target = (rtol * bnorm) ** 2
     iterations = 0
     flexible = hierarchy.flexible  # nonlinear/rounded preconditioner: flexible CG
@@ -1027,8 +1036,10 @@ def pcg(level, hierarchy, b, x, rtol, max_iter, deadline, restarts=3, zero=None)
             rr = true_rr = bb
             zero_start = False
         else:
-            level.residual(x, b, r)
-            rr = true_rr = dot(r, r)
+            if start_rr is None:
+                start_rr = level.residual_norms(x, b, r)[0]
+            rr = true_rr = start_rr
+            start_rr = None
             if first_pass and rr > target:
                 rr = true_rr = scale_start(x, b, r, rr)
         first_pass = False
@@ -1079,8 +1090,7 @@ def pcg(level, hierarchy, b, x, rtol, max_iter, deadline, restarts=3, zero=None)
         if status != "converged":
             break
     if true_rr is None:  # the loop ended on the recurrence (max_iter, budget, last restart)
-        level.residual(x, b, r)
-        true_rr = dot(r, r)
+        true_rr = level.residual_norms(x, b, r)[0]
     # else the restart check just computed b - A x for this very x: no second residual
     residual = float(np.sqrt(true_rr) / bnorm)
     if status == "converged" and residual > rtol:

@@ -40,6 +40,7 @@ from ._jit import njit
 __all__ = [
     "grid2_matvec",
     "grid2_residual",
+    "grid2_residual_norms",
     "grid2_residual_restrict",
     "grid2_red_black",
     "grid2_smooth_restrict",
@@ -170,6 +171,24 @@ def grid2_residual_rows(x, b, excess, c0, c1, out, lo, hi):
 def grid2_residual(x, b, excess, c0, c1, out):
     """out = b - A x."""
     grid2_residual_rows(x, b, excess, c0, c1, out, 0, x.shape[0])
+
+
+@njit
+def grid2_residual_norm_rows(x, b, excess, c0, c1, out, row_rr, row_bb, lo, hi):
+    """out = b - A x over rows ``lo:hi``; row_rr[i] = out[i] . out[i], row_bb[i] = b[i] . b[i]
+    (both norms in the pass that reads b and writes the residual anyway)."""
+    for i in range(lo, hi):
+        _apply_row(x, b, excess, c0, c1, i, True, out[i])
+        row_rr[i] = line_dot(out[i], out[i])
+        row_bb[i] = line_dot(b[i], b[i])
+
+
+@njit
+def grid2_residual_norms(x, b, excess, c0, c1, out):
+    """out = b - A x; returns (out . out, b . b), each summed row by row."""
+    row_rr, row_bb = np.empty(x.shape[0]), np.empty(x.shape[0])
+    grid2_residual_norm_rows(x, b, excess, c0, c1, out, row_rr, row_bb, 0, x.shape[0])
+    return ordered_sum(row_rr), ordered_sum(row_bb)
 
 
 @njit(inline="always")

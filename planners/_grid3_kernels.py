@@ -41,6 +41,7 @@ __all__ = [
     "edge_mask",
     "grid3_matvec",
     "grid3_residual",
+    "grid3_residual_norms",
     "grid3_residual_restrict",
     "grid3_red_black",
     "grid3_smooth_restrict",
@@ -208,6 +209,29 @@ def grid3_residual_planes(x, b, excess, m, g0, g1, g2, out, lo, hi):
 def grid3_residual(x, b, excess, m, g0, g1, g2, out):
     """out = b - A x."""
     grid3_residual_planes(x, b, excess, m, g0, g1, g2, out, 0, x.shape[0])
+
+
+@njit
+def grid3_residual_norm_planes(x, b, excess, m, g0, g1, g2, out, plane_rr, plane_bb, lo, hi):
+    """out = b - A x over planes ``lo:hi``; plane_rr[i] = out[i] . out[i] and
+    plane_bb[i] = b[i] . b[i], line by line."""
+    for i in range(lo, hi):
+        rr = bb = 0.0
+        for j in range(x.shape[1]):
+            _apply_line(x, b, excess, m, g0, g1, g2, i, j, True, out[i, j])
+            rr += line_dot(out[i, j], out[i, j])
+            bb += line_dot(b[i, j], b[i, j])
+        plane_rr[i] = rr
+        plane_bb[i] = bb
+
+
+@njit
+def grid3_residual_norms(x, b, excess, m, g0, g1, g2, out):
+    """out = b - A x; returns (out . out, b . b), each summed plane by plane."""
+    plane_rr, plane_bb = np.empty(x.shape[0]), np.empty(x.shape[0])
+    grid3_residual_norm_planes(x, b, excess, m, g0, g1, g2, out, plane_rr, plane_bb, 0,
+                               x.shape[0])
+    return ordered_sum(plane_rr), ordered_sum(plane_bb)
 
 
 @njit(inline="always")

@@ -12,9 +12,10 @@ wrap neighbour of the first row, through a conductance that is zero whenever ban
 
 The restriction scatters each row into the aggregates of its 2 x 2 (x 2) blocks: with band
 edges at even rows no aggregate is shared by two bands (checked once per aggregate array).
-Matrix-vector products sum their dot product per row, then the rows in order, whatever the
-bands. Work below ``min_cells`` (32 768) cells per band stays on one thread: a hand-off to a
-worker costs microseconds to tens of microseconds (:mod:`planners._threads`).
+Matrix-vector products (and residuals, their norms) sum their dot products per row, then the
+rows in order, whatever the bands. Work below ``min_cells`` (32 768) cells per band stays on
+one thread: a hand-off to a worker costs microseconds to tens of microseconds
+(:mod:`planners._threads`).
 """
 
 import weakref
@@ -130,6 +131,13 @@ class BandedLevel:
         lv = self.level
         kernel = g3.grid3_residual_planes if lv.three else g2.grid2_residual_rows
         run_bands(kernel, (x, b, lv.excess, *lv._coef, out), spans)
+
+    def residual_norms(self, x, b, out, spans):
+        lv = self.level
+        kernel = g3.grid3_residual_norm_planes if lv.three else g2.grid2_residual_norm_rows
+        row_rr, row_bb = np.empty(self.n_rows), np.empty(self.n_rows)
+        run_bands(kernel, (x, b, lv.excess, *lv._coef, out, row_rr, row_bb), spans)
+        return g2.ordered_sum(row_rr), g2.ordered_sum(row_bb)
 
     def residual_restrict(self, x, b, aggregate, coarse, spans):
         lv = self.level

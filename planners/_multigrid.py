@@ -165,14 +165,16 @@ class GridLevel:
             self.mask = np.ascontiguousarray(edges[0].reshape(self.shape))
             self.g = tuple(float(v) for v in edges[1])
             self._coef = (self.mask, *self.g)  # what the kernels take for the stencil
-            kernels = (g3.grid3_matvec, g3.grid3_residual, g3.grid3_residual_restrict,
-                       g3.grid3_red_black, g3.grid3_smooth_restrict, g3.grid3_prolong_smooth)
+            kernels = (g3.grid3_matvec, g3.grid3_residual, g3.grid3_residual_norms,
+                       g3.grid3_residual_restrict, g3.grid3_red_black, g3.grid3_smooth_restrict,
+                       g3.grid3_prolong_smooth)
         else:
             self._coef = cond
-            kernels = (g2.grid2_matvec, g2.grid2_residual, g2.grid2_residual_restrict,
-                       g2.grid2_red_black, g2.grid2_smooth_restrict, g2.grid2_prolong_smooth)
-        (self._matvec, self._residual, self._restrict, self._smooth, self._smooth_restrict,
-         self._prolong_smooth) = kernels
+            kernels = (g2.grid2_matvec, g2.grid2_residual, g2.grid2_residual_norms,
+                       g2.grid2_residual_restrict, g2.grid2_red_black, g2.grid2_smooth_restrict,
+                       g2.grid2_prolong_smooth)
+        (self._matvec, self._residual, self._residual_norms, self._restrict, self._smooth,
+         self._smooth_restrict, self._prolong_smooth) = kernels
         self._bands = BandedLevel(self, self.wraps_axis0)  # the same kernels on threads
 
     @property
@@ -210,6 +212,15 @@ class GridLevel:
             self._bands.residual(x.reshape(s), b.reshape(s), out.reshape(s), spans)
             return
         self._residual(x.reshape(s), b.reshape(s), self.excess, *self._coef, out.reshape(s))
+
+    def residual_norms(self, x, b, out):
+        """out = b - A x; returns (out . out, b . b), both from the same pass."""
+        s = self.shape
+        spans = self._bands.spans(0)
+        if len(spans) > 1:
+            return self._bands.residual_norms(x.reshape(s), b.reshape(s), out.reshape(s), spans)
+        return self._residual_norms(x.reshape(s), b.reshape(s), self.excess, *self._coef,
+                                    out.reshape(s))
 
     def residual_restrict(self, x, b, aggregate, coarse):
         s = self.shape

@@ -35,7 +35,9 @@ def make_level(shape, kind, dirichlet, rng):
     """A random structured level (axis 0 not periodic, so that bands apply) and its active
     cells; ``kind``: "2d" (one conductance per edge), "3d" (edge mask), "3d-counts"."""
     active = rng.random(shape) > 0.2
-    periodic = (False,) + (True,) * (len(shape) - 1)  # even periodic axes keep colours apart
+    # axis 0 not periodic; the others periodic where even (an odd periodic axis makes the
+    # colours touch, and then no bands are possible: a 2-D row of 7 is not periodic)
+    periodic = (False,) + tuple(n % 2 == 0 for n in shape[1:])
     diag, excess, conds = level_on(active, periodic, rng, 0.1, dirichlet, per_edge=kind == "2d")
     if kind != "3d-counts":
         return active, mg.GridLevel(shape, diag, excess, conds)
@@ -110,6 +112,9 @@ def test_banded_kernels_equal_one_band_bit_for_bit(case):
     level.residual(x0, b, out_one)
     banded.residual(x0.reshape(s), b.reshape(s), out_many.reshape(s), spans)
     assert np.array_equal(out_one, out_many)
+    norms_one = level.residual_norms(x0, b, out_one)  # a grid this small: one band
+    norms_many = banded.residual_norms(x0.reshape(s), b.reshape(s), out_many.reshape(s), spans)
+    assert np.array_equal(out_one, out_many) and norms_one == norms_many
     c_one, c_many = np.empty(n_agg), np.empty(n_agg)
     level.residual_restrict(x0, b, aggregate, c_one)
     banded.residual_restrict(x0.reshape(s), b.reshape(s), level._aggregate(aggregate), c_many,

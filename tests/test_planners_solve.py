@@ -457,6 +457,11 @@ def test_structured_kernels_match_numpy(shape, periodic, counts, dirichlet):
     assert xax == pytest.approx(x @ (a @ x))
     level.residual(x, b, out)
     np.testing.assert_allclose(out, b - a @ x, atol=1e-12)
+    # the residual with both norms from its one pass: the same residual, the same norms
+    fused = np.full(level.n, np.nan)
+    rr, bb = level.residual_norms(x, b, fused)
+    np.testing.assert_array_equal(fused, out)
+    assert rr == pytest.approx(out @ out, rel=1e-13) and bb == pytest.approx(b @ b, rel=1e-13)
     # smoothing: red-black Gauss-Seidel sweep and its adjoint
     for reverse in (False, True):
         y = x.copy()
@@ -581,6 +586,10 @@ def test_csr_kernels_match_scipy():
     np.testing.assert_allclose(out, a @ x, atol=1e-12)
     level.residual(x, b, out)
     np.testing.assert_allclose(out, b - a @ x, atol=1e-12)
+    fused = np.full(300, np.nan)
+    rr, bb = level.residual_norms(x, b, fused)
+    np.testing.assert_array_equal(fused, out)
+    assert rr == pytest.approx(out @ out, rel=1e-13) and bb == pytest.approx(b @ b, rel=1e-13)
     active = a.diagonal() > 0  # rows of blocked nodes are empty: GS leaves them at 0
     for reverse in (False, True):
         y = x * active
