@@ -54,7 +54,19 @@ sweeps below the first): within +-3 % (min of 6), 1024^2 blocks 9 -> 10 iteratio
 sweep; a colour-split storage of the rows (each half-sweep a unit-stride loop over its own
 colour): a prototype of two sweeps at 1024^2 7.1 -> 6.3 ms, too little for rewriting every
 kernel. Session 5: the K-cycle on the grid hierarchy (1024^2 blocks and serpentine: the same
-9 and 7 iterations with correction scale 1.9, 13 without, and slower).
+9 and 7 iterations with correction scale 1.9, 13 without, and slower). Session 13: a linear
+prolongation across the blocks' faces on the finest level, P1 = K P0 with K = I + L_f / 4 over
+the fine edges between two aggregates (exact for linear fields, zero across walls), its
+transpose as the restriction and the block grid kept (non-Galerkin, correction 2.0 on the
+finest level): 512^2 blocks 10 -> 8 iterations, 1024^2 blocks 9 -> 9 (final residual 8.8e-9
+-> 1.3e-9), serpentines 7 -> 7 (NumPy prototype of the transfers, so no time measured); the
+Galerkin product P1^T A P1 would do better (two-grid, exact coarse solve, 256^2 blocks: 10 ->
+6 iterations), but it is a 9-point operator on every coarse level. As a whole hierarchy of
+such levels (pyamg's cycle, Gauss-Seidel 2 + 2, 256^2 blocks and serpentine) it takes 6 and
+6 iterations with the W-cycle (this solver: 10 and 7) and 13-14 with the V-cycle, at operator
+complexity 1.8-1.9 against 1.33 and 8.8-9 entries per coarse row against 4.5-4.7: the coarse
+visits would cost about twice as much for 0.6-0.86 of the iterations, no faster by that
+estimate.
 
 After an obstacle move :meth:`GridMultigridSolver.rebuild` updates the set-up exactly
 (:mod:`planners._rebuild`), and :meth:`GridMultigridSolver.refresh` patches only the
