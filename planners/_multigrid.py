@@ -66,7 +66,11 @@ such levels (pyamg's cycle, Gauss-Seidel 2 + 2, 256^2 blocks and serpentine) it 
 6 iterations with the W-cycle (this solver: 10 and 7) and 13-14 with the V-cycle, at operator
 complexity 1.8-1.9 against 1.33 and 8.8-9 entries per coarse row against 4.5-4.7: the coarse
 visits would cost about twice as much for 0.6-0.86 of the iterations, no faster by that
-estimate.
+estimate. Also session 13, the F-cycle (one F and one V visit below each level instead of
+two W visits): on the CSR levels alone the same iterations and their time within 10 % (most
+of it is the first CSR level's own work: 0.84 of 1.69 ms per visit at 1024^2 blocks); through
+the whole hierarchy the 512^2 blocks keep 10 iterations and the CSR levels' time drops 21 ->
+12 ms, but the 1024^2 blocks take 9 -> 11 iterations and 128^3 8 -> 9.
 
 After an obstacle move :meth:`GridMultigridSolver.rebuild` updates the set-up exactly
 (:mod:`planners._rebuild`), and :meth:`GridMultigridSolver.refresh` patches only the
