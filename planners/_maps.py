@@ -49,16 +49,23 @@ def load_map(path, threshold=0.5):
     if not 0.0 < float(threshold) < 1.0:
         raise ValueError(f"threshold must be in (0, 1), got {threshold!r}")
     path = os.fspath(path)
+    if os.path.isdir(path):
+        raise ValueError(f"map image {path} is a directory, not an image file")
     if not os.path.isfile(path):
         raise FileNotFoundError(f"map image not found: {path}")
     from PIL import Image
 
-    with Image.open(path) as image:
-        rgba = image.convert("RGBA")
-        # Composite on white so that transparent regions read as free space.
-        white = Image.new("RGBA", rgba.size, (255, 255, 255, 255))
-        gray = Image.alpha_composite(white, rgba).convert("L")
-        luminance = np.asarray(gray, dtype=float) / 255.0
+    try:
+        with Image.open(path) as image:
+            rgba = image.convert("RGBA")
+    except Image.DecompressionBombError as error:  # Pillow's own guard (~179 Mpixel)
+        raise MemoryError(f"map image {path}: {error}") from None
+    except OSError as error:  # UnidentifiedImageError, a truncated file, ...
+        raise ValueError(f"map image {path} is not an image Pillow can read ({error})") from None
+    # Composite on white so that transparent regions read as free space.
+    white = Image.new("RGBA", rgba.size, (255, 255, 255, 255))
+    gray = Image.alpha_composite(white, rgba).convert("L")
+    luminance = np.asarray(gray, dtype=float) / 255.0
     return luminance < threshold
 
 

@@ -147,7 +147,11 @@ def plot_plan(graph, result, *, field=None, paths=(), labels=(), title=None, ax=
     -------
     matplotlib Figure
     """
-    ax = _axes(ax)
+    own_figure = ax is None
+    if own_figure:  # the figure follows the map's aspect: no band of white above and below
+        rows, cols = graph.shape[:2]
+        height = float(np.clip(5.0 * rows / cols + 1.4, 3.0, 8.0))
+        ax = _pyplot().subplots(figsize=(6.4, height), layout="constrained")[1]
     plot_activity(graph, result, ax=ax)
     if field is not None:
         plot_speed_field(field, ax=ax, kind=kind)
@@ -156,9 +160,15 @@ def plot_plan(graph, result, *, field=None, paths=(), labels=(), title=None, ax=
     for k, (path, label) in enumerate(zip(paths, labels, strict=True)):
         plot_path(path, ax=ax, color=colors[k % len(colors)], label=label)
     if any(labels):
-        # below the map: inside it the legend hides the goal corner
-        ax.legend(loc="upper center", bbox_to_anchor=(0.5, -0.12), ncol=3, fontsize=8,
-                  frameon=False)
+        handles, names = ax.get_legend_handles_labels()
+        if own_figure:
+            # below the axis label and the colour bar (constrained layout makes room): inside
+            # the map the legend hides the goal corner; one row while the labels fit in it
+            ncol = len(names) if sum(len(n) for n in names) <= 75 else 1
+            ax.figure.legend(handles, names, loc="outside lower center", ncol=ncol,
+                             fontsize=8, frameon=False)
+        else:  # the caller's figure may hold other axes: the legend stays on this one
+            ax.legend(handles, names, loc="best", fontsize=8)
     if title:
         ax.set_title(title)
     return ax.figure

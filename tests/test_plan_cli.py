@@ -123,6 +123,33 @@ def test_plan_reports_clear_errors(capsys, argv, fragment):
     assert fragment in capsys.readouterr().err
 
 
+def test_plan_reports_unreadable_and_empty_maps_clearly(tmp_path, capsys):
+    empty = tmp_path / "empty.png"
+    empty.write_bytes(b"")
+    text = tmp_path / "notes.png"
+    text.write_text("not an image")
+    black = tmp_path / "black.png"
+    _write_png(black, np.ones((6, 7), dtype=bool))
+    cases = [
+        (empty, "not an image Pillow can read"),
+        (text, "not an image Pillow can read"),
+        (tmp_path, "is a directory"),
+        (black, "no free cell"),
+    ]
+    for path, fragment in cases:
+        assert main(["plan", "--map", str(path)]) == 2, path
+        err = capsys.readouterr().err
+        assert fragment in err and "Traceback" not in err, err
+
+
+def test_plan_memory_check_counts_the_widened_maze(capsys):
+    # 2001^2 cells, each widened 100 times: 4 * 10^10 cells, refused before generating
+    assert main(["plan", "--maze", "2001", "--corridor", "100"]) == 2
+    assert "more than this machine's memory" in capsys.readouterr().err
+    assert main(["plan", "--maze", "15", "--corridor", "0"]) == 2
+    assert "--corridor must be at least 1" in capsys.readouterr().err
+
+
 def test_plan_needs_exactly_one_map_source(capsys):
     with pytest.raises(SystemExit) as stop:
         main(["plan", "--maze", "9", "--random-blocks", "9"])

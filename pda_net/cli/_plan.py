@@ -27,13 +27,16 @@ import sys
 def add_arguments(parser):
     source = parser.add_mutually_exclusive_group(required=True)
     source.add_argument("--map", metavar="PNG", help="map image; dark pixels are obstacles")
-    source.add_argument("--maze", metavar="SIZE", type=int, help="generate a SIZE x SIZE maze")
+    source.add_argument("--maze", metavar="SIZE", type=int,
+                        help="generate a SIZE x SIZE maze (a dfs maze's cells are then "
+                             "widened by --corridor: SIZE*CORRIDOR cells on a side)")
     source.add_argument("--random-blocks", metavar="SIZE", type=int,
                         help="generate a SIZE x SIZE field of random rectangular obstacles")
     parser.add_argument("--maze-kind", choices=("dfs", "serpentine"), default="dfs",
                         help="maze generator (default: dfs, a random perfect maze)")
     parser.add_argument("--corridor", type=int, default=1,
-                        help="maze corridor width in cells (default: 1)")
+                        help="maze corridor width in cells (default: 1; a serpentine's walls "
+                             "are as thick)")
     parser.add_argument("--density", type=float, default=0.25,
                         help="obstacle fraction of --random-blocks (default: 0.25)")
     parser.add_argument("--threshold", type=float, default=0.5,
@@ -67,11 +70,16 @@ def _build_map(args):
     size = args.maze if args.maze is not None else args.random_blocks
     if size < 3:
         raise ValueError(f"map SIZE must be at least 3, got {size}")
-    # refuse a map the solver could not hold before spending minutes generating it
+    if args.maze is not None and args.corridor < 1:
+        raise ValueError(f"--corridor must be at least 1, got {args.corridor}")
+    # refuse a map the solver could not hold before spending minutes generating it (a dfs
+    # maze repeats each of its SIZE x SIZE cells CORRIDOR times along both axes)
     from planners import GridGraph
     from planners._solve import check_graph
 
-    check_graph(GridGraph((size, size)))
+    widened = args.maze is not None and args.maze_kind == "dfs"
+    side = size * args.corridor if widened else size
+    check_graph(GridGraph((side, side)))
     if args.maze is not None:
         if args.maze_kind == "serpentine":
             return serpentine_maze(size, corridor=args.corridor, wall=args.corridor)
