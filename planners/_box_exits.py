@@ -36,6 +36,7 @@ radius 4, a new one at every step) a pass over the grid per move would not pay i
 space, where the pieces change nothing (one piece, or small pockets the faces cut off).
 """
 
+import time
 from collections import namedtuple
 
 import numpy as np
@@ -184,6 +185,12 @@ def grown_enough(ratio, previous, residual, previous_residual, contained):
         return ratio <= contained or (previous is not None and ratio > 0.1 * previous)
     return residual <= contained or (previous_residual is not None
                                      and residual > 0.1 * previous_residual)
+
+
+def past(deadline):
+    """Whether a ``time.perf_counter()`` deadline (None: none) has passed: a local guess
+    under an on-line update's time budget grows no more then."""
+    return deadline is not None and time.perf_counter() > deadline
 
 
 def add_guess(x0, cells, delta, exits, constants):

@@ -34,7 +34,7 @@ from collections import namedtuple
 
 import numpy as np
 
-from ._box_exits import BoxExits, add_guess, grown_enough
+from ._box_exits import BoxExits, add_guess, grown_enough, past
 from ._buffers import SCRATCH
 from ._graph_solver import _find
 from ._jit import njit
@@ -306,7 +306,8 @@ def _ball_system_reference(graph, diagonal, cells):
 
 
 def ball_correction(graph, operator, x0, changed, delta_rhs, radius, max_cells, contained,
-                    pieces=True, outside=None, previous=None, previous_residual=None):
+                    pieces=True, outside=None, previous=None, previous_residual=None,
+                    deadline=None):
     """Add to ``x0`` (in place) the answer to ``delta_rhs`` at the node indices ``changed``
     (solved cells), solved exactly in the ball of free space around them with zero outside.
 
@@ -324,7 +325,8 @@ def ball_correction(graph, operator, x0, changed, delta_rhs, radius, max_cells, 
     ``outside``: an :class:`~planners._box_exits.OutsidePieces` that keeps the pieces'
     labelling from one move to the next. ``previous``, ``previous_residual``: the measures
     of the ball half as wide as ``radius``, if known (from the last move), which the rule
-    compares the first ball with.
+    compares the first ball with. ``deadline``: a ``time.perf_counter()`` after which the
+    ball grows no more.
 
     Returns a :data:`BallGuess`.
     """
@@ -365,6 +367,8 @@ def ball_correction(graph, operator, x0, changed, delta_rhs, radius, max_cells, 
             best = (cells, delta, radius, ratio, exits, constants, previous, previous_residual)
             best_residual = np.inf if residual is None else residual
         if grown_enough(ratio, previous, residual, previous_residual, contained):
+            break
+        if past(deadline):
             break
         previous, previous_residual, radius = ratio, residual, 2 * radius
     if best is None:

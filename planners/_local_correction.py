@@ -40,7 +40,7 @@ from collections import OrderedDict, namedtuple
 
 import numpy as np
 
-from ._box_exits import BoxExits, OutsidePieces, add_guess, grown_enough
+from ._box_exits import BoxExits, OutsidePieces, add_guess, grown_enough, past
 from ._local_ball import ball_correction
 from ._spd_factor import factor_spd
 
@@ -254,7 +254,8 @@ def local_limits(graph, operator, radius=None, max_cells=None):
     return radius, max_cells
 
 
-def obstacle_correction(graph, operator, x0, changed, delta_rhs, last=None, outside=None):
+def obstacle_correction(graph, operator, x0, changed, delta_rhs, last=None, outside=None,
+                        deadline=None):
     """:func:`planners._local_ball.ball_correction` with this module's limits and
     :data:`CONTAINED`: the first guess after an obstacle move (a ball of free space
     follows a maze's corridors, where a box would cover the parallel ones too).
@@ -264,7 +265,8 @@ def obstacle_correction(graph, operator, x0, changed, delta_rhs, last=None, outs
     the one half as wide, this one starts at its radius with those measures: one ball and
     factorisation instead of two (1024^2 serpentine, across or along a corridor). Else it
     starts from half of its radius, which lets it shrink again. ``outside``: an
-    :class:`~planners._box_exits.OutsidePieces` kept from move to move."""
+    :class:`~planners._box_exits.OutsidePieces` kept from move to move. ``deadline``: a
+    ``time.perf_counter()`` after which the ball grows no more."""
     radius, max_cells = local_limits(graph, operator)
     previous = previous_residual = None
     if last is not None and last.cells:
@@ -275,11 +277,11 @@ def obstacle_correction(graph, operator, x0, changed, delta_rhs, last=None, outs
             radius = max(radius, int(last.radius) // 2)
     return ball_correction(graph, operator, x0, changed, delta_rhs, radius, max_cells,
                            CONTAINED, outside=outside, previous=previous,
-                           previous_residual=previous_residual)
+                           previous_residual=previous_residual, deadline=deadline)
 
 
 def local_correction(graph, operator, x0, changed, delta_rhs, radius=None, max_cells=None,
-                     previous=None, factors=None, previous_residual=None):
+                     previous=None, factors=None, previous_residual=None, deadline=None):
     """Add to ``x0`` (in place) the answer to the right-hand-side change ``delta_rhs`` at
     node indices ``changed``, solved exactly in a box around them with zero outside.
 
@@ -299,7 +301,8 @@ def local_correction(graph, operator, x0, changed, delta_rhs, radius=None, max_c
     and what decides the box is the residual the guess leaves on the box's faces, relative
     to ``delta_rhs``: contained at :data:`CONTAINED`, doubling while it falls more than ten
     times (``previous_residual``: that of the box half as wide, from the last move); the box
-    with the smallest residual is used.
+    with the smallest residual is used. ``deadline``: a ``time.perf_counter()`` after which
+    the box grows no more (an on-line update's time budget).
 
     Returns a :data:`LocalGuess`.
     """
@@ -333,6 +336,8 @@ def local_correction(graph, operator, x0, changed, delta_rhs, radius=None, max_c
         if np.all(lo == 0) and np.all(hi == shape):  # the whole grid
             break
         if grown_enough(ratio, previous, residual, previous_residual, CONTAINED):
+            break
+        if past(deadline):
             break
         previous, previous_residual, radius = ratio, residual, 2 * radius
     if best is None:

@@ -43,6 +43,11 @@ OBSTACLE_LOCAL_MAX_CHANGED = 4096
 #: obstacle_correction`), so that it can shrink where the geometry became simpler
 OBSTACLE_REPROBE = 8
 
+#: under a time budget a local first guess is skipped when its last cost does not fit in what
+#: is left of the budget; each skip lowers that cost by this factor, so that the guess is
+#: tried again now and then (it costs less where the geometry became simpler)
+LOCAL_COST_DECAY = 0.8
+
 #: largest general graph for which ``method="auto"`` re-plans with a reused factorisation
 ONLINE_DIRECT_MAX_NODES = 300_000
 
@@ -236,6 +241,7 @@ class OnlinePlanner:
         self._local_hint = (None, None, None)
         self._obstacle_ball = None  # the last obstacle move's ball (a BallGuess)
         self._obstacle_moves = 0  # obstacle moves with a ball so far
+        self._local_seconds = {}  # "plant"/"obstacle": the last local guess's cost
         self._outside_pieces = OutsidePieces()  # the pieces outside that ball, kept
         self._box_factors = BoxFactors()  # its boxes' factors, while the operator stays
         self._local_shifted = 0  # cells outside the last box that the guess shifted
@@ -317,7 +323,13 @@ class OnlinePlanner:
         max_cycles : int, optional
             At most this many solver iterations (multigrid-preconditioned CG steps).
         time_budget : float, optional
-            Seconds; stop after the iteration that passes it.
+            Seconds from the call. The solve stops after the iteration that passes it. The
+            local first guess is made only while its last measured cost fits in what is left
+            (``info["local_skipped"]`` says when it was not; the first guess of each kind is
+            made to measure it); a ball or box that would grow past the budget stops
+            growing. What a changed map needs before any iteration (its free space, the
+            set-up's update, a new set-up where the obstacles changed too much) is always
+            done, so an update may take longer than a budget shorter than that.
 
         Returns
         -------
@@ -404,16 +416,29 @@ class OnlinePlanner:
         x0 = None
         support = self._moving_support()
         local_cells = 0
+        local_skipped = False
         self._local_shifted = 0
+        deadline = None if time_budget is None else start + time_budget
         if self.result is not None and self.result.reachable:
             x0 = warm_start(
                 self.graph, self.result.activity, self.result.reached, problem.operator.unknown
             )
+            kind = None
             if self.local_correction and self._rhs is not None:
                 if changed is not None and 0 < changed.size <= OBSTACLE_LOCAL_MAX_CHANGED:
-                    local_cells = self._correct_obstacle_move(problem, x0, changed)
+                    kind = "obstacle"
                 elif changed is None and self.boundary == "neumann":
-                    local_cells = self._correct_locally(problem, x0, key, support)
+                    kind = "plant"
+            if kind is not None and not self._local_guess_fits(kind, deadline):
+                local_skipped = True
+            elif kind is not None:
+                began = time.perf_counter()
+                if kind == "obstacle":
+                    local_cells = self._correct_obstacle_move(problem, x0, changed, deadline)
+                else:
+                    local_cells = self._correct_locally(problem, x0, key, support, deadline)
+                if local_cells:  # (a move that changed nothing here measures nothing)
+                    self._local_seconds[kind] = time.perf_counter() - began
         result = run_solver(self._solver, problem, x0, self.rtol, max_cycles, time_budget, start,
                             initial_ready=True)  # warm_start's array: fresh, zero outside
         if result.status == "converged":  # (a budgeted update says nothing of the count)
@@ -426,11 +451,23 @@ class OnlinePlanner:
         result.info["refreshed"] = refreshed
         result.info["rebuilt"] = rebuilt
         result.info["local_cells"] = local_cells
+        result.info["local_skipped"] = local_skipped
         result.info["local_shifted"] = self._local_shifted  # cells outside the box shifted
         result.info.update(free_source_info(FREE_SOURCE if self._source_free else None))
         self._rhs = (problem.rhs, support, key)
         self.result = result
         return result
+
+    def _local_guess_fits(self, kind, deadline):
+        """Whether the local first guess of ``kind`` fits before ``deadline`` (None: no
+        budget), by its last measured cost; a skip lowers that cost (:data:`LOCAL_COST_DECAY`)."""
+        cost = self._local_seconds.get(kind)
+        if deadline is None or cost is None:
+            return True
+        if time.perf_counter() + cost <= deadline:
+            return True
+        self._local_seconds[kind] = cost * LOCAL_COST_DECAY
+        return False
 
     def _moving_support(self):
         """The nodes where a plant or goal move changes the right-hand side: the plant's and
@@ -442,7 +479,7 @@ class OnlinePlanner:
             return self._sink_idx
         return np.union1d(self._source_idx, self._sink_idx)
 
-    def _correct_locally(self, problem, x0, key, support):
+    def _correct_locally(self, problem, x0, key, support, deadline=None):
         """Add the local answer to the right-hand side's change since the last update (same
         operator only: a plant or goal move); returns the cells solved."""
         old_rhs, old_support, old_key = self._rhs
@@ -457,13 +494,13 @@ class OnlinePlanner:
         guess = solve_local_change(
             self.graph, problem.operator, x0, changed[moved], delta[moved], radius=radius,
             previous=previous, factors=self._box_factors.for_operator(key),
-            previous_residual=previous_residual)
+            previous_residual=previous_residual, deadline=deadline)
         # none solved: start afresh next time
         self._local_hint = guess[1:4] if guess.cells else (None, None, None)
         self._local_shifted = guess.shifted
         return guess.cells
 
-    def _correct_obstacle_move(self, problem, x0, changed):
+    def _correct_obstacle_move(self, problem, x0, changed, deadline=None):
         """Add the local answer to the warm start's residual after an obstacle move on the
         same grid: it is non-zero only at and next to the cells that joined or left the
         solved region (and where the plant or goal moved), and it is solved in the ball of
@@ -483,7 +520,7 @@ class OnlinePlanner:
             last = last._replace(previous=None, previous_residual=None)
         guess = obstacle_correction(self.graph, problem.operator, x0, cells[nonzero],
                                     residual[nonzero], last=last,
-                                    outside=self._outside_pieces)
+                                    outside=self._outside_pieces, deadline=deadline)
         self._obstacle_ball = guess if guess.cells else None
         self._local_shifted = guess.shifted
         return guess.cells
