@@ -17,6 +17,13 @@
   streamline, or the directions within one step oppose each other where flow meets a wall),
   the streamline goes straight to the node the discrete descent takes from the nearest node
   and resumes the field there (``info["descent_hops"]``). The border of a grid is a wall too.
+  A general :class:`~planners.Graph` has no cells and no border; there a position is free
+  when its nearest node is free and it lies within that node's *reach*, the largest span of
+  the node's connections (:func:`streamline`), so the region beyond the outermost nodes and
+  a hole without nodes are walls. A hop there goes to the nearest node first and then along
+  connections; if the field has carried the streamline back to no lower than where the last
+  hop ended, the hop follows the rest of the discrete descent to the goal. So hops cannot go
+  round in circles, and a streamline that gets pinned again and again ends on the descent.
 
 Both return a :class:`Path` with a status: ``"reached"``, ``"unreachable"`` (the map says
 plant and goal are disconnected), ``"stuck"`` (a node without a strictly lower neighbour: a
@@ -245,22 +252,81 @@ def _slide(move, is_free):
 
 
 def _nearest_node(graph):
-    if hasattr(graph, "locate") and hasattr(graph, "shape"):
-        shape = np.asarray(graph.shape, dtype=np.int64)
-        origin, spacing = np.asarray(graph.origin), np.asarray(graph.spacing)
-        periodic = np.asarray(graph.periodic, dtype=bool)
-        strides = _strides(shape)
+    """Nearest node of a grid: positions (k, dim) -> node indices (k,)."""
+    shape = np.asarray(graph.shape, dtype=np.int64)
+    origin, spacing = np.asarray(graph.origin), np.asarray(graph.spacing)
+    periodic = np.asarray(graph.periodic, dtype=bool)
+    strides = _strides(shape)
 
-        def nearest(q):  # GridGraph.locate(clip=True) + index, without the checks
-            cell = np.rint((q - origin) / spacing).astype(np.int64)
-            cell = np.where(periodic, np.mod(cell, shape), np.clip(cell, 0, shape - 1))
-            return cell @ strides
+    def nearest(q):  # GridGraph.locate(clip=True) + index, without the checks
+        cell = np.rint((q - origin) / spacing).astype(np.int64)
+        cell = np.where(periodic, np.mod(cell, shape), np.clip(cell, 0, shape - 1))
+        return cell @ strides
 
-        return nearest
+    return nearest
+
+
+def _node_reach(graph, tree=None):
+    """Reach of every node of a general graph: how far its part of the domain extends.
+
+    A connection counts with its *span* ``min(|x_i - x_j|, 2 d_ij)``, ``d_ij`` the distance
+    from its midpoint to the nearest node: its full length when no other node lies in the
+    ball on it as diameter (a Gabriel edge, whose points are all nearest to one of its two
+    ends), less when it passes close to another node. A node's reach is the largest span of
+    its connections (0 without any).
+
+    Parameters
+    ----------
+    graph : Graph
+    tree : scipy.spatial.cKDTree, optional
+        A k-d tree of ``graph.positions`` (built when not given).
+
+    Returns
+    -------
+    ndarray of shape (n_nodes,)
+    """
+    positions = np.asarray(graph.positions, dtype=float)
+    if tree is None:
+        tree = _node_tree(positions)
+    edges = np.asarray(graph.edges)
+    reach = np.zeros(graph.n_nodes)
+    if edges.size == 0:
+        return reach
+    midpoints = 0.5 * (positions[edges[:, 0]] + positions[edges[:, 1]])
+    span = np.minimum(edge_lengths(graph), 2.0 * tree.query(midpoints)[0])
+    np.maximum.at(reach, edges[:, 0], span)
+    np.maximum.at(reach, edges[:, 1], span)
+    return reach
+
+
+def _node_tree(positions):
     from scipy.spatial import cKDTree
 
-    tree = cKDTree(np.asarray(graph.positions, dtype=float))
-    return lambda q: tree.query(q)[1]
+    return cKDTree(positions)
+
+
+def _graph_domain(graph, free):
+    """Nearest-node function and free test of a general graph (see :func:`streamline`).
+
+    Why this reach: half the longest connection would leave holes inside the graph (the
+    corners of a square lattice's cells lie 0.71 spacings from their nodes; of random
+    Delaunay graphs in the unit square 3-4 % would be outside), the longest connection
+    itself lets the domain bulge out along the long slivers of a convex hull (0.3 and more
+    beyond the square); the span keeps the length of connections that own the space around
+    them and drops the slivers (a random Delaunay graph: 0.1 % of the inside is left out,
+    the domain reaches on average 1.5 median edges beyond the outermost nodes).
+    """
+    tree = _node_tree(np.asarray(graph.positions, dtype=float))
+    reach = _node_reach(graph, tree)
+
+    def nearest(q):
+        return tree.query(q)[1]
+
+    def is_free(q):
+        distance, node = tree.query(q)
+        return bool(free[node]) and distance <= reach[node]
+
+    return nearest, is_free
 
 
 def _strides(shape):
@@ -283,6 +349,8 @@ class _Streamline:
     successors: np.ndarray | None  # descent successors (n_nodes,), None without a result
     is_free: object  # position (dim,) -> bool
     nearest: object  # positions (k, dim) -> nodes (k,)
+    activity: np.ndarray | None = None  # the map (n_nodes,), None without a result
+    graph_hops: bool = False  # general graph: hops go by the nearest node, along connections
 
 
 def streamline(
@@ -330,6 +398,20 @@ def streamline(
     On a grid (multilinear interpolation) the whole integration is one compiled call
     (:func:`planners._streamline_kernels.streamline_kernel`), bit-identical to the Python
     loop that integrates on general graphs (inverse-distance interpolation).
+
+    The domain of a general :class:`~planners.Graph` (a learned one, with nodes anywhere):
+    a position ``q`` is free when its nearest node ``i`` is free and
+    ``|q - x_i| <= reach_i``. The reach of a node is the largest *span* of its connections,
+    ``min(|x_i - x_j|, 2 d_ij)`` with ``d_ij`` the distance from the connection's midpoint to
+    the nearest node: the full length of a connection that no other node comes closer to
+    than its ends do (all its points are then nearest to one of its ends), less for one that
+    passes close by another node, like the long slivers along the convex hull of a
+    Delaunay triangulation. The domain thus covers the inside of the graph and reaches
+    beyond its outermost nodes by their reach (1.5 median connections on average on random
+    Delaunay graphs); it does not bridge a hole wider than the reach of the nodes round it,
+    unless connections span the hole. Positions beyond the
+    reach are walls, handled by slides and descent hops as on a grid; a descent hop runs
+    along connections between free nodes, which count as free too. ``start`` must be free.
     """
     problem = _prepare_streamline(field, start, result, goal, step, goal_radius, max_length,
                                   stall_tolerance)
@@ -381,8 +463,8 @@ def _prepare_streamline(field, start, result, goal, step, goal_radius, max_lengt
         raise ValueError("step, goal_radius and max_length must be positive")
     if goal is None and result is not None:
         goal = np.flatnonzero(np.asarray(result.sink) > 0)
-    nearest = _nearest_node(graph)
     if is_grid:
+        nearest = _nearest_node(graph)
         low = graph.origin - 0.5 * graph.spacing
         high = graph.origin + (np.asarray(graph.shape) - 0.5) * graph.spacing
         bounded = ~np.asarray(graph.periodic, dtype=bool)
@@ -392,15 +474,13 @@ def _prepare_streamline(field, start, result, goal, step, goal_radius, max_lengt
                 return False
             return bool(free[int(nearest(q[None])[0])])
     else:
-
-        def is_free(q):
-            return bool(free[int(nearest(q[None])[0])])
-
+        nearest, is_free = _graph_domain(graph, free)
     if goal is None:
         goal = np.atleast_1d(nearest(field.goal_position[None]))
     goal_positions = np.asarray(graph.positions, dtype=float)[np.atleast_1d(goal)]
     if not is_free(start):
-        raise ValueError("start lies in an obstacle (or in a cell cut off from the goal)")
+        raise ValueError("start lies in an obstacle (or in a cell cut off from the goal, or "
+                         "beyond the reach of its nearest node of a general graph)")
     successors = None
     if result is not None:
         goal_mask = np.zeros(graph.n_nodes, dtype=bool)
@@ -420,6 +500,8 @@ def _prepare_streamline(field, start, result, goal, step, goal_radius, max_lengt
         successors=successors,
         is_free=is_free,
         nearest=nearest,
+        activity=None if result is None else np.asarray(result.activity, dtype=float),
+        graph_hops=not is_grid,
     )
 
 
@@ -468,7 +550,9 @@ def _integrate_python(problem):
     length = 0.0
     code = k.MAX_LENGTH
     slides = hops = steps_taken = 0
-    hop_target = None
+    hop_route = []  # nodes a committed hop still has to visit, in order
+    along = False  # the hop's current leg runs along a connection (general graphs)
+    hop_floor = math.inf  # activity of the node the last hop ended on (general graphs)
     positions = np.asarray(graph.positions, dtype=float)
     while length < problem.max_length:
         delta = _wrap_delta(graph, goal_positions - q)
@@ -484,14 +568,16 @@ def _integrate_python(problem):
         if _norm(raw(q)) <= problem.stall_speed:
             code = k.STALLED_FIELD
             break
-        if hop_target is not None:
+        if hop_route:
             # Finish a committed hop to a descent node before trusting the field again.
-            toward = _wrap_delta(graph, (positions[hop_target] - q)[None])[0]
+            toward = _wrap_delta(graph, (positions[hop_route[0]] - q)[None])[0]
             distance = _norm(toward)
             move = toward if distance <= step else step * toward / distance
+            checked = not along  # a connection between free nodes is free
             if distance <= step:
-                hop_target = None
-            if not is_free(q + move):  # cannot happen between axis neighbours; be safe
+                hop_route.pop(0)
+                along = problem.graph_hops  # the next leg joins a node to the next
+            if checked and not is_free(q + move):  # cannot happen on a grid; be safe
                 code = k.COLLISION
                 break
             q = q + move
@@ -511,20 +597,27 @@ def _integrate_python(problem):
             # in free cells.
             move = _slide(move, lambda m, q=q: is_free(q + m))
             slides += 1
+        checked = True
         if _norm(move) < 0.25 * step and successors is not None:
             # Pinned: a wall took most of the move, or the interpolated directions oppose each
             # other within one step (flow meeting a wall face). Head for the node the discrete
-            # descent takes from the nearest node (the interneurons' own choice).
+            # descent takes from the nearest node (the interneurons' own choice); on a general
+            # graph by way of the nearest node itself (_graph_hop).
             node = int(nearest(q[None])[0])
-            target = successors[node] if successors[node] >= 0 else node
-            toward = _wrap_delta(graph, (positions[target] - q)[None])[0]
+            if problem.graph_hops:
+                route, along, hop_floor = _graph_hop(problem, q, node, hop_floor)
+            else:
+                route = [int(successors[node] if successors[node] >= 0 else node)]
+            toward = _wrap_delta(graph, (positions[route[0]] - q)[None])[0]
             distance = _norm(toward)
             if distance > 1e-3 * step:
                 move = min(step, distance) * toward / distance
                 hops += 1
-                if distance > step:
-                    hop_target = int(target)
-        if _norm(move) < 1e-3 * step or not is_free(q + move):
+                checked = not along
+                hop_route = route if distance > step else route[1:]
+                if distance <= step:
+                    along = problem.graph_hops
+        if _norm(move) < 1e-3 * step or (checked and not is_free(q + move)):
             code = k.STALLED_WALL
             break
         steps_taken += 1
@@ -534,6 +627,35 @@ def _integrate_python(problem):
         length += _norm(move)
         points.append(q.copy())
     return _streamline_path(points, code, q, length, problem, slides, hops)
+
+
+def _graph_hop(problem, q, node, floor):
+    """Route of a descent hop on a general graph that is pinned at ``q`` near ``node``.
+
+    Returns the nodes to visit, whether the first leg already runs along a connection, and
+    the activity of the route's last node (the next hop's ``floor``). The route goes first to
+    the nearest node: the segment from ``q`` to it lies in the node's (convex) Voronoi cell
+    and its reach, so it is free; then along the connection to the node's descent successor.
+    When that successor is no lower than where the last hop ended (the field has carried the
+    streamline back uphill, or round in a circle), the route is the rest of the discrete
+    descent from the nearest node instead. Each hop thus ends lower than the one before or
+    on the goal (or a node without a lower neighbour), so pinned streamlines cannot cycle.
+    """
+    successors, activity = problem.successors, problem.activity
+    target = int(successors[node]) if successors[node] >= 0 else node
+    if activity[target] < floor:
+        route = [node, target] if target != node else [node]
+    else:
+        route = [node]
+        for _ in range(len(successors)):
+            if successors[route[-1]] < 0:
+                break
+            route.append(int(successors[route[-1]]))
+    positions = problem.field.graph.positions
+    along = len(route) > 1 and _norm(positions[node] - q) <= 1e-3 * problem.step
+    if along:
+        route = route[1:]  # already on the node: start on the connection
+    return route, along, float(activity[route[-1]])
 
 
 def _integrate_compiled(problem):
