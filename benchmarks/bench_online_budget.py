@@ -24,8 +24,11 @@ maps of ``bench_planners.py``:
   descent path strays from the converged one (Hausdorff distance in grid spacings, 0: the
   same nodes) and whether it reaches the goal.
 
+A second table times ``update(time_budget=b)`` after the same moves against ``b``: the local
+first guess yields to the budget, the set-up's update does not.
+
 Run: ``python benchmarks/bench_online_budget.py [--quick] [--repeat N] [--cycles 1 2 4]
-[--json FILE]``
+[--budgets 2 5 20] [--json FILE]``
 """
 
 from __future__ import annotations
@@ -94,15 +97,15 @@ def compare(graph, budgeted, converged, start=None):
             bool(path.reached))
 
 
-def sample(planner, before, after, cycles):
-    """One budgeted update after the move ``before -> after`` (callables that set the
-    planner's configuration), from the map converged before it: (seconds, its result, the
-    result converged after the move)."""
+def sample(planner, before, after, cycles=None, time_budget=None):
+    """One budgeted update (``max_cycles=cycles`` or ``time_budget`` seconds) after the move
+    ``before -> after`` (callables that set the planner's configuration), from the map
+    converged before it: (seconds, its result, the result converged after the move)."""
     before(planner)
     planner.update()
     after(planner)
     begin = time.perf_counter()
-    budgeted = planner.update(max_cycles=cycles)
+    budgeted = planner.update(max_cycles=cycles, time_budget=time_budget)
     seconds = time.perf_counter() - begin
     budgeted = _snapshot(budgeted)
     converged = _snapshot(planner.update())
@@ -155,7 +158,27 @@ def moves(blocked, graph):
     }, graph.index(np.array(goal))
 
 
-def run_case(name, blocked, cycles, repeat, rtol):
+def run_time_budgets(name, planner, configurations, budgets, repeat):
+    """Rows of how long ``update(time_budget=b)`` takes against ``b`` (the median of
+    ``repeat`` samples: a budget is about the usual tick, not the best one)."""
+    rows = []
+    for move, (before, after, _) in configurations.items():
+        for budget in budgets:
+            samples = [sample(planner, before, after, time_budget=budget)
+                       for _ in range(repeat)]
+            seconds = [t for t, _, _ in samples]
+            k = int(np.argsort(seconds)[len(seconds) // 2])
+            budgeted = samples[k][1]
+            rows.append({"case": name, "move": move, "budget_s": budget,
+                         "seconds": seconds[k], "max_s": max(seconds),
+                         "ratio": seconds[k] / budget, "status": budgeted.status,
+                         "iterations": budgeted.iterations, "residual": budgeted.residual,
+                         "local_skipped": sum(r.info["local_skipped"] for _, r, _ in samples),
+                         "samples": repeat})
+    return rows
+
+
+def run_case(name, blocked, cycles, repeat, rtol, budgets=()):
     graph = GridGraph(blocked.shape)
     configurations, t = moves(blocked, graph)
     start = graph.index(np.array(endpoints(blocked)[0]))
@@ -179,7 +202,8 @@ def run_case(name, blocked, cycles, repeat, rtol):
                          "iterations": budgeted.iterations, "residual": budgeted.residual,
                          "status": budgeted.status, "median_deg": median, "path_max_deg": along,
                          "path_gap": gap, "reaches_goal": reaches})
-    return rows
+    budget_rows = run_time_budgets(name, planner, configurations, budgets, repeat)
+    return rows, budget_rows
 
 
 def print_table(rows):
@@ -198,6 +222,22 @@ def print_table(rows):
           "the Hausdorff distance between its descent path and the converged one (spacings)")
 
 
+def print_budget_table(rows):
+    head = (f"{'case':18} {'move':10} {'budget ms':>9} {'median ms':>9} {'max ms':>8} "
+            f"{'/budget':>7} {'it':>3} {'residual':>9} {'status':>11} {'skipped':>7}")
+    print(head)
+    print("-" * len(head))
+    for r in rows:
+        print(f"{r['case']:18} {r['move']:10} {1e3 * r['budget_s']:9.1f} "
+              f"{1e3 * r['seconds']:9.1f} {1e3 * r['max_s']:8.1f} {r['ratio']:7.2f} "
+              f"{r['iterations']:>3} {r['residual']:9.1e} {r['status']:>11} "
+              f"{r['local_skipped']:>3}/{r['samples']}")
+    print("update(time_budget=...): the median and largest time of the samples, the median over "
+          "the budget, and the median sample's iterations, residual and status; skipped: in how "
+          "many samples the local first guess did not fit the budget (the set-up's update and "
+          "the first residual are always made)")
+
+
 def main(argv=None):
     parser = argparse.ArgumentParser(description=__doc__.splitlines()[0])
     parser.add_argument("--quick", action="store_true", help="small grids (seconds)")
@@ -205,24 +245,35 @@ def main(argv=None):
     parser.add_argument("--cycles", type=int, nargs="+", default=[1, 2, 4],
                         help="cycle budgets (default 1 2 4)")
     parser.add_argument("--rtol", type=float, default=1e-8)
+    parser.add_argument("--budgets", type=float, nargs="*", default=[2.0, 5.0, 20.0],
+                        help="time budgets in ms (default 2 5 20; none: skip that table)")
     parser.add_argument("--json", help="also write the rows as JSON")
     args = parser.parse_args(argv)
     if args.repeat < 1:
         parser.error(f"--repeat must be at least 1, got {args.repeat}")
     if any(k < 1 for k in args.cycles):
         parser.error(f"--cycles must be positive, got {args.cycles}")
+    if any(not (b > 0 and np.isfinite(b)) for b in args.budgets):
+        parser.error(f"--budgets must be positive milliseconds, got {args.budgets}")
     avoid_hugepage_stalls()  # as bench_planners.py: fresh set-ups otherwise stall
     warm_up = np.zeros((40, 40), dtype=bool)
     solve_activity(GridGraph(warm_up.shape), 0, warm_up.size - 1, warm_up)
-    rows = []
+    rows, budget_rows = [], []
+    budgets = [1e-3 * b for b in args.budgets]
     for name, blocked in make_cases(args.quick):
-        rows += run_case(name, blocked, args.cycles, args.repeat, args.rtol)
+        cycle_rows, time_rows = run_case(name, blocked, args.cycles, args.repeat, args.rtol,
+                                         budgets)
+        rows += cycle_rows
+        budget_rows += time_rows
         print(f"done: {name}", flush=True)
     print()
     print_table(rows)
+    if budget_rows:
+        print()
+        print_budget_table(budget_rows)
     if args.json:
         with open(args.json, "w") as handle:
-            json.dump(rows, handle, indent=1)
+            json.dump({"cycles": rows, "time_budgets": budget_rows}, handle, indent=1)
 
 
 if __name__ == "__main__":

@@ -26,7 +26,8 @@ def test_budgeted_updates_are_compared_with_the_converged_map():
     converged = solve_activity(graph, 0, blocked.size - 1, blocked.reshape(-1), rtol=1e-10)
     median, along, gap, reaches = bench.compare(graph, converged, converged)
     assert median == 0.0 and along == 0.0 and gap == 0.0 and reaches
-    rows = bench.run_case("blocks 40²", blocked, cycles=(1, 8), repeat=1, rtol=1e-8)
+    rows, budget_rows = bench.run_case("blocks 40²", blocked, cycles=(1, 8), repeat=1,
+                                       rtol=1e-8, budgets=(1e-9, 60.0))
     assert [(r["move"], r["cycles"]) for r in rows] == [
         (m, k) for m in ("corner", "interior/0", "interior/1", "obstacle/0", "obstacle/1",
                          "obst/free")
@@ -39,6 +40,18 @@ def test_budgeted_updates_are_compared_with_the_converged_map():
     # one cycle after an interior move leaves the map short of the tolerance
     interior = next(r for r in rows if r["move"] == "interior/0" and r["cycles"] == 1)
     assert interior["residual"] > 1e-8 and interior["median_deg"] > 0
+    # the time budgets: every move at each budget; a minute is enough to converge, a
+    # nanosecond is over before the first iteration
+    assert [(r["move"], r["budget_s"]) for r in budget_rows] == [
+        (m, b) for m in ("corner", "interior/0", "interior/1", "obstacle/0", "obstacle/1",
+                         "obst/free")
+        for b in (1e-9, 60.0)]
+    for r in budget_rows:
+        assert r["seconds"] > 0 and r["ratio"] == r["seconds"] / r["budget_s"]
+        if r["budget_s"] == 60.0:
+            assert r["status"] == "converged" and r["residual"] <= 1e-8
+        else:
+            assert r["iterations"] == 0 and r["status"] in ("time_budget", "converged")
 
 
 def test_path_gap_is_the_hausdorff_distance_in_spacings():
