@@ -20,7 +20,7 @@ is symmetric (forward Gauss-Seidel before, backward after, exact coarsest solve)
 preconditions plain CG; the K-cycle is nonlinear and runs under flexible CG. The coarse part
 of a V/W-cycle runs as one compiled recursive call over the packed CSR levels.
 
-Two ways to form aggregates:
+Two ways to form aggregates, and a repair of the first:
 
 * ``"blocks"`` (grids, and graphs whose positions give cells): the nodes of one
   ``2 x 2 (x 2)`` block of cells, split into their connected pieces; the block coordinate is
@@ -28,6 +28,18 @@ Two ways to form aggregates:
 * ``"greedy"`` (general graphs, dim > 3): the standard greedy scheme -- a node whose
   neighbours are all free becomes a seed and takes them all; leftovers join the neighbouring
   aggregate they are most strongly connected to. Aggregates are connected by construction.
+* Positions need not follow the edges of a general graph (a chain whose nodes are placed at
+  random): cells the size of the median edge then hold thousands of nodes, and one connected
+  piece of a block can be the whole graph -- a coarse space of the constants alone, which
+  left CG at a relative residual of 0.89 after 1000 iterations on a 25 000-node chain. So
+  for graphs (``AMGSolver``, not the grid solver) an aggregate of more than
+  ``AMGSolver.max_nodes_per_cell`` nodes per cell of its block is aggregated again by its
+  own edges, with Notay's double pairwise aggregation (:func:`split_oversized`): pieces of
+  about four nodes, connected, formed leaves first, which a chain and a tree need (the
+  greedy scheme there: 50 iterations on an 8000-node random tree against 14). Faithful
+  positions put at most 4 nodes in a cell (measured: Delaunay and 3-D neighbour graphs),
+  so they keep their block aggregates (but for the coarse levels a cell has merged whole),
+  and any limit from 2 to 64 per cell gave them the same iterations.
 
 Accuracy: products are evaluated in difference form (see the CSR kernels), and CG restarts
 from the true residual when its recurrence drifts, so the reported residual is the true one.
@@ -43,7 +55,8 @@ nodes and is what ``"auto"`` picks there (factor once, re-solve in milliseconds 
 plant and goal move); on a 200k-node Delaunay graph it took 2.3-3.8 s against 1.3-1.8 s for
 this solver (shared 2-core machine), and fill-in grows faster than the graph.
 
-Every kernel here has a slow NumPy/scipy twin in :mod:`planners._solver_reference`.
+Every kernel here has a slow NumPy/scipy twin in :mod:`planners._solver_reference` (the
+pairwise aggregation's, :func:`csr_pairwise_aggregate`, in ``tests/test_amg_graphs.py``).
 """
 
 import time
@@ -330,6 +343,209 @@ def csr_greedy_aggregate(indptr, indices, data):
     return aggregate, count
 
 
+#: strength of connection of the pairwise rule: j is a strong neighbour of i when its
+#: conductance is at least this fraction of i's largest (Notay 2010; pyamg's default)
+PAIRWISE_STRENGTH = 0.25
+
+
+@njit
+def _strong(cond, rowmax_i, theta):
+    return cond > 0.0 and cond >= theta * rowmax_i
+
+
+@njit
+def csr_pairwise_aggregate(indptr, indices, data, theta):
+    """One pass of pairwise aggregation (Notay, "An aggregation-based algebraic multigrid
+    method", ETNA 37, 2010): every node is paired with its strongest unaggregated neighbour.
+
+    Strong neighbours of ``i``: conductance ``-data`` at least ``theta`` times the largest
+    of row ``i``. The next node taken is an unaggregated one with the fewest unaggregated
+    strong neighbours (ties: the one whose count changed first, the initial order being the
+    index), so that leaves and ends pair before their neighbours are taken. Its partner is
+    its unaggregated strong neighbour of largest conductance (ties: the first in the row);
+    with none it stays alone, except that a node with a single neighbour then joins that
+    neighbour's aggregate: after its Gauss-Seidel update a pendant node's error is its
+    neighbour's (with no excess), so the pair loses nothing; without it the leaves of a star
+    stay alone level after level (a preferential-attachment tree of 25 000 nodes: operator
+    complexity 2.14 and 20 iterations, with it 1.16 and 12).
+    Aggregates are numbered in the order they are formed. Returns (aggregate, n_agg).
+    """
+    n = indptr.size - 1
+    rowmax = np.zeros(n)
+    for i in range(n):
+        for k in range(indptr[i], indptr[i + 1]):
+            if indices[k] != i and -data[k] > rowmax[i]:
+                rowmax[i] = -data[k]
+    count = np.zeros(n, dtype=np.int64)  # unaggregated strong neighbours
+    for i in range(n):
+        for k in range(indptr[i], indptr[i + 1]):
+            if indices[k] != i and _strong(-data[k], rowmax[i], theta):
+                count[i] += 1
+    # bucket queue: one FIFO list per count (doubly linked), appended in index order
+    head = np.full(n + 1, -1, dtype=np.int64)
+    tail = np.full(n + 1, -1, dtype=np.int64)
+    nxt = np.full(n, -1, dtype=np.int64)
+    prv = np.full(n, -1, dtype=np.int64)
+    for i in range(n):
+        c = count[i]
+        prv[i] = tail[c]
+        if tail[c] >= 0:
+            nxt[tail[c]] = i
+        else:
+            head[c] = i
+        tail[c] = i
+    aggregate = np.full(n, -1, dtype=np.int64)
+    alone = np.zeros(n, dtype=np.bool_)
+    n_agg = 0
+    low = 0
+    left = n
+    while left > 0:
+        while head[low] < 0:
+            low += 1
+        i = head[low]
+        best = -1
+        strongest = 0.0
+        for k in range(indptr[i], indptr[i + 1]):
+            j = indices[k]
+            if (j != i and aggregate[j] < 0 and _strong(-data[k], rowmax[i], theta)
+                    and -data[k] > strongest):
+                strongest = -data[k]
+                best = j
+        aggregate[i] = n_agg
+        left -= 1
+        if best >= 0:
+            aggregate[best] = n_agg
+            left -= 1
+        else:
+            alone[i] = True
+        n_agg += 1
+        for u in (i, best):
+            if u < 0:
+                continue
+            # out of its bucket
+            if prv[u] >= 0:
+                nxt[prv[u]] = nxt[u]
+            else:
+                head[count[u]] = nxt[u]
+            if nxt[u] >= 0:
+                prv[nxt[u]] = prv[u]
+            else:
+                tail[count[u]] = prv[u]
+            for k in range(indptr[u], indptr[u + 1]):
+                j = indices[k]
+                if j == u or aggregate[j] >= 0 or not _strong(-data[k], rowmax[j], theta):
+                    continue
+                # u was a strong neighbour of j: j moves to the tail of the bucket below
+                c = count[j]
+                if prv[j] >= 0:
+                    nxt[prv[j]] = nxt[j]
+                else:
+                    head[c] = nxt[j]
+                if nxt[j] >= 0:
+                    prv[nxt[j]] = prv[j]
+                else:
+                    tail[c] = prv[j]
+                c -= 1
+                count[j] = c
+                nxt[j] = -1
+                prv[j] = tail[c]
+                if tail[c] >= 0:
+                    nxt[tail[c]] = j
+                else:
+                    head[c] = j
+                tail[c] = j
+                if c < low:
+                    low = c
+    # pendant nodes left alone join their neighbour's aggregate
+    drop = np.zeros(n_agg, dtype=np.bool_)
+    first = aggregate.copy()
+    for i in range(n):
+        if not alone[i]:
+            continue
+        neighbours = 0
+        other = -1
+        for k in range(indptr[i], indptr[i + 1]):
+            if indices[k] != i and -data[k] > 0.0:
+                neighbours += 1
+                other = indices[k]
+        if neighbours == 1:
+            drop[aggregate[i]] = True
+            aggregate[i] = first[other]
+    renumber = np.empty(n_agg, dtype=np.int64)
+    kept = 0
+    for a in range(n_agg):
+        renumber[a] = kept
+        if not drop[a]:
+            kept += 1
+    for i in range(n):
+        aggregate[i] = renumber[aggregate[i]]
+    return aggregate, kept
+
+
+def double_pairwise_aggregate(indptr, indices, data, passes=2, theta=PAIRWISE_STRENGTH):
+    """``passes`` pairwise passes (:func:`csr_pairwise_aggregate`), each on the Galerkin
+    graph of the last: aggregates of about ``2**passes`` nodes, each connected (Notay's
+    double pairwise aggregation). Returns (aggregate, n_agg)."""
+    n = indptr.size - 1
+    aggregate = np.arange(n, dtype=np.int64)
+    n_agg = n
+    for done in range(1, passes + 1):
+        pairs, n_pairs = csr_pairwise_aggregate(indptr, indices, data, theta)
+        aggregate = pairs[aggregate]
+        # nothing paired (no edges left): another pass would not pair either
+        if done == passes or n_pairs == n_agg:
+            return aggregate, n_pairs
+        zero = np.zeros(n_agg)  # only the conductances between pairs are needed
+        indptr, indices, data, _, _ = csr_galerkin(
+            indptr, indices, data, zero, zero, pairs, n_pairs
+        )
+        n_agg = n_pairs
+    return aggregate, n_agg
+
+
+def split_oversized(indptr, indices, data, aggregate, n_aggregates, max_size):
+    """Aggregate again, by connectivity, the aggregates of more than ``max_size`` nodes.
+
+    The members of every oversized aggregate are aggregated by double pairwise aggregation
+    (:func:`double_pairwise_aggregate`) over the edges inside that aggregate only, so the
+    pieces are connected and never mix two aggregates; the other aggregates stay as they
+    are. Used after the ``"blocks"`` rule on a general graph, whose position cells can
+    gather a long connected run of nodes that the positions do not follow (a chain with
+    random positions: one aggregate of the whole chain, a coarse space of the constants).
+
+    Returns (aggregate, n_aggregates, n_split): numbered by first appearance (the memory
+    order, as :func:`csr_block_aggregate` numbers); ``n_split`` oversized aggregates were
+    split (0: the input itself is returned).
+    """
+    assigned = aggregate >= 0
+    size = np.bincount(aggregate[assigned], minlength=n_aggregates)
+    oversized = size > max_size
+    n_split = int(np.count_nonzero(oversized))
+    if n_split == 0:
+        return aggregate, n_aggregates, 0
+    n = indptr.size - 1
+    inside = assigned.copy()
+    inside[assigned] = oversized[aggregate[assigned]]
+    members = np.flatnonzero(inside)
+    local = np.full(n, -1, dtype=np.int64)
+    local[members] = np.arange(members.size)
+    row = np.repeat(np.arange(n), np.diff(indptr))
+    col = indices.astype(np.int64)
+    keep = inside[row] & (aggregate[row] == aggregate[col]) & (data != 0.0) & (row != col)
+    sub_indptr = np.zeros(members.size + 1, dtype=np.int64)
+    np.cumsum(np.bincount(local[row[keep]], minlength=members.size), out=sub_indptr[1:])
+    sub_indices = local[col[keep]].astype(np.int32)  # CSRLevel's dtypes: the same compilation
+    pieces, _ = double_pairwise_aggregate(sub_indptr, sub_indices, data[keep])
+    label = aggregate.copy()
+    label[members] = n_aggregates + pieces  # ids past those of the aggregates that stay
+    # number by first appearance
+    seen, first = np.unique(label[assigned], return_index=True)
+    renumber = np.empty(seen.size, dtype=np.int64)
+    renumber[np.argsort(first)] = np.arange(seen.size)
+    label[assigned] = renumber[np.searchsorted(seen, label[assigned])]
+    return label, int(seen.size), n_split
+
+
 # ---------------------------------------------------------------------------------------
 # levels
 # ---------------------------------------------------------------------------------------
@@ -522,6 +738,10 @@ class AggregationHierarchy:
         its cells), its aggregation to the first CSR level and that level's block keys.
     grid_smooth : int
         Sweeps before and after on a structured coarse level.
+    max_aggregate : int or None
+        With the ``"blocks"`` rule, aggregates of more nodes than this are aggregated again
+        by connectivity (:func:`split_oversized`): for general graphs, whose positions need
+        not follow the edges. None (grids, whose cells are the nodes) leaves them.
     """
 
     #: levels with at most this many nodes are solved directly (dense Cholesky)
@@ -553,8 +773,10 @@ class AggregationHierarchy:
         fine_smooth=None,
         coarse_grid=None,
         grid_smooth=1,
+        max_aggregate=None,
     ):
         self.levels = [finest]
+        self.max_aggregate = max_aggregate
         self.aggregates = []
         self.cycle = cycle
         self.pre_smooth = pre_smooth
@@ -654,6 +876,19 @@ class AggregationHierarchy:
                     rule = "greedy"  # cells no longer shrink the level: go topological
                     below_by_blocks = False
                     continue
+                if self.max_aggregate is not None:
+                    # pieces of one aggregate share its cell: the coordinates below still hold
+                    aggregate, n_agg, n_split = split_oversized(
+                        level.indptr, level.indices, level.data, aggregate, n_agg,
+                        self.max_aggregate,
+                    )
+                    if n_split:
+                        # the pieces read the values: the levels below no longer follow
+                        # from the pattern alone (KeptChoice)
+                        below_by_blocks = False
+                        if level.n / n_agg < self.min_coarsening:
+                            rule = "greedy"  # the pieces do not shrink the level: go greedy
+                            continue
                 coords_next = np.zeros((n_agg, coords.shape[1]), dtype=np.int64)
                 coords_next[aggregate] = coords
                 coords = coords_next
@@ -1116,7 +1351,9 @@ def position_cells(graph, nodes):
 
 
 class AMGSolver(ActivitySolver):
-    """Greedy-aggregation multigrid preconditioned CG on a general graph.
+    """Aggregation multigrid preconditioned CG on a general graph (see the module notes:
+    blocks of position cells, repaired by pairwise aggregation where the positions do not
+    follow the edges; greedy aggregation above three dimensions).
 
     The hierarchy depends only on the operator (obstacles), so an :class:`OnlinePlanner`
     reuses it when only plant or goal move.
@@ -1132,12 +1369,21 @@ class AMGSolver(ActivitySolver):
     pre_smooth = 2
     post_smooth = 2
     correction_scale = 1.0
+    #: "blocks" rule: an aggregate of more than this many nodes per cell of its block
+    #: (``2**dim`` cells) is aggregated again by connectivity (:func:`split_oversized`).
+    #: Faithful positions put at most 15 nodes in a 2 x 2 block (Delaunay of random points,
+    #: 3.75 per cell) and 18 in a 2 x 2 x 2 one (3-D 6-nearest-neighbour graph) on any
+    #: level, positions that do not follow the edges thousands. Limits of 2 to 64 per cell
+    #: gave the same iterations on 30k-node Delaunay and 3-D graphs (16, 15) and 15-17 on a
+    #: mesh with a randomly placed chain; 8 is twice the faithful maximum
+    max_nodes_per_cell = 8
 
     def _setup_impl(self):
         op = self.operator
         graph = op.graph
         nodes = op.nodes
         keys = None
+        max_aggregate = None
         rule = self.rule
         if rule == "auto":
             rule = "blocks" if graph.dim <= 3 else "greedy"
@@ -1151,6 +1397,7 @@ class AMGSolver(ActivitySolver):
             matrix = matrix[order][:, order]
             excess = excess[order]
             nodes = nodes[order]
+            max_aggregate = self.max_nodes_per_cell * 2**keys.shape[1]
         self._nodes = nodes
         self._finest = CSRLevel.from_scipy(matrix, excess)
         self.hierarchy = AggregationHierarchy(
@@ -1160,6 +1407,7 @@ class AMGSolver(ActivitySolver):
             cycle=self.cycle,
             pre_smooth=self.pre_smooth,
             post_smooth=self.post_smooth,
+            max_aggregate=max_aggregate,
         )
 
     def _solve_impl(self, rhs, x0, rtol, max_iter, deadline):

@@ -18,7 +18,7 @@ import time
 import numpy as np
 
 from ._result import ActivityResult
-from ._solve import Problem, check_inputs, unreachable_result
+from ._solve import Problem, check_inputs, stop_message, unreachable_result
 from ._sources import free_source_info
 
 __all__ = ["relax"]
@@ -113,12 +113,14 @@ def relax(
         status = "converged"
     x = np.zeros(graph.n_nodes)
     x[nodes] = a
+    # (without rtol the steps asked for are what ends the run: nothing fell short)
+    stopped = "" if rtol is None else stop_message(status, rtol, taken, residual)
     return ActivityResult(
         activity=problem.activity(x),
         reached=problem.reached,
         reachable=True,
         status=status,
-        message=problem.message,
+        message="; ".join(m for m in (stopped, problem.message) if m),
         residual=residual,
         iterations=taken if steps else 0,
         seconds=time.perf_counter() - start,

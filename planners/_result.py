@@ -30,6 +30,10 @@ class ActivityResult:
         ``"stagnated"`` (the true residual stalls above ``rtol`` at the floating-point floor
         of a map with a very large range, e.g. a long maze; ``residual`` says how close).
     message : str
+        Notes, "; "-separated, empty when there are none: why an iterative solve stopped
+        short of ``rtol`` (status "max_iter", "time_budget" or "stagnated": the iterations
+        and the relative residual it reached), plant/goal weight dropped in components
+        without the other, a flat Dirichlet field.
     residual : float
         Relative residual ``||s - L a|| / ||s||`` (2-norm over the system's unknowns).
     iterations : int

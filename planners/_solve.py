@@ -648,6 +648,22 @@ def unreachable_result(problem, method_name, seconds):
     )
 
 
+def stop_message(status, rtol, iterations, residual, time_budget=None):
+    """Why an iterative solve ended short of ``rtol`` ("" when it converged): the status in
+    words, with the iterations and the relative residual it reached."""
+    reached = f"relative residual {residual:.3g}"
+    done = f"{iterations} iteration{'' if iterations == 1 else 's'}"
+    if status == "max_iter":
+        return f"did not reach rtol {rtol:g} in {done}: {reached}"
+    if status == "time_budget":
+        budget = "" if time_budget is None else f" of {time_budget:g} s"
+        return f"time budget{budget} ran out after {done}, before rtol {rtol:g}: {reached}"
+    if status == "stagnated":
+        return (f"stagnated above rtol {rtol:g} after {done}, at the floating-point floor "
+                f"of the map: {reached}")
+    return ""
+
+
 def run_solver(solver, problem, initial, rtol, max_iter, time_budget, start,
                initial_ready=False):
     """Solve ``problem`` with a set-up ``solver`` and wrap the result. ``initial_ready``:
@@ -661,12 +677,13 @@ def run_solver(solver, problem, initial, rtol, max_iter, time_budget, start,
         problem.rhs, x0, rtol, max_iter, deadline, overwrite_x0=True
     )
     seconds = time.perf_counter() - start
+    stopped = stop_message(status, rtol, iterations, residual, time_budget)
     return ActivityResult(
         activity=problem.activity(x, overwrite=True),  # a solver hands its x over (see solve)
         reached=problem.reached,
         reachable=True,
         status=status,
-        message=problem.message,
+        message="; ".join(m for m in (stopped, problem.message) if m),
         residual=residual,
         iterations=iterations,
         seconds=seconds,
