@@ -1280,6 +1280,11 @@ def pcg(level, hierarchy, b, x, rtol, max_iter, deadline, restarts=3, zero=None)
         first_pass = False
         if rr <= target or rr > 0.25 * previous:
             break  # done, or the last restart did not halve the true residual
+        if deadline is not None and time.perf_counter() > deadline:
+            # no time left for an iteration: not even its direction is made (the first
+            # cycle also makes the levels an on-line update deferred, ~4 ms at 256^2)
+            status = "time_budget"
+            break
         true_rr = None  # x and r are about to change
         previous = rr
         hierarchy.precondition(r, p)  # the first direction is z = B r itself: no copy

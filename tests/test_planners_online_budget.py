@@ -106,3 +106,24 @@ def test_a_passed_deadline_stops_the_box_and_the_ball_growing():
         radii[deadline] = (box.radius, ball.radius)
     assert radii[0.0] == (16, 16)  # the first region is solved and used, none larger
     assert radii[None][0] > 16 and radii[None][1] > 16
+
+
+def test_a_budget_already_spent_applies_no_preconditioner(monkeypatch):
+    from planners import _graph_solver as gs
+
+    graph, planner, blocked = _open_planner(64)
+    calls = []
+    original = gs.AggregationHierarchy.precondition
+
+    def counting(self, r, z):
+        calls.append(r.size)
+        return original(self, r, z)
+
+    monkeypatch.setattr(gs.AggregationHierarchy, "precondition", counting)
+    _move_obstacle(graph, planner, blocked, 1)
+    r = planner.update(time_budget=1e-9)
+    # the warm start's residual is measured and reported, no direction is made for it
+    assert r.status == "time_budget" and r.iterations == 0 and not calls
+    assert r.residual > planner.rtol
+    r = planner.update()
+    assert r.status == "converged" and calls
