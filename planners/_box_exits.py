@@ -187,10 +187,19 @@ def grown_enough(ratio, previous, residual, previous_residual, contained):
                                      and residual > 0.1 * previous_residual)
 
 
-def past(deadline):
-    """Whether a ``time.perf_counter()`` deadline (None: none) has passed: a local guess
-    under an on-line update's time budget grows no more then."""
-    return deadline is not None and time.perf_counter() > deadline
+#: a local guess's next region (a box or ball twice as wide) is assumed to cost this many
+#: times the last one per axis: 2^dim times the cells, and factors that grow faster than
+#: their cells (a banded factor's work goes with cells x bandwidth)
+GROWTH_COST_PER_AXIS = 3.0
+
+
+def next_region_late(deadline, last_seconds, dim):
+    """Whether the next, twice as wide region of a local guess would end past a
+    ``time.perf_counter()`` deadline (None: none), the last one having taken
+    ``last_seconds``: under an on-line update's time budget it is then not made."""
+    if deadline is None:
+        return False
+    return time.perf_counter() + last_seconds * GROWTH_COST_PER_AXIS**dim > deadline
 
 
 def add_guess(x0, cells, delta, exits, constants):

@@ -30,11 +30,12 @@ meet within a step or two and no labelling is made.
 twins in the tests are scipy's unweighted shortest paths on the free cells' graph.
 """
 
+import time
 from collections import namedtuple
 
 import numpy as np
 
-from ._box_exits import BoxExits, add_guess, grown_enough, past
+from ._box_exits import BoxExits, add_guess, grown_enough, next_region_late
 from ._buffers import SCRATCH
 from ._graph_solver import _find
 from ._jit import njit
@@ -325,8 +326,8 @@ def ball_correction(graph, operator, x0, changed, delta_rhs, radius, max_cells, 
     ``outside``: an :class:`~planners._box_exits.OutsidePieces` that keeps the pieces'
     labelling from one move to the next. ``previous``, ``previous_residual``: the measures
     of the ball half as wide as ``radius``, if known (from the last move), which the rule
-    compares the first ball with. ``deadline``: a ``time.perf_counter()`` after which the
-    ball grows no more.
+    compares the first ball with. ``deadline``: a ``time.perf_counter()``; the ball does not
+    grow into one that would end past it (:func:`~planners._box_exits.next_region_late`).
 
     Returns a :data:`BallGuess`.
     """
@@ -340,6 +341,7 @@ def ball_correction(graph, operator, x0, changed, delta_rhs, radius, max_cells, 
     # and the measures of the ball half as wide)
     shifting = False  # the change stopped dying out and the exits lie apart
     while True:
+        began = time.perf_counter()
         ball = grid_ball(graph, unknown, changed, radius, max_cells)
         if ball is None:
             break
@@ -368,7 +370,7 @@ def ball_correction(graph, operator, x0, changed, delta_rhs, radius, max_cells, 
             best_residual = np.inf if residual is None else residual
         if grown_enough(ratio, previous, residual, previous_residual, contained):
             break
-        if past(deadline):
+        if next_region_late(deadline, time.perf_counter() - began, graph.dim):
             break
         previous, previous_residual, radius = ratio, residual, 2 * radius
     if best is None:

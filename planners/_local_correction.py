@@ -36,11 +36,12 @@ solved in a ball of free space instead of a box (:func:`obstacle_correction`,
 :mod:`planners._local_ball`): it follows a maze's corridors.
 """
 
+import time
 from collections import OrderedDict, namedtuple
 
 import numpy as np
 
-from ._box_exits import BoxExits, OutsidePieces, add_guess, grown_enough, past
+from ._box_exits import BoxExits, OutsidePieces, add_guess, grown_enough, next_region_late
 from ._local_ball import ball_correction
 from ._spd_factor import factor_spd
 
@@ -266,7 +267,7 @@ def obstacle_correction(graph, operator, x0, changed, delta_rhs, last=None, outs
     factorisation instead of two (1024^2 serpentine, across or along a corridor). Else it
     starts from half of its radius, which lets it shrink again. ``outside``: an
     :class:`~planners._box_exits.OutsidePieces` kept from move to move. ``deadline``: a
-    ``time.perf_counter()`` after which the ball grows no more."""
+    ``time.perf_counter()`` that the ball's growth must not pass."""
     radius, max_cells = local_limits(graph, operator)
     previous = previous_residual = None
     if last is not None and last.cells:
@@ -301,8 +302,8 @@ def local_correction(graph, operator, x0, changed, delta_rhs, radius=None, max_c
     and what decides the box is the residual the guess leaves on the box's faces, relative
     to ``delta_rhs``: contained at :data:`CONTAINED`, doubling while it falls more than ten
     times (``previous_residual``: that of the box half as wide, from the last move); the box
-    with the smallest residual is used. ``deadline``: a ``time.perf_counter()`` after which
-    the box grows no more (an on-line update's time budget).
+    with the smallest residual is used. ``deadline``: a ``time.perf_counter()`` (an on-line
+    update's time budget); the box does not grow into one that would end past it.
 
     Returns a :data:`LocalGuess`.
     """
@@ -316,6 +317,7 @@ def local_correction(graph, operator, x0, changed, delta_rhs, radius=None, max_c
         lo, hi = box_bounds(coords, radius, shape)
         if np.prod(hi - lo) > max_cells:
             break
+        began = time.perf_counter()
         solved = _solve_box(graph, operator, changed, delta_rhs, lo, hi, factors)
         if solved is None:
             break
@@ -337,7 +339,7 @@ def local_correction(graph, operator, x0, changed, delta_rhs, radius=None, max_c
             break
         if grown_enough(ratio, previous, residual, previous_residual, CONTAINED):
             break
-        if past(deadline):
+        if next_region_late(deadline, time.perf_counter() - began, graph.dim):
             break
         previous, previous_residual, radius = ratio, residual, 2 * radius
     if best is None:

@@ -326,10 +326,11 @@ class OnlinePlanner:
             Seconds from the call. The solve stops after the iteration that passes it. The
             local first guess is made only while its last measured cost fits in what is left
             (``info["local_skipped"]`` says when it was not; the first guess of each kind is
-            made to measure it); a ball or box that would grow past the budget stops
-            growing. What a changed map needs before any iteration (its free space, the
-            set-up's update, a new set-up where the obstacles changed too much) is always
-            done, so an update may take longer than a budget shorter than that.
+            made to measure it); its box or ball does not grow into one whose estimated
+            cost would end past the budget. What a changed map needs before any iteration
+            (its free space, the set-up's update, a new set-up where the obstacles changed
+            too much, the warm start's residual) is always done, so an update may take
+            longer than a budget shorter than that.
 
         Returns
         -------

@@ -95,7 +95,10 @@ def test_a_passed_deadline_stops_the_box_and_the_ball_growing():
     cell = np.array([graph.index(np.array([256, 256])), graph.index(np.array([256, 257]))])
     delta = np.array([1.0, -1.0])
     radii = {}
-    for deadline in (None, 0.0):  # 0.0: long past (perf_counter counts up from boot)
+    import time
+
+    far = time.perf_counter() + 600.0  # a minute's growth fits many times over
+    for deadline in (None, far, 0.0):  # 0.0: long past (perf_counter counts up from boot)
         x = np.zeros(graph.n_nodes)
         box = lc.local_correction(graph, operator, x, cell, delta, radius=16,
                                   deadline=deadline)
@@ -106,6 +109,7 @@ def test_a_passed_deadline_stops_the_box_and_the_ball_growing():
         radii[deadline] = (box.radius, ball.radius)
     assert radii[0.0] == (16, 16)  # the first region is solved and used, none larger
     assert radii[None][0] > 16 and radii[None][1] > 16
+    assert radii[far] == radii[None]
 
 
 def test_a_budget_already_spent_applies_no_preconditioner(monkeypatch):
