@@ -353,6 +353,30 @@ def _strong(cond, rowmax_i, theta):
     return cond > 0.0 and cond >= theta * rowmax_i
 
 
+@njit(inline="always")
+def _bucket_append(i, c, head, tail, nxt, prv):
+    """Append node ``i`` to the FIFO list of bucket ``c`` (doubly linked by nxt / prv)."""
+    prv[i] = tail[c]
+    if tail[c] >= 0:
+        nxt[tail[c]] = i
+    else:
+        head[c] = i
+    tail[c] = i
+
+
+@njit(inline="always")
+def _bucket_remove(i, c, head, tail, nxt, prv):
+    """Unlink node ``i`` from the list of bucket ``c``."""
+    if prv[i] >= 0:
+        nxt[prv[i]] = nxt[i]
+    else:
+        head[c] = nxt[i]
+    if nxt[i] >= 0:
+        prv[nxt[i]] = prv[i]
+    else:
+        tail[c] = prv[i]
+
+
 @njit
 def csr_pairwise_aggregate(indptr, indices, data, theta):
     """One pass of pairwise aggregation (Notay, "An aggregation-based algebraic multigrid
@@ -387,13 +411,7 @@ def csr_pairwise_aggregate(indptr, indices, data, theta):
     nxt = np.full(n, -1, dtype=np.int64)
     prv = np.full(n, -1, dtype=np.int64)
     for i in range(n):
-        c = count[i]
-        prv[i] = tail[c]
-        if tail[c] >= 0:
-            nxt[tail[c]] = i
-        else:
-            head[c] = i
-        tail[c] = i
+        _bucket_append(i, count[i], head, tail, nxt, prv)
     aggregate = np.full(n, -1, dtype=np.int64)
     alone = np.zeros(n, dtype=np.bool_)
     n_agg = 0
@@ -422,38 +440,18 @@ def csr_pairwise_aggregate(indptr, indices, data, theta):
         for u in (i, best):
             if u < 0:
                 continue
-            # out of its bucket
-            if prv[u] >= 0:
-                nxt[prv[u]] = nxt[u]
-            else:
-                head[count[u]] = nxt[u]
-            if nxt[u] >= 0:
-                prv[nxt[u]] = prv[u]
-            else:
-                tail[count[u]] = prv[u]
+            _bucket_remove(u, count[u], head, tail, nxt, prv)
             for k in range(indptr[u], indptr[u + 1]):
                 j = indices[k]
                 if j == u or aggregate[j] >= 0 or not _strong(-data[k], rowmax[j], theta):
                     continue
                 # u was a strong neighbour of j: j moves to the tail of the bucket below
                 c = count[j]
-                if prv[j] >= 0:
-                    nxt[prv[j]] = nxt[j]
-                else:
-                    head[c] = nxt[j]
-                if nxt[j] >= 0:
-                    prv[nxt[j]] = prv[j]
-                else:
-                    tail[c] = prv[j]
+                _bucket_remove(j, c, head, tail, nxt, prv)
                 c -= 1
                 count[j] = c
                 nxt[j] = -1
-                prv[j] = tail[c]
-                if tail[c] >= 0:
-                    nxt[tail[c]] = j
-                else:
-                    head[c] = j
-                tail[c] = j
+                _bucket_append(j, c, head, tail, nxt, prv)
                 if c < low:
                     low = c
     # pendant nodes left alone join their neighbour's aggregate
