@@ -5,6 +5,12 @@ disjoint bands of the grid; the calling thread takes the first band itself. A re
 sweep's rows depend on their neighbours, which :mod:`planners._grid_bands` resolves without
 locks, so a solve gives the same map bit for bit with any number of threads.
 
+A band that its worker has not started by the time the caller finishes its own is run by the
+caller (each job is claimed under a lock by whichever thread comes first): a worker still
+waking from its sleep, or descheduled because another process has its core, then costs
+nothing but the serial time. Before, the caller waited for it: with a benchmark on the other
+core, a 512^2 serpentine's budgeted update waited 7 ms per hand-off (40 ms in all).
+
 A cycle hands out work every 0.1-10 ms with serial coarse-level work in between. A worker
 that blocks on a condition variable between two hand-offs lets its core go idle, and on this
 project's VM waking it again took 0.1-3 ms (a no-op round trip through a
@@ -174,6 +180,8 @@ class _Workers:
         self.done = np.zeros(n, dtype=np.int64)
         self.jobs = [None] * n
         self.errors = [None] * n
+        self.claims = [threading.Lock() for _ in range(n)]  # who takes job k: worker or caller
+        self.stolen = 0  # bands the caller ran itself (a worker not started in time)
         self.busy = threading.Lock()  # one caller at a time owns the workers
         self.stopped = False
         self.wakeup = threading.Condition()
@@ -194,13 +202,26 @@ class _Workers:
             seen = int(self.go[k])
             if seen < 0:
                 return
-            kernel, args = self.jobs[k]
-            try:
-                kernel(*args)
-            except BaseException as error:  # handed to the caller by run()
-                self.errors[k] = error
-            self.jobs[k] = None
-            self.done[k] = seen
+            job = self._claim(k)
+            if job is None:  # the caller ran it (and marked it done) while this one woke
+                continue
+            self._run_job(k, job)
+
+    def _claim(self, k):
+        """Take job ``k`` (None if it is taken already): exactly one thread runs it."""
+        with self.claims[k]:
+            job, self.jobs[k] = self.jobs[k], None
+        return job
+
+    def _run_job(self, k, job):
+        """Run a claimed job and mark its own request done (not the request counter the
+        worker last read: a worker that slept through a stolen job may take the next one)."""
+        kernel, args, request = job
+        try:
+            kernel(*args)
+        except BaseException as error:  # handed to the caller by run()
+            self.errors[k] = error
+        self.done[k] = request
 
     def run(self, kernel, args, spans):
         """Bands 1.. on the workers, band 0 here; None if another caller holds them."""
@@ -210,8 +231,8 @@ class _Workers:
             if self.stopped:  # replaced by set_num_threads while this caller held them
                 return None
             for k, span in enumerate(spans[1:]):
-                self.jobs[k] = (kernel, (*args, *span))
-                self.errors[k] = None
+                self.errors[k] = None  # (before the job: a worker may take it at once)
+                self.jobs[k] = (kernel, (*args, *span), int(self.go[k]) + 1)
             with self.wakeup:
                 for k in range(len(spans) - 1):
                     self.go[k] += 1
@@ -219,15 +240,23 @@ class _Workers:
             try:
                 first = kernel(*args, *spans[0])
             finally:
-                for k in range(len(spans) - 1):  # wait for every band, also on an error
-                    while not _spin_while_equal(self.done, k, self.go[k] - 1, self.spins):
-                        time.sleep(1e-4)
+                self._finish(len(spans) - 1)  # every band, also on an error
             for error in self.errors[: len(spans) - 1]:
                 if error is not None:
                     raise error
             return [first] + [None] * (len(spans) - 1)
         finally:
             self.busy.release()
+
+    def _finish(self, n_jobs):
+        """Wait for jobs ``0..n_jobs-1``; one that no worker has started yet runs here."""
+        for k in range(n_jobs):
+            job = self._claim(k)
+            if job is not None:
+                self.stolen += 1
+                self._run_job(k, job)
+            while not _spin_while_equal(self.done, k, self.go[k] - 1, self.spins):
+                time.sleep(1e-4)
 
     def stop(self):
         """End the threads, after the caller that holds them (if any) is done."""

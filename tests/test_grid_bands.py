@@ -355,3 +355,77 @@ def test_stopped_workers_are_not_used(threads):
     _threads._state["workers"] = None  # the next caller makes new ones
     _threads.run_bands(lambda lo, hi: out.append(lo), (), [(0, 1), (1, 2)])
     assert sorted(out) == [0, 1]
+
+
+def _slow_claims_on_workers(workers, delays):
+    """Delay the worker threads' claims of a job by ``delays`` seconds, one per claim (then
+    none): a worker still waking, or descheduled by another process on its core."""
+    import threading
+    import time
+
+    claim = workers._claim
+    pending = list(delays)
+
+    def slow(k):
+        if threading.current_thread().name.startswith("planners-") and pending:
+            time.sleep(pending.pop(0))
+        return claim(k)
+
+    workers._claim = slow
+
+
+def test_a_band_its_worker_has_not_started_runs_on_the_caller():
+    import threading
+
+    workers = _threads._Workers(1)
+    try:
+        _slow_claims_on_workers(workers, [0.3])
+        ran_on = {}
+
+        def kernel(lo, hi):
+            ran_on[lo] = threading.get_ident()
+
+        assert workers.run(kernel, (), [(0, 1), (1, 2)]) == [None, None]
+        here = threading.get_ident()
+        assert ran_on == {0: here, 1: here} and workers.stolen == 1
+    finally:
+        workers.stop()
+
+
+def test_a_worker_that_slept_through_a_stolen_band_takes_the_next_one():
+    # request 1 is stolen while the worker is still on its way to claim it; the worker then
+    # claims request 2's job with its old count read, and must mark request 2 done (marking
+    # 1 would leave the caller waiting for ever)
+    import threading
+    import time
+
+    workers = _threads._Workers(1)
+    finished = threading.Event()
+    try:
+        _slow_claims_on_workers(workers, [0.2])
+        ran_on = []
+
+        def kernel(pause, lo, hi):  # run_bands calls kernel(*args, *span)
+            if lo == 0:
+                time.sleep(pause)  # the caller's own band: long enough for the worker to wake
+            ran_on.append((lo, threading.current_thread().name))
+
+        workers.run(kernel, (0.0,), [(0, 1), (1, 2)])
+        assert workers.stolen == 1
+
+        def second():
+            workers.run(kernel, (0.5,), [(0, 1), (1, 2)])
+            finished.set()
+
+        caller = threading.Thread(target=second, daemon=True)
+        caller.start()
+        assert finished.wait(timeout=20), "the caller waits for a band that was done"
+        assert workers.stolen == 1  # the worker took request 2 itself
+        assert (1, "planners-1") in ran_on[2:]
+    finally:
+        if finished.is_set():
+            workers.stop()
+        else:  # the stuck caller holds the workers: end the thread without waiting for it
+            with workers.wakeup:
+                workers.go[:] = -1
+                workers.wakeup.notify_all()
