@@ -775,6 +775,9 @@ class AggregationHierarchy:
     ):
         self.levels = [finest]
         self.max_aggregate = max_aggregate
+        # the last cycle's and deferred levels' times, which a time budget plans with
+        self.cycle_seconds = 0.0
+        self.settle_seconds = 0.0
         self.aggregates = []
         self.cycle = cycle
         self.pre_smooth = pre_smooth
@@ -1006,15 +1009,37 @@ class AggregationHierarchy:
 
     def precondition(self, r, z):
         """z = B r: one cycle from zero (B symmetric positive definite on the range)."""
-        self.settle()
+        if not self.settled:
+            began = time.perf_counter()
+            self.settle()
+            self.settle_seconds = time.perf_counter() - began
+        began = time.perf_counter()
         if self.dtype == np.float64:
             self._cycle(0, z, r, zero=True)  # the first sweep starts from zero itself
-            return
-        x0, b0 = self._top
-        b0[:] = r
-        x0[:] = 0.0
-        self._cycle(0, x0, b0)
-        z[:] = x0
+        else:
+            x0, b0 = self._top
+            b0[:] = r
+            x0[:] = 0.0
+            self._cycle(0, x0, b0)
+            z[:] = x0
+        self.cycle_seconds = time.perf_counter() - began
+
+    #: each time :meth:`fits_before` refuses a cycle its estimates are lowered by this
+    #: factor, so that one slow cycle (a stall of the host) does not keep refusing them
+    ESTIMATE_DECAY = 0.8
+
+    def fits_before(self, deadline):
+        """Whether the next :meth:`precondition` ends before a ``time.perf_counter()``
+        ``deadline`` (None: none), by the last cycle's time and, where levels are deferred,
+        the time they took to make the last time (0 before any: unknown, it is tried)."""
+        if deadline is None:
+            return True
+        ahead = self.cycle_seconds + (0.0 if self.settled else self.settle_seconds)
+        if time.perf_counter() + ahead <= deadline:
+            return True
+        self.cycle_seconds *= self.ESTIMATE_DECAY
+        self.settle_seconds *= self.ESTIMATE_DECAY
+        return False
 
     def cg_vectors(self, n):
         """Five float64 work vectors of length ``n`` for :func:`pcg`, allocated once."""
@@ -1238,6 +1263,10 @@ def pcg(level, hierarchy, b, x, rtol, max_iter, deadline, restarts=3, zero=None)
     ``zero``: whether ``x`` is known to be all zero (None: look; a cold start's scan of
     every entry took ~1.8 ms at 1024^2).
 
+    ``deadline``: a ``time.perf_counter()`` (None: none). No preconditioner application
+    starts that would end past it by ``hierarchy.fits_before`` (the last cycle's time),
+    and no iteration starts after it; the status is then ``"time_budget"``.
+
     Returns (iterations, status, relative residual of the final x).
     """
     if max_iter is None:
@@ -1278,9 +1307,9 @@ def pcg(level, hierarchy, b, x, rtol, max_iter, deadline, restarts=3, zero=None)
         first_pass = False
         if rr <= target or rr > 0.25 * previous:
             break  # done, or the last restart did not halve the true residual
-        if deadline is not None and time.perf_counter() > deadline:
-            # no time left for an iteration: not even its direction is made (the first
-            # cycle also makes the levels an on-line update deferred, ~4 ms at 256^2)
+        if not hierarchy.fits_before(deadline):
+            # no time for an iteration: not even its direction is made (the first cycle
+            # also makes the levels an on-line update deferred: ~4 ms at 256^2, ~40 at 1024^2)
             status = "time_budget"
             break
         true_rr = None  # x and r are about to change
@@ -1310,9 +1339,9 @@ def pcg(level, hierarchy, b, x, rtol, max_iter, deadline, restarts=3, zero=None)
                 break
             # out of iterations or time: stop before the next preconditioner application,
             # whose direction would never be used (a budgeted on-line update of k cycles then
-            # costs k applications after the first, not k + 1)
+            # costs k applications after the first, not k + 1), or would end past the budget
             out_of_iterations = iterations >= max_iter
-            if out_of_iterations or (deadline is not None and time.perf_counter() > deadline):
+            if out_of_iterations or not hierarchy.fits_before(deadline):
                 axpy(x, p, alpha)
                 status = "max_iter" if out_of_iterations else "time_budget"
                 break

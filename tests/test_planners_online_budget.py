@@ -131,3 +131,23 @@ def test_a_budget_already_spent_applies_no_preconditioner(monkeypatch):
     assert r.residual > planner.rtol
     r = planner.update()
     assert r.status == "converged" and calls
+
+
+def test_no_cycle_starts_that_the_last_one_says_would_end_past_the_budget():
+    graph, planner, blocked = _open_planner(64)
+    hierarchy = planner._solver.hierarchy
+    assert hierarchy.cycle_seconds > 0  # measured by the set-up's solves
+    _move_obstacle(graph, planner, blocked, 1)
+    hierarchy.cycle_seconds = 100.0  # as if the last cycle had taken 100 s
+    statuses = []
+    for _ in range(6):
+        r = planner.update(time_budget=60.0)
+        statuses.append((r.status, r.iterations))
+        if r.status == "converged":
+            break
+    # refused while the lowered estimate exceeds the minute: 100, 80, 64 s; then 51.2 s
+    # fits, a real cycle is timed, and the update converges
+    assert statuses[:3] == [("time_budget", 0)] * 3
+    assert statuses[3][0] == "converged" and statuses[3][1] > 0
+    assert 0 < hierarchy.cycle_seconds < 60.0
+    _matches_cold(graph, planner, planner._blocked)
