@@ -323,8 +323,11 @@ class OnlinePlanner:
         max_cycles : int, optional
             At most this many solver iterations (multigrid-preconditioned CG steps).
         time_budget : float, optional
-            Seconds from the call. The solve stops after the iteration that passes it. The
-            local first guess is made only while its last measured cost fits in what is left
+            Seconds from the call. No iteration starts after it, and none whose cycle
+            would end past it by the last cycle's time; each refusal lowers that estimate
+            by a fifth, so a budget shorter than one cycle still gets a cycle every few
+            updates (``max_cycles=1`` makes one in every update instead). The local first
+            guess is made only while its last measured cost fits in what is left
             (``info["local_skipped"]`` says when it was not; the first guess of each kind is
             made to measure it); its box or ball does not grow into one whose estimated
             cost would end past the budget. What a changed map needs before any iteration
