@@ -55,8 +55,7 @@ nodes and is what ``"auto"`` picks there (factor once, re-solve in milliseconds 
 plant and goal move); on a 200k-node Delaunay graph it took 2.3-3.8 s against 1.3-1.8 s for
 this solver (shared 2-core machine), and fill-in grows faster than the graph.
 
-Every kernel here has a slow NumPy/scipy twin in :mod:`planners._solver_reference` (the
-pairwise aggregation's, :func:`csr_pairwise_aggregate`, in ``tests/test_amg_graphs.py``).
+Every kernel here has a slow NumPy/scipy twin in :mod:`planners._solver_reference`.
 """
 
 import time

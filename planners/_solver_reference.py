@@ -18,6 +18,8 @@ __all__ = [
     "gauss_seidel_scipy",
     "greedy_aggregate_python",
     "canonical_partition",
+    "pairwise_reference",
+    "double_pairwise_reference",
 ]
 
 
@@ -187,3 +189,67 @@ def greedy_aggregate_python(matrix):
             aggregate[i] = count
             count += 1
     return np.array(aggregate, dtype=np.int64), count
+
+
+def pairwise_reference(matrix, theta):
+    """One pairwise pass in plain Python (mirrors ``csr_pairwise_aggregate``).
+
+    Repeatedly takes the unaggregated node with the smallest (unaggregated strong
+    neighbours, time its count last changed), by a scan of all nodes; pairs it with its
+    strongest unaggregated strong neighbour (first in the row on ties); then pendant
+    nodes left alone join their neighbour's aggregate.
+    """
+    m = sp.csr_matrix(matrix)
+    m.sort_indices()
+    n = m.shape[0]
+    nbrs = [
+        [(int(j), -float(v)) for j, v in zip(m.indices[m.indptr[i] : m.indptr[i + 1]],
+                                            m.data[m.indptr[i] : m.indptr[i + 1]],
+                                            strict=True) if j != i]
+        for i in range(n)
+    ]
+    rowmax = [max([c for _, c in row if c > 0], default=0.0) for row in nbrs]
+
+    def strong(i, c):
+        return c > 0 and c >= theta * rowmax[i]
+
+    count = [sum(strong(i, c) for _, c in nbrs[i]) for i in range(n)]
+    changed = list(range(n))
+    clock = n
+    aggregate = [-1] * n
+    alone = []
+    n_agg = 0
+    while any(a < 0 for a in aggregate):
+        i = min((u for u in range(n) if aggregate[u] < 0), key=lambda u: (count[u], changed[u]))
+        best, strongest = -1, 0.0
+        for j, c in nbrs[i]:
+            if aggregate[j] < 0 and strong(i, c) and c > strongest:
+                best, strongest = j, c
+        aggregate[i] = n_agg
+        if best >= 0:
+            aggregate[best] = n_agg
+        else:
+            alone.append(i)
+        n_agg += 1
+        for u in (i, best) if best >= 0 else (i,):
+            for j, c in nbrs[u]:
+                if aggregate[j] < 0 and strong(j, c):
+                    count[j] -= 1
+                    changed[j] = clock
+                    clock += 1
+    first = list(aggregate)
+    for i in alone:
+        linked = [j for j, c in nbrs[i] if c > 0]
+        if len(linked) == 1:
+            aggregate[i] = first[linked[0]]
+    order = {label: k for k, label in enumerate(sorted(set(aggregate)))}  # as formed
+    return np.array([order[a] for a in aggregate], dtype=np.int64), len(order)
+
+
+def double_pairwise_reference(matrix, theta):
+    """Two pairwise passes, the second on the scipy Galerkin graph of the first (mirrors
+    ``double_pairwise_aggregate``)."""
+    first, n_first = pairwise_reference(matrix, theta)
+    coarse = galerkin_scipy(sp.csr_matrix(matrix), first, n_first)
+    second, n_second = pairwise_reference(coarse, theta)
+    return second[first], n_second

@@ -71,69 +71,6 @@ def laplacian_csr(matrix):
 # ---------------------------------------------------------------------------------------
 # the pairwise kernel against its slow twin
 # ---------------------------------------------------------------------------------------
-def pairwise_reference(matrix, theta):
-    """One pairwise pass in plain Python (mirrors ``csr_pairwise_aggregate``).
-
-    Repeatedly takes the unaggregated node with the smallest (unaggregated strong
-    neighbours, time its count last changed), by a scan of all nodes; pairs it with its
-    strongest unaggregated strong neighbour (first in the row on ties); then pendant
-    nodes left alone join their neighbour's aggregate.
-    """
-    m = sp.csr_matrix(matrix)
-    m.sort_indices()
-    n = m.shape[0]
-    nbrs = [
-        [(int(j), -float(v)) for j, v in zip(m.indices[m.indptr[i] : m.indptr[i + 1]],
-                                            m.data[m.indptr[i] : m.indptr[i + 1]],
-                                            strict=True) if j != i]
-        for i in range(n)
-    ]
-    rowmax = [max([c for _, c in row if c > 0], default=0.0) for row in nbrs]
-
-    def strong(i, c):
-        return c > 0 and c >= theta * rowmax[i]
-
-    count = [sum(strong(i, c) for _, c in nbrs[i]) for i in range(n)]
-    changed = list(range(n))
-    clock = n
-    aggregate = [-1] * n
-    alone = []
-    n_agg = 0
-    while any(a < 0 for a in aggregate):
-        i = min((u for u in range(n) if aggregate[u] < 0), key=lambda u: (count[u], changed[u]))
-        best, strongest = -1, 0.0
-        for j, c in nbrs[i]:
-            if aggregate[j] < 0 and strong(i, c) and c > strongest:
-                best, strongest = j, c
-        aggregate[i] = n_agg
-        if best >= 0:
-            aggregate[best] = n_agg
-        else:
-            alone.append(i)
-        n_agg += 1
-        for u in (i, best) if best >= 0 else (i,):
-            for j, c in nbrs[u]:
-                if aggregate[j] < 0 and strong(j, c):
-                    count[j] -= 1
-                    changed[j] = clock
-                    clock += 1
-    first = list(aggregate)
-    for i in alone:
-        linked = [j for j, c in nbrs[i] if c > 0]
-        if len(linked) == 1:
-            aggregate[i] = first[linked[0]]
-    order = {label: k for k, label in enumerate(sorted(set(aggregate)))}  # as formed
-    return np.array([order[a] for a in aggregate], dtype=np.int64), len(order)
-
-
-def double_pairwise_reference(matrix, theta=gs.PAIRWISE_STRENGTH):
-    """Two pairwise passes, the second on the scipy Galerkin graph of the first."""
-    first, n_first = pairwise_reference(matrix, theta)
-    coarse = ref.galerkin_scipy(sp.csr_matrix(matrix), first, n_first)
-    second, n_second = pairwise_reference(coarse, theta)
-    return second[first], n_second
-
-
 def weighted_graph_matrix(n, edges, weights):
     """Symmetric ``-W`` (duplicates summed) with the degrees on the diagonal."""
     w = sp.coo_matrix((weights, (edges[:, 0], edges[:, 1])), shape=(n, n))
@@ -165,7 +102,7 @@ def test_pairwise_pass_equals_reference(name):
     n, edges, weights = fixed_graphs()[name]
     matrix = weighted_graph_matrix(n, edges, weights)
     aggregate, n_agg = gs.csr_pairwise_aggregate(*laplacian_csr(matrix), gs.PAIRWISE_STRENGTH)
-    expect, n_expect = pairwise_reference(matrix, gs.PAIRWISE_STRENGTH)
+    expect, n_expect = ref.pairwise_reference(matrix, gs.PAIRWISE_STRENGTH)
     np.testing.assert_array_equal(aggregate, expect)  # the same numbers: in the order formed
     assert n_agg == n_expect
 
@@ -189,12 +126,12 @@ def test_pairwise_passes_equal_reference_on_random_graphs(n, density, integer_we
     matrix = weighted_graph_matrix(n, edges.reshape(-1, 2), weights)
     csr = laplacian_csr(matrix)
     aggregate, n_agg = gs.csr_pairwise_aggregate(*csr, gs.PAIRWISE_STRENGTH)
-    expect, n_expect = pairwise_reference(matrix, gs.PAIRWISE_STRENGTH)
+    expect, n_expect = ref.pairwise_reference(matrix, gs.PAIRWISE_STRENGTH)
     np.testing.assert_array_equal(aggregate, expect)
     assert n_agg == n_expect
     if integer_weights:
         aggregate, n_agg = gs.double_pairwise_aggregate(*csr)
-        expect, n_expect = double_pairwise_reference(matrix)
+        expect, n_expect = ref.double_pairwise_reference(matrix, gs.PAIRWISE_STRENGTH)
         np.testing.assert_array_equal(aggregate, expect)
         assert n_agg == n_expect
 
@@ -239,7 +176,8 @@ def test_split_oversized_equals_per_aggregate_reference():
     labels = [("kept", int(a)) for a in aggregate]
     for label in np.flatnonzero(size > max_size):
         members = np.flatnonzero(aggregate == label)
-        pieces, _ = double_pairwise_reference(matrix[members][:, members])
+        pieces, _ = ref.double_pairwise_reference(matrix[members][:, members],
+                                                     gs.PAIRWISE_STRENGTH)
         for node, piece in zip(members, pieces, strict=True):
             labels[node] = ("split", int(label), int(piece))
     ids = {}
