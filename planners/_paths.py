@@ -287,7 +287,9 @@ def _node_reach(graph, tree=None):
     """
     positions = np.asarray(graph.positions, dtype=float)
     if tree is None:
-        tree = _node_tree(positions)
+        from scipy.spatial import cKDTree
+
+        tree = cKDTree(positions)
     edges = np.asarray(graph.edges)
     reach = np.zeros(graph.n_nodes)
     if edges.size == 0:
@@ -299,14 +301,9 @@ def _node_reach(graph, tree=None):
     return reach
 
 
-def _node_tree(positions):
-    from scipy.spatial import cKDTree
-
-    return cKDTree(positions)
-
-
-def _graph_domain(graph, free):
-    """Nearest-node function and free test of a general graph (see :func:`streamline`).
+def _graph_domain(graph, free, tree):
+    """Nearest-node function and free test of a general graph (see :func:`streamline`);
+    ``tree``: a k-d tree of its node positions (the speed field's).
 
     Why this reach: half the longest connection would leave holes inside the graph (the
     corners of a square lattice's cells lie 0.71 spacings from their nodes; of random
@@ -316,7 +313,6 @@ def _graph_domain(graph, free):
     them and drops the slivers (a random Delaunay graph: 0.1 % of the inside is left out,
     the domain reaches on average 1.5 median edges beyond the outermost nodes).
     """
-    tree = _node_tree(np.asarray(graph.positions, dtype=float))
     reach = _node_reach(graph, tree)
 
     def nearest(q):
@@ -474,7 +470,7 @@ def _prepare_streamline(field, start, result, goal, step, goal_radius, max_lengt
                 return False
             return bool(free[int(nearest(q[None])[0])])
     else:
-        nearest, is_free = _graph_domain(graph, free)
+        nearest, is_free = _graph_domain(graph, free, field.node_tree())
     if goal is None:
         goal = np.atleast_1d(nearest(field.goal_position[None]))
     goal_positions = np.asarray(graph.positions, dtype=float)[np.atleast_1d(goal)]

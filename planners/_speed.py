@@ -373,13 +373,18 @@ class SpeedField:
             raise ValueError("q must be finite")
         return q
 
-    def _idw(self, points):
-        from scipy.spatial import cKDTree
-
+    def node_tree(self):
+        """A k-d tree (``scipy.spatial.cKDTree``) of the graph's node positions, made once:
+        the interpolation's and a streamline's nearest-node queries share it."""
         if self._tree is None:
+            from scipy.spatial import cKDTree
+
             self._tree = cKDTree(np.asarray(self.graph.positions, dtype=float))
+        return self._tree
+
+    def _idw(self, points):
         k = min(self.k_neighbors or self.graph.dim + 1, self.graph.n_nodes)
-        distance, index = self._tree.query(points, k=k)
+        distance, index = self.node_tree().query(points, k=k)
         if k == 1:
             return self.node_velocity[index]
         # Inverse-distance weights; a point on a node takes that node's value exactly.
