@@ -71,7 +71,7 @@ from functools import cache, lru_cache
 import numpy as np
 
 from ._buffers import POOL
-from ._graph_solver import _sort_row
+from ._csr_kernels import _sort_row
 from ._jit import njit
 
 __all__ = ["block_aggregate", "block_galerkin", "missing_axes"]

@@ -34,15 +34,17 @@ Two ways to form aggregates, and a repair of the first:
   left CG at a relative residual of 0.89 after 1000 iterations on a 25 000-node chain. So
   for graphs (``AMGSolver``, not the grid solver) an aggregate of more than
   ``AMGSolver.max_nodes_per_cell`` nodes per cell of its block is aggregated again by its
-  own edges, with Notay's double pairwise aggregation (:func:`split_oversized`): pieces of
+  own edges, with Notay's double pairwise aggregation
+  (:func:`~planners._aggregation.split_oversized`): pieces of
   about four nodes, connected, formed leaves first, which a chain and a tree need (the
   greedy scheme there: 50 iterations on an 8000-node random tree against 14). Faithful
   positions put at most 4 nodes in a cell (measured: Delaunay and 3-D neighbour graphs),
   so they keep their block aggregates (but for the coarse levels a cell has merged whole),
   and any limit from 2 to 64 per cell gave them the same iterations.
 
-Accuracy: products are evaluated in difference form (see the CSR kernels), and CG restarts
-from the true residual when its recurrence drifts, so the reported residual is the true one.
+Accuracy: products are evaluated in difference form (see :mod:`planners._csr_kernels`), and
+CG restarts from the true residual when its recurrence drifts, so the reported residual is the
+true one.
 The pure-Neumann operator is singular (constants per component); the right-hand side is
 consistent, CG never sees the null space in the residual, and the coarsest level is solved
 exactly with one node per singular component grounded (equal to the pseudo-inverse up to a
@@ -55,24 +57,19 @@ nodes and is what ``"auto"`` picks there (factor once, re-solve in milliseconds 
 plant and goal move); on a 200k-node Delaunay graph it took 2.3-3.8 s against 1.3-1.8 s for
 this solver (shared 2-core machine), and fill-in grows faster than the graph.
 
-Every kernel here has a slow NumPy/scipy twin in :mod:`planners._solver_reference`.
+The pieces: the CSR kernels in :mod:`planners._csr_kernels`, the aggregation rules in
+:mod:`planners._aggregation`, conjugate gradients in :mod:`planners._pcg`; this module holds
+the levels, the hierarchy and its cycles, and :class:`AMGSolver`. Every kernel has a slow
+NumPy/scipy twin in :mod:`planners._solver_reference`.
 """
 
 import time
 
 import numpy as np
 
+from ._aggregation import csr_block_aggregate, csr_greedy_aggregate, split_oversized
 from ._buffers import POOL
-from ._cg_vectors import (  # the CG vector kernels (threaded for long vectors)
-    all_zero,
-    axpy,
-    cg_update,
-    dot,
-    dot2,
-    residual_step,
-    residual_step_keep,
-    scale_step,
-)
+from ._cg_vectors import dot
 from ._coarse_direct import (
     DirectLevelModel,
     KeptChoice,
@@ -80,474 +77,25 @@ from ._coarse_direct import (
     coarsest_solve,
     ground_nodes,
 )
+from ._csr_kernels import (
+    csr_galerkin,
+    csr_gauss_seidel,
+    csr_matvec,
+    csr_residual,
+    csr_residual_restrict,
+    prolong_add,
+)
 from ._jit import njit
+from ._pcg import pcg
 from ._solver_base import ActivitySolver
 
-__all__ = ["AggregationHierarchy", "AMGSolver", "pcg"]
-
-# ---------------------------------------------------------------------------------------
-# CSR kernels. A level stores its operator as A = diag(diagonal) + offdiag, the off-diagonal
-# part in CSR (entries -conductance), plus ``excess`` = row sums of A (zero for a pure Neumann
-# Laplacian, the conductance to clamped nodes with Dirichlet). Products are evaluated in
-# difference form, (A x)_i = excess_i x_i + sum_j c_ij (x_i - x_j): neighbouring activities are
-# close, so their difference is exact in floating point and the residual keeps its accuracy
-# when the map itself is large (long mazes), where D x - W x would cancel catastrophically.
-# The entries are indexed as unsigned: numba wraps negative signed indices, and that check in
-# the inner loops cost 17 % of a Gauss-Seidel sweep and 40 % of a product (262 144 rows).
-# ---------------------------------------------------------------------------------------
-@njit
-def csr_matvec(indptr, indices, data, excess, x, out):
-    """out = A x (difference form); returns x . out."""
-    n = indptr.size - 1
-    acc = 0.0
-    for i in range(n):
-        xi = x[i]
-        s = excess[i] * xi
-        for k in range(np.uint64(indptr[i]), np.uint64(indptr[i + 1])):
-            s -= data[k] * (xi - x[np.uint64(indices[k])])
-        out[i] = s
-        acc += s * xi
-    return acc
-
-
-@njit
-def csr_residual(indptr, indices, data, excess, x, b, out):
-    """out = b - A x (difference form)."""
-    n = indptr.size - 1
-    for i in range(n):
-        xi = x[i]
-        s = b[i] - excess[i] * xi
-        for k in range(np.uint64(indptr[i]), np.uint64(indptr[i + 1])):
-            s += data[k] * (xi - x[np.uint64(indices[k])])
-        out[i] = s
-
-
-@njit
-def csr_residual_restrict(indptr, indices, data, excess, x, b, aggregate, coarse):
-    """coarse = P^T (b - A x) without storing the fine residual."""
-    coarse[:] = 0.0
-    n = indptr.size - 1
-    for i in range(n):
-        a = aggregate[i]
-        if a < 0:
-            continue
-        xi = x[i]
-        s = b[i] - excess[i] * xi
-        for k in range(np.uint64(indptr[i]), np.uint64(indptr[i + 1])):
-            s += data[k] * (xi - x[np.uint64(indices[k])])
-        coarse[a] += s
-
-
-@njit
-def csr_gauss_seidel(indptr, indices, data, inv_diag, x, b, reverse):
-    """One Gauss-Seidel sweep in place, forward or backward (its adjoint)."""
-    n = indptr.size - 1
-    for ii in range(n):
-        i = n - 1 - ii if reverse else ii
-        s = b[i]
-        for k in range(np.uint64(indptr[i]), np.uint64(indptr[i + 1])):
-            s -= data[k] * x[np.uint64(indices[k])]
-        x[i] = s * inv_diag[i]
-
-
-@njit
-def restrict_sum(aggregate, fine, coarse):
-    """coarse[I] = sum of fine[i] over i in aggregate I (P^T fine); aggregate -1 is skipped."""
-    coarse[:] = 0.0
-    for i in range(aggregate.size):
-        a = aggregate[i]
-        if a >= 0:
-            coarse[a] += fine[i]
-
-
-@njit
-def prolong_add(aggregate, coarse, fine, scale):
-    """fine += scale * P coarse."""
-    for i in range(aggregate.size):
-        a = aggregate[i]
-        if a >= 0:
-            fine[i] += scale * coarse[a]
-
-
-@njit
-def members_of(aggregate, n_aggregates):
-    """Counting sort of nodes by aggregate: (pointer (n_agg+1,), members (n_assigned,))."""
-    count = np.zeros(n_aggregates + 1, dtype=np.int64)
-    for i in range(aggregate.size):
-        if aggregate[i] >= 0:
-            count[aggregate[i] + 1] += 1
-    for a in range(n_aggregates):
-        count[a + 1] += count[a]
-    fill = count[:-1].copy()
-    members = np.empty(count[n_aggregates], dtype=np.int64)
-    for i in range(aggregate.size):
-        a = aggregate[i]
-        if a >= 0:
-            members[fill[a]] = i
-            fill[a] += 1
-    return count, members
-
-
-@njit
-def _sort_row(indices, data, lo, hi):
-    for a in range(lo + 1, hi):  # insertion sort; rows are short
-        col = indices[a]
-        val = data[a]
-        b = a - 1
-        while b >= lo and indices[b] > col:
-            indices[b + 1] = indices[b]
-            data[b + 1] = data[b]
-            b -= 1
-        indices[b + 1] = col
-        data[b + 1] = val
-
-
-@njit
-def csr_galerkin(indptr, indices, data, diagonal, excess, aggregate, n_aggregates):
-    """Coarse operator P^T A P for piecewise-constant P.
-
-    Returns (indptr, indices (int32), data, diagonal, excess) of the coarse level: coarse
-    off-diagonals are the summed conductances between aggregates, coarse diagonals the summed
-    fine diagonals minus twice the conductance inside the aggregate.
-    """
-    ptr, members = members_of(aggregate, n_aggregates)
-    marker = np.full(n_aggregates, -1, dtype=np.int64)
-    position = np.zeros(n_aggregates, dtype=np.int64)
-    c_diag = np.zeros(n_aggregates)
-    c_excess = np.zeros(n_aggregates)
-    c_indptr = np.zeros(n_aggregates + 1, dtype=np.int64)
-    for big in range(n_aggregates):  # pass 1: count distinct coarse neighbours
-        cnt = 0
-        for m in range(ptr[big], ptr[big + 1]):
-            i = members[m]
-            for k in range(indptr[i], indptr[i + 1]):
-                other = aggregate[indices[k]]
-                if other >= 0 and other != big and marker[other] != big:
-                    marker[other] = big
-                    cnt += 1
-        c_indptr[big + 1] = c_indptr[big] + cnt
-    c_indices = np.empty(c_indptr[n_aggregates], dtype=np.int32)
-    c_data = np.zeros(c_indptr[n_aggregates])
-    marker[:] = -1
-    for big in range(n_aggregates):  # pass 2: accumulate
-        nxt = c_indptr[big]
-        for m in range(ptr[big], ptr[big + 1]):
-            i = members[m]
-            c_diag[big] += diagonal[i]
-            c_excess[big] += excess[i]
-            for k in range(indptr[i], indptr[i + 1]):
-                other = aggregate[indices[k]]
-                if other < 0:
-                    continue
-                if other == big:
-                    c_diag[big] += data[k]
-                    continue
-                if marker[other] != big:
-                    marker[other] = big
-                    position[other] = nxt
-                    c_indices[nxt] = other
-                    nxt += 1
-                c_data[position[other]] += data[k]
-        _sort_row(c_indices, c_data, c_indptr[big], nxt)
-    return c_indptr, c_indices, c_data, c_diag, c_excess
-
-
-@njit
-def _find(parent, i):
-    root = i
-    while parent[root] != root:
-        root = parent[root]
-    while parent[i] != root:  # path compression
-        nxt = parent[i]
-        parent[i] = root
-        i = nxt
-    return root
-
-
-@njit
-def csr_block_aggregate(indptr, indices, data, key):
-    """Aggregates = connected pieces of the nodes sharing a key (a block of cells).
-
-    Nodes with key -1 are left out (aggregate -1). Aggregates are numbered by first
-    appearance, which keeps the memory order of blocks. Returns (aggregate, n_aggregates).
-    """
-    n = indptr.size - 1
-    parent = np.arange(n)
-    for i in range(n):
-        if key[i] < 0:
-            continue
-        for k in range(indptr[i], indptr[i + 1]):
-            j = indices[k]
-            if j != i and key[j] == key[i] and data[k] != 0.0:
-                ri = _find(parent, i)
-                rj = _find(parent, j)
-                if ri != rj:
-                    if ri < rj:
-                        parent[rj] = ri
-                    else:
-                        parent[ri] = rj
-    aggregate = np.full(n, -1, dtype=np.int64)
-    count = 0
-    for i in range(n):
-        if key[i] < 0:
-            continue
-        r = _find(parent, i)
-        if aggregate[r] < 0:
-            aggregate[r] = count
-            count += 1
-        aggregate[i] = aggregate[r]
-    return aggregate, count
-
-
-@njit
-def csr_greedy_aggregate(indptr, indices, data):
-    """Greedy aggregation (Vanek et al.): seeds take all their free neighbours, leftovers join
-    the neighbouring aggregate with the strongest connection. Returns (aggregate, n_agg)."""
-    n = indptr.size - 1
-    aggregate = np.full(n, -1, dtype=np.int64)
-    count = 0
-    for i in range(n):
-        if aggregate[i] >= 0:
-            continue
-        free = True
-        for k in range(indptr[i], indptr[i + 1]):
-            j = indices[k]
-            if j != i and aggregate[j] >= 0:
-                free = False
-                break
-        if not free:
-            continue
-        aggregate[i] = count
-        for k in range(indptr[i], indptr[i + 1]):
-            j = indices[k]
-            if j != i and data[k] != 0.0:
-                aggregate[j] = count
-        count += 1
-    first_pass = aggregate.copy()
-    for i in range(n):
-        if aggregate[i] >= 0:
-            continue
-        best = -1
-        strongest = 0.0
-        for k in range(indptr[i], indptr[i + 1]):
-            j = indices[k]
-            if j != i and first_pass[j] >= 0 and -data[k] > strongest:
-                strongest = -data[k]
-                best = first_pass[j]
-        if best >= 0:
-            aggregate[i] = best
-        else:  # no aggregated neighbour: an isolated node
-            aggregate[i] = count
-            count += 1
-    return aggregate, count
-
-
-#: strength of connection of the pairwise rule: j is a strong neighbour of i when its
-#: conductance is at least this fraction of i's largest (Notay 2010; pyamg's default)
-PAIRWISE_STRENGTH = 0.25
-
-
-@njit
-def _strong(cond, rowmax_i, theta):
-    return cond > 0.0 and cond >= theta * rowmax_i
-
-
-@njit(inline="always")
-def _bucket_append(i, c, head, tail, nxt, prv):
-    """Append node ``i`` to the FIFO list of bucket ``c`` (doubly linked by nxt / prv)."""
-    prv[i] = tail[c]
-    if tail[c] >= 0:
-        nxt[tail[c]] = i
-    else:
-        head[c] = i
-    tail[c] = i
-
-
-@njit(inline="always")
-def _bucket_remove(i, c, head, tail, nxt, prv):
-    """Unlink node ``i`` from the list of bucket ``c``."""
-    if prv[i] >= 0:
-        nxt[prv[i]] = nxt[i]
-    else:
-        head[c] = nxt[i]
-    if nxt[i] >= 0:
-        prv[nxt[i]] = prv[i]
-    else:
-        tail[c] = prv[i]
-
-
-@njit
-def csr_pairwise_aggregate(indptr, indices, data, theta):
-    """One pass of pairwise aggregation (Notay, "An aggregation-based algebraic multigrid
-    method", ETNA 37, 2010): every node is paired with its strongest unaggregated neighbour.
-
-    Strong neighbours of ``i``: conductance ``-data`` at least ``theta`` times the largest
-    of row ``i``. The next node taken is an unaggregated one with the fewest unaggregated
-    strong neighbours (ties: the one whose count changed first, the initial order being the
-    index), so that leaves and ends pair before their neighbours are taken. Its partner is
-    its unaggregated strong neighbour of largest conductance (ties: the first in the row);
-    with none it stays alone, except that a node with a single neighbour then joins that
-    neighbour's aggregate: after its Gauss-Seidel update a pendant node's error is its
-    neighbour's (with no excess), so the pair loses nothing; without it the leaves of a star
-    stay alone level after level (a preferential-attachment tree of 25 000 nodes: operator
-    complexity 2.14 and 20 iterations, with it 1.16 and 12).
-    Aggregates are numbered in the order they are formed. Returns (aggregate, n_agg).
-    """
-    n = indptr.size - 1
-    rowmax = np.zeros(n)
-    for i in range(n):
-        for k in range(indptr[i], indptr[i + 1]):
-            if indices[k] != i and -data[k] > rowmax[i]:
-                rowmax[i] = -data[k]
-    count = np.zeros(n, dtype=np.int64)  # unaggregated strong neighbours
-    for i in range(n):
-        for k in range(indptr[i], indptr[i + 1]):
-            if indices[k] != i and _strong(-data[k], rowmax[i], theta):
-                count[i] += 1
-    # bucket queue: one FIFO list per count (doubly linked), appended in index order
-    head = np.full(n + 1, -1, dtype=np.int64)
-    tail = np.full(n + 1, -1, dtype=np.int64)
-    nxt = np.full(n, -1, dtype=np.int64)
-    prv = np.full(n, -1, dtype=np.int64)
-    for i in range(n):
-        _bucket_append(i, count[i], head, tail, nxt, prv)
-    aggregate = np.full(n, -1, dtype=np.int64)
-    alone = np.zeros(n, dtype=np.bool_)
-    n_agg = 0
-    low = 0
-    left = n
-    while left > 0:
-        while head[low] < 0:
-            low += 1
-        i = head[low]
-        best = -1
-        strongest = 0.0
-        for k in range(indptr[i], indptr[i + 1]):
-            j = indices[k]
-            if (j != i and aggregate[j] < 0 and _strong(-data[k], rowmax[i], theta)
-                    and -data[k] > strongest):
-                strongest = -data[k]
-                best = j
-        aggregate[i] = n_agg
-        left -= 1
-        if best >= 0:
-            aggregate[best] = n_agg
-            left -= 1
-        else:
-            alone[i] = True
-        n_agg += 1
-        for u in (i, best):
-            if u < 0:
-                continue
-            _bucket_remove(u, count[u], head, tail, nxt, prv)
-            for k in range(indptr[u], indptr[u + 1]):
-                j = indices[k]
-                if j == u or aggregate[j] >= 0 or not _strong(-data[k], rowmax[j], theta):
-                    continue
-                # u was a strong neighbour of j: j moves to the tail of the bucket below
-                c = count[j]
-                _bucket_remove(j, c, head, tail, nxt, prv)
-                c -= 1
-                count[j] = c
-                nxt[j] = -1
-                _bucket_append(j, c, head, tail, nxt, prv)
-                if c < low:
-                    low = c
-    # pendant nodes left alone join their neighbour's aggregate
-    drop = np.zeros(n_agg, dtype=np.bool_)
-    first = aggregate.copy()
-    for i in range(n):
-        if not alone[i]:
-            continue
-        neighbours = 0
-        other = -1
-        for k in range(indptr[i], indptr[i + 1]):
-            if indices[k] != i and -data[k] > 0.0:
-                neighbours += 1
-                other = indices[k]
-        if neighbours == 1:
-            drop[aggregate[i]] = True
-            aggregate[i] = first[other]
-    renumber = np.empty(n_agg, dtype=np.int64)
-    kept = 0
-    for a in range(n_agg):
-        renumber[a] = kept
-        if not drop[a]:
-            kept += 1
-    for i in range(n):
-        aggregate[i] = renumber[aggregate[i]]
-    return aggregate, kept
-
-
-def double_pairwise_aggregate(indptr, indices, data, passes=2, theta=PAIRWISE_STRENGTH):
-    """``passes`` pairwise passes (:func:`csr_pairwise_aggregate`), each on the Galerkin
-    graph of the last: aggregates of about ``2**passes`` nodes, each connected (Notay's
-    double pairwise aggregation). Returns (aggregate, n_agg)."""
-    n = indptr.size - 1
-    aggregate = np.arange(n, dtype=np.int64)
-    n_agg = n
-    for done in range(1, passes + 1):
-        pairs, n_pairs = csr_pairwise_aggregate(indptr, indices, data, theta)
-        aggregate = pairs[aggregate]
-        # nothing paired (no edges left): another pass would not pair either
-        if done == passes or n_pairs == n_agg:
-            return aggregate, n_pairs
-        zero = np.zeros(n_agg)  # only the conductances between pairs are needed
-        indptr, indices, data, _, _ = csr_galerkin(
-            indptr, indices, data, zero, zero, pairs, n_pairs
-        )
-        n_agg = n_pairs
-    return aggregate, n_agg
-
-
-def split_oversized(indptr, indices, data, aggregate, n_aggregates, max_size):
-    """Aggregate again, by connectivity, the aggregates of more than ``max_size`` nodes.
-
-    The members of every oversized aggregate are aggregated by double pairwise aggregation
-    (:func:`double_pairwise_aggregate`) over the edges inside that aggregate only, so the
-    pieces are connected and never mix two aggregates; the other aggregates stay as they
-    are. Used after the ``"blocks"`` rule on a general graph, whose position cells can
-    gather a long connected run of nodes that the positions do not follow (a chain with
-    random positions: one aggregate of the whole chain, a coarse space of the constants).
-
-    Returns (aggregate, n_aggregates, n_split): numbered by first appearance (the memory
-    order, as :func:`csr_block_aggregate` numbers); ``n_split`` oversized aggregates were
-    split (0: the input itself is returned).
-    """
-    assigned = aggregate >= 0
-    size = np.bincount(aggregate[assigned], minlength=n_aggregates)
-    oversized = size > max_size
-    n_split = int(np.count_nonzero(oversized))
-    if n_split == 0:
-        return aggregate, n_aggregates, 0
-    n = indptr.size - 1
-    inside = assigned.copy()
-    inside[assigned] = oversized[aggregate[assigned]]
-    members = np.flatnonzero(inside)
-    local = np.full(n, -1, dtype=np.int64)
-    local[members] = np.arange(members.size)
-    row = np.repeat(np.arange(n), np.diff(indptr))
-    col = indices.astype(np.int64)
-    keep = inside[row] & (aggregate[row] == aggregate[col]) & (data != 0.0) & (row != col)
-    sub_indptr = np.zeros(members.size + 1, dtype=np.int64)
-    np.cumsum(np.bincount(local[row[keep]], minlength=members.size), out=sub_indptr[1:])
-    sub_indices = local[col[keep]].astype(np.int32)  # CSRLevel's dtypes: the same compilation
-    pieces, _ = double_pairwise_aggregate(sub_indptr, sub_indices, data[keep])
-    label = aggregate.copy()
-    label[members] = n_aggregates + pieces  # ids past those of the aggregates that stay
-    # number by first appearance
-    seen, first = np.unique(label[assigned], return_index=True)
-    renumber = np.empty(seen.size, dtype=np.int64)
-    renumber[np.argsort(first)] = np.arange(seen.size)
-    label[assigned] = renumber[np.searchsorted(seen, label[assigned])]
-    return label, int(seen.size), n_split
-
+__all__ = ["AggregationHierarchy", "AMGSolver", "CSRLevel"]
 
 # ---------------------------------------------------------------------------------------
 # levels
 # ---------------------------------------------------------------------------------------
 class CSRLevel:
-    """A level whose operator is ``diag(diagonal) + offdiag`` (see the CSR kernels' notes)."""
+    """A level whose operator is ``diag(diagonal) + offdiag`` (see :mod:`planners._csr_kernels`)."""
 
     def __init__(self, indptr, indices, data, diagonal, excess):
         self.indptr = np.ascontiguousarray(indptr, dtype=np.int64)
@@ -1219,149 +767,6 @@ def combine(out, a, alpha, b, beta):
     """out = alpha a + beta b"""
     for i in range(out.size):
         out[i] = alpha * a[i] + beta * b[i]
-
-
-PCG_ITERATION_CAP = 1000
-
-
-def scale_start(x, b, r, rr):
-    """Scale a non-zero start ``x`` (in place, with its residual ``r = b - A x``) by the
-    factor that minimises the energy norm of its error, and return the new ``r . r``.
-
-    The error's energy ``|x* - a x|_A^2 = x*.b - 2 a x.b + a^2 x.A x`` is least at
-    ``a = x.b / x.A x``, where ``A x = b - r``: the scaled start is never worse in that norm
-    than the start itself (a = 1) or a cold start (a = 0), which is the norm CG minimises.
-    A warm start after an obstacle move that redirects the flow globally (the arm's
-    configuration space with a drifting sphere: residual 14 times the right-hand side's, a
-    = 0.006) would otherwise cost more iterations than a cold start. Where the start is
-    good (a plant move) a is ~1 and the scaling changes little; it costs two passes (3-4 ms at
-    128^3 on 2 threads, against ~30 ms per iteration).
-    """
-    xb, xr = dot2(x, b, r)
-    xax = xb - xr
-    if not xax > 0.0:  # x in the null space (a constant) or lost to round-off: keep it
-        return rr
-    return scale_step(x, r, b, xb / xax)  # b - A (a x) = a r + (1 - a) b
-
-
-def pcg(level, hierarchy, b, x, rtol, max_iter, deadline, restarts=3, zero=None):
-    """Preconditioned conjugate gradients on ``level`` (the finest), in place on ``x``.
-
-    The recurrence residual can drift from the true one; when the recurrence says converged
-    but the true residual ``b - A x`` does not, CG restarts from the true residual (at most
-    ``restarts`` times). If a restart no longer halves the true residual, the map has hit the
-    floating-point floor of its own size (a long maze: activities ~1e5 with differences ~1
-    carry only ~1e-11 absolute precision per node) and the status is ``"stagnated"``.
-
-    ``max_iter`` None means at most :data:`PCG_ITERATION_CAP` iterations: a safety net (a
-    working hierarchy needs 5-30), so that a preconditioner broken by a bad level ends with
-    the status "max_iter" instead of a loop that never returns.
-
-    A non-zero start is first scaled to its best multiple in the energy norm
-    (:func:`scale_start`), so that a warm start is never worse than a cold one in that norm.
-    ``zero``: whether ``x`` is known to be all zero (None: look; a cold start's scan of
-    every entry took ~1.8 ms at 1024^2).
-
-    ``deadline``: a ``time.perf_counter()`` (None: none). No preconditioner application
-    starts that would end past it by ``hierarchy.fits_before`` (the last cycle's time),
-    and no iteration starts after it; the status is then ``"time_budget"``.
-
-    Returns (iterations, status, relative residual of the final x).
-    """
-    if max_iter is None:
-        max_iter = PCG_ITERATION_CAP
-    n = b.size
-    r, z, q, p, r_old = hierarchy.cg_vectors(n)  # kept between solves: no page faults
-    # from x = 0 (a cold start) the residual b - A x is b itself, bit for bit (every product
-    # with a zero is a zero; only a -0.0 in b could come back as +0.0, and right-hand sides
-    # built by Problem hold none): a copy instead of a pass of the stencil and a dot
-    zero_start = all_zero(x) if zero is None else bool(zero)
-    start_rr = None  # a warm start's r . r, from the pass that gives b . b
-    if zero_start:
-        bb = dot(b, b)
-    else:
-        start_rr, bb = level.residual_norms(x, b, r)
-    bnorm = np.sqrt(bb)
-    if bnorm == 0.0:
-        return 0, "converged", 0.0
-    target = (rtol * bnorm) ** 2
-    iterations = 0
-    flexible = hierarchy.flexible  # nonlinear/rounded preconditioner: flexible CG
-    previous = np.inf
-    true_rr = None  # ||b - A x||^2 while r holds the true residual of the current x
-    first_pass = True
-    for _ in range(restarts + 1):
-        status = "converged"
-        if zero_start:
-            r[:] = b
-            rr = true_rr = bb
-            zero_start = False
-        else:
-            if start_rr is None:
-                start_rr = level.residual_norms(x, b, r)[0]
-            rr = true_rr = start_rr
-            start_rr = None
-            if first_pass and rr > target:
-                rr = true_rr = scale_start(x, b, r, rr)
-        first_pass = False
-        if rr <= target or rr > 0.25 * previous:
-            break  # done, or the last restart did not halve the true residual
-        if not hierarchy.fits_before(deadline):
-            # no time for an iteration: not even its direction is made (the first cycle
-            # also makes the levels an on-line update deferred: ~4 ms at 256^2, ~40 at 1024^2)
-            status = "time_budget"
-            break
-        true_rr = None  # x and r are about to change
-        previous = rr
-        hierarchy.precondition(r, p)  # the first direction is z = B r itself: no copy
-        rz = dot(r, p)
-        while True:
-            if iterations >= max_iter:
-                status = "max_iter"
-                break
-            if deadline is not None and time.perf_counter() > deadline:
-                status = "time_budget"
-                break
-            pq = level.matvec(p, q)
-            if pq <= 0.0:  # breakdown: p in the null space (only by round-off)
-                break
-            alpha = rz / pq
-            # r -= alpha q now, x += alpha p together with the next direction (same numbers,
-            # one pass over p fewer): x is only read again after the loop
-            if flexible:
-                rr = residual_step_keep(r, q, alpha, r_old)
-            else:
-                rr = residual_step(r, q, alpha)
-            iterations += 1
-            if rr <= target:
-                axpy(x, p, alpha)
-                break
-            # out of iterations or time: stop before the next preconditioner application,
-            # whose direction would never be used (a budgeted on-line update of k cycles then
-            # costs k applications after the first, not k + 1), or would end past the budget
-            out_of_iterations = iterations >= max_iter
-            if out_of_iterations or not hierarchy.fits_before(deadline):
-                axpy(x, p, alpha)
-                status = "max_iter" if out_of_iterations else "time_budget"
-                break
-            hierarchy.precondition(r, z)
-            if flexible:
-                rz_new, z_r_old = dot2(z, r, r_old)
-                beta = (rz_new - z_r_old) / rz
-            else:
-                rz_new = dot(r, z)
-                beta = rz_new / rz
-            cg_update(x, p, z, alpha, beta)
-            rz = rz_new
-        if status != "converged":
-            break
-    if true_rr is None:  # the loop ended on the recurrence (max_iter, budget, last restart)
-        true_rr = level.residual_norms(x, b, r)[0]
-    # else the restart check just computed b - A x for this very x: no second residual
-    residual = float(np.sqrt(true_rr) / bnorm)
-    if status == "converged" and residual > rtol:
-        status = "stagnated"
-    return iterations, status, residual
 
 
 def position_cells(graph, nodes):

@@ -35,9 +35,9 @@ from collections import namedtuple
 
 import numpy as np
 
+from ._aggregation import _find
 from ._box_exits import BoxExits, add_guess, grown_enough, next_region_late
 from ._buffers import SCRATCH
-from ._graph_solver import _find
 from ._jit import njit
 from ._refresh import neighbour_index
 from ._spd_factor import factor_spd

@@ -85,12 +85,13 @@ from . import _grid2_kernels as g2
 from . import _grid3_kernels as g3
 from ._block_setup import block_aggregate, block_galerkin, missing_axes
 from ._buffers import POOL
-from ._graph_solver import AggregationHierarchy, CSRLevel, pcg
+from ._graph_solver import AggregationHierarchy, CSRLevel
 from ._grid import GridGraph
 from ._grid3_kernels import edge_conductances, edge_mask
 from ._grid_bands import BandedLevel
 from ._grid_coarse import coarsen_structured, structured_coarse_level
 from ._jit import njit
+from ._pcg import pcg
 from ._rebuild import rebuild_structured
 from ._refresh import (
     block_topology_kept,

@@ -17,6 +17,7 @@ from scipy.sparse import csgraph
 from scipy.spatial import Delaunay
 
 from planners import Graph, GridGraph, relax, solve_activity
+from planners import _aggregation as agg
 from planners import _graph_solver as gs
 from planners import _solver_reference as ref
 from planners._solve import Problem, check_inputs
@@ -101,8 +102,8 @@ def fixed_graphs():
 def test_pairwise_pass_equals_reference(name):
     n, edges, weights = fixed_graphs()[name]
     matrix = weighted_graph_matrix(n, edges, weights)
-    aggregate, n_agg = gs.csr_pairwise_aggregate(*laplacian_csr(matrix), gs.PAIRWISE_STRENGTH)
-    expect, n_expect = ref.pairwise_reference(matrix, gs.PAIRWISE_STRENGTH)
+    aggregate, n_agg = agg.csr_pairwise_aggregate(*laplacian_csr(matrix), agg.PAIRWISE_STRENGTH)
+    expect, n_expect = ref.pairwise_reference(matrix, agg.PAIRWISE_STRENGTH)
     np.testing.assert_array_equal(aggregate, expect)  # the same numbers: in the order formed
     assert n_agg == n_expect
 
@@ -125,13 +126,13 @@ def test_pairwise_passes_equal_reference_on_random_graphs(n, density, integer_we
         rng.random(len(edges)) + 0.01)
     matrix = weighted_graph_matrix(n, edges.reshape(-1, 2), weights)
     csr = laplacian_csr(matrix)
-    aggregate, n_agg = gs.csr_pairwise_aggregate(*csr, gs.PAIRWISE_STRENGTH)
-    expect, n_expect = ref.pairwise_reference(matrix, gs.PAIRWISE_STRENGTH)
+    aggregate, n_agg = agg.csr_pairwise_aggregate(*csr, agg.PAIRWISE_STRENGTH)
+    expect, n_expect = ref.pairwise_reference(matrix, agg.PAIRWISE_STRENGTH)
     np.testing.assert_array_equal(aggregate, expect)
     assert n_agg == n_expect
     if integer_weights:
-        aggregate, n_agg = gs.double_pairwise_aggregate(*csr)
-        expect, n_expect = ref.double_pairwise_reference(matrix, gs.PAIRWISE_STRENGTH)
+        aggregate, n_agg = agg.double_pairwise_aggregate(*csr)
+        expect, n_expect = ref.double_pairwise_reference(matrix, agg.PAIRWISE_STRENGTH)
         np.testing.assert_array_equal(aggregate, expect)
         assert n_agg == n_expect
 
@@ -158,7 +159,7 @@ def oversized_case(rng):
     level = gs.CSRLevel.from_scipy(graph.laplacian())
     node = np.arange(2000)
     key = np.where(node < 600, 0, np.where((node >= 1000) & (node < 1500), 1, 2 + node // 3))
-    aggregate, n_agg = gs.csr_block_aggregate(level.indptr, level.indices, level.data, key)
+    aggregate, n_agg = agg.csr_block_aggregate(level.indptr, level.indices, level.data, key)
     return graph, level, aggregate, n_agg
 
 
@@ -166,7 +167,7 @@ def test_split_oversized_equals_per_aggregate_reference():
     rng = np.random.default_rng(11)
     graph, level, aggregate, n_agg = oversized_case(rng)
     max_size = 32
-    split, n_split_agg, n_split = gs.split_oversized(
+    split, n_split_agg, n_split = agg.split_oversized(
         level.indptr, level.indices, level.data, aggregate, n_agg, max_size
     )
     size = np.bincount(aggregate, minlength=n_agg)
@@ -177,7 +178,7 @@ def test_split_oversized_equals_per_aggregate_reference():
     for label in np.flatnonzero(size > max_size):
         members = np.flatnonzero(aggregate == label)
         pieces, _ = ref.double_pairwise_reference(matrix[members][:, members],
-                                                     gs.PAIRWISE_STRENGTH)
+                                                     agg.PAIRWISE_STRENGTH)
         for node, piece in zip(members, pieces, strict=True):
             labels[node] = ("split", int(label), int(piece))
     ids = {}
@@ -189,7 +190,7 @@ def test_split_oversized_equals_per_aggregate_reference():
 def test_split_oversized_refines_only_oversized_aggregates_into_connected_pieces():
     rng = np.random.default_rng(12)
     graph, level, aggregate, n_agg = oversized_case(rng)
-    split, n_new, _ = gs.split_oversized(
+    split, n_new, _ = agg.split_oversized(
         level.indptr, level.indices, level.data, aggregate, n_agg, 32
     )
     size = np.bincount(aggregate, minlength=n_agg)
@@ -202,7 +203,7 @@ def test_split_oversized_refines_only_oversized_aggregates_into_connected_pieces
     assert_connected_pieces(graph.laplacian(), split)
     pieces = np.unique(split[~small]).size
     assert np.count_nonzero(~small) / pieces >= 3  # pairs of pairs (fewer where left alone)
-    unsplit, n_same, n_split = gs.split_oversized(
+    unsplit, n_same, n_split = agg.split_oversized(
         level.indptr, level.indices, level.data, aggregate, n_agg, size.max()
     )
     assert n_split == 0 and n_same == n_agg and unsplit is aggregate

@@ -319,8 +319,9 @@ def test_a_broken_preconditioner_ends_with_a_status_not_a_hang(monkeypatch):
     # without max_iter, pcg stops at its cap: with an indefinite "preconditioner" (half of
     # the cycle's output negated) CG does not converge, and the solve must still return
     from planners import _graph_solver as gs
+    from planners import _pcg
 
-    monkeypatch.setattr(gs, "PCG_ITERATION_CAP", 25)
+    monkeypatch.setattr(_pcg, "PCG_ITERATION_CAP", 25)
     original = gs.AggregationHierarchy.precondition
 
     def indefinite(self, r, z):

@@ -9,6 +9,7 @@ import pytest
 from planners import (
     GridGraph,
     OnlinePlanner,
+    _pcg,
     _threads,
     random_blocks,
     set_num_threads,
@@ -412,7 +413,7 @@ def pcg_twin(level, hierarchy, b, x, rtol, max_iter, restarts=3):
     updates, not the sums, which the tests above check) and writes the updates the obvious
     way, so pcg's deferred ``x += alpha p`` and fused passes must give the same bits.
     """
-    dot = gs.dot
+    dot = cv.dot
     r, q, z = (np.empty_like(b) for _ in range(3))
     bnorm = np.sqrt(dot(b, b))
     target = (rtol * bnorm) ** 2
@@ -484,7 +485,7 @@ def test_pcg_equals_its_textbook_twin_and_reports_the_true_residual(
     if start == "warm":
         x0[1:] = np.random.default_rng(4).standard_normal(b.size - 1)
     x = x0.copy()
-    got = gs.pcg(level, hierarchy, b, x, 1e-10, max_iter, None)
+    got = _pcg.pcg(level, hierarchy, b, x, 1e-10, max_iter, None)
     x_twin = x0.copy()
     expected = pcg_twin(level, hierarchy, b, x_twin, 1e-10, max_iter)
     assert got == expected and got[1] == status and got[0] >= 1
@@ -492,7 +493,7 @@ def test_pcg_equals_its_textbook_twin_and_reports_the_true_residual(
     # the reported residual belongs to the x handed back (pcg reuses its last check)
     r = np.empty_like(b)
     level.residual(x, b, r)
-    assert got[2] == np.sqrt(gs.dot(r, r)) / np.sqrt(gs.dot(b, b))
+    assert got[2] == np.sqrt(cv.dot(r, r)) / np.sqrt(cv.dot(b, b))
 
 
 @pytest.mark.parametrize("name", [n for n in problems() if problems()[n][3] is not None],

@@ -9,6 +9,7 @@ from hypothesis import given, settings
 from hypothesis import strategies as st
 
 from planners import Graph, GridGraph, solve_activity
+from planners import _aggregation as agg
 from planners import _block_setup as bs
 from planners import _graph_solver as gs
 from planners import _multigrid as mg
@@ -597,7 +598,7 @@ def test_csr_kernels_match_scipy():
         sub = a[active][:, active]
         expect = ref.gauss_seidel_scipy(sub, (x * active)[active], b[active], reverse)
         np.testing.assert_allclose(y[active], expect, atol=1e-10)
-    aggregate, n_agg = gs.csr_greedy_aggregate(level.indptr, level.indices, level.data)
+    aggregate, n_agg = agg.csr_greedy_aggregate(level.indptr, level.indices, level.data)
     expect, n_expect = ref.greedy_aggregate_python(level.to_scipy())
     np.testing.assert_array_equal(aggregate, expect)
     assert n_agg == n_expect

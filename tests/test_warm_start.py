@@ -8,7 +8,7 @@ from hypothesis import given, settings
 from hypothesis import strategies as st
 from scipy.ndimage import distance_transform_cdt
 
-from planners import GridGraph, OnlinePlanner, solve_activity
+from planners import GridGraph, OnlinePlanner, _pcg, solve_activity
 from planners import _graph_solver as gs
 from planners._online import warm_start
 from planners._solve import Problem, check_inputs
@@ -49,7 +49,7 @@ def test_scaled_start_is_never_worse_in_energy_than_the_start_or_zero(
     x = scale * x_star + noise * rng.standard_normal(n)
     r = b - a @ x
     before, scale_of_energy = energy_error(a, x, b)
-    rr = gs.scale_start(x, b, r, float(r @ r))
+    rr = _pcg.scale_start(x, b, r, float(r @ r))
     after, _ = energy_error(a, x, b)
     # the energies are differences of O(|x|_A^2 + x*.b) terms: rounding of that size
     tol = 1e-9 * (scale_of_energy + before)
@@ -70,10 +70,10 @@ def test_a_start_off_by_a_factor_converges_at_once():
     hierarchy = gs.AggregationHierarchy(level, rule="greedy")
     rhs = np.ascontiguousarray(problem.rhs[op.nodes])
     x = np.zeros(rhs.size)
-    assert gs.pcg(level, hierarchy, rhs, x, 1e-12, None, None)[1] == "converged"
+    assert _pcg.pcg(level, hierarchy, rhs, x, 1e-12, None, None)[1] == "converged"
     for factor in (40.0, 0.02, -1.0):
         start = factor * x
-        iterations, status, residual = gs.pcg(level, hierarchy, rhs, start, 1e-10, None, None)
+        iterations, status, residual = _pcg.pcg(level, hierarchy, rhs, start, 1e-10, None, None)
         assert (iterations, status) == (0, "converged") and residual <= 1e-10
 
 
