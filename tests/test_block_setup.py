@@ -1,6 +1,6 @@
-"""The fast block aggregation and Galerkin product (planners._block_setup) against the
-reference kernels of planners._multigrid: the same aggregates and the same coarse CSR
-arrays, bit for bit, on random levels and on benchmark-like maps."""
+"""The fast block aggregation and Galerkin product (planners._block_aggregate,
+planners._block_galerkin) against their generic block-by-block kernels: the same aggregates
+and the same coarse CSR arrays, bit for bit, on random levels and on benchmark-like maps."""
 
 import numpy as np
 import pytest
@@ -9,6 +9,8 @@ from hypothesis import given, settings
 from hypothesis import strategies as st
 
 from planners import GridGraph, random_blocks
+from planners import _block_aggregate as ba
+from planners import _block_galerkin as bg
 from planners import _block_setup as bs
 from planners import _multigrid as mg
 
@@ -63,11 +65,11 @@ def check_level(active, diag, excess, conds):
     """Both fast functions against the generic block-by-block reference (itself checked
     against NumPy/scipy twins in tests/test_planners_solve.py)."""
     a3, d3, e3, c3 = as_level3(active, diag, excess, conds)
-    old = bs._aggregate(a3, *c3, generic=True)
+    old = ba._aggregate(a3, *c3, generic=True)
     assert_identical(bs.block_aggregate(a3, *c3), old)
     aggregate, n_agg, _ = old
     shape = np.array(a3.shape, dtype=np.int64)
-    old_g = bs._galerkin(shape, d3, e3, *c3, aggregate, n_agg, generic=True)
+    old_g = bg._galerkin(shape, d3, e3, *c3, aggregate, n_agg, generic=True)
     assert_identical(bs.block_galerkin(shape, d3, e3, *c3, aggregate, n_agg), old_g)
     return n_agg
 
