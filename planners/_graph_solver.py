@@ -28,6 +28,8 @@ Two ways to form aggregates, and a repair of the first:
 * ``"greedy"`` (general graphs, dim > 3): the standard greedy scheme -- a node whose
   neighbours are all free becomes a seed and takes them all; leftovers join the neighbouring
   aggregate they are most strongly connected to. Aggregates are connected by construction.
+  On a graph with fewer edges than nodes (a tree, a forest, a chain) Notay's double pairwise
+  aggregation instead (``"pairwise"``; see ``AMGSolver.rule`` for the measurements).
 * Positions need not follow the edges of a general graph (a chain whose nodes are placed at
   random): cells the size of the median edge then hold thousands of nodes, and one connected
   piece of a block can be the whole graph -- a coarse space of the constants alone, which
@@ -67,7 +69,12 @@ import time
 
 import numpy as np
 
-from ._aggregation import csr_block_aggregate, csr_greedy_aggregate, split_oversized
+from ._aggregation import (
+    csr_block_aggregate,
+    csr_greedy_aggregate,
+    double_pairwise_aggregate,
+    split_oversized,
+)
 from ._buffers import POOL
 from ._cg_vectors import dot
 from ._coarse_direct import (
@@ -276,7 +283,9 @@ class AggregationHierarchy:
         rule, e.g. blocks of grid cells), or None to use ``rule`` on it (CSR only).
     keys : ndarray of int64 (n_agg, 3) or None
         Block coordinates of the first coarse level's nodes for the ``"blocks"`` rule.
-    rule : {"blocks", "greedy"}
+    rule : {"blocks", "greedy", "pairwise"}
+        How the CSR levels aggregate (:mod:`planners._aggregation`); where the blocks no
+        longer shrink a level, the greedy rule takes over.
     cycle : {"W", "V"}
     coarse_grid : (level, aggregate, n_agg, keys) or None
         A structured first coarse level (``first_aggregate`` then maps the finest cells onto
@@ -441,7 +450,9 @@ class AggregationHierarchy:
                 coords_next[aggregate] = coords
                 coords = coords_next
             else:
-                aggregate, n_agg = csr_greedy_aggregate(level.indptr, level.indices, level.data)
+                topological = double_pairwise_aggregate if rule == "pairwise" else (
+                    csr_greedy_aggregate)
+                aggregate, n_agg = topological(level.indptr, level.indices, level.data)
                 if n_agg == 0 or level.n / n_agg < self.min_coarsening:
                     break
             self.aggregates.append(aggregate)
@@ -797,7 +808,14 @@ class AMGSolver(ActivitySolver):
 
     name = "amg"
     warm_startable = True
-    #: "blocks" (cells of the node positions, for dim <= 3), "greedy", or "auto"
+    #: "blocks" (cells of the node positions), "greedy", "pairwise", or "auto": blocks for
+    #: dim <= 3; above, pairwise on a graph with fewer edges than nodes (a tree, a chain, a
+    #: forest), greedy otherwise. Greedy takes a seed's whole neighbourhood, which coarsens
+    #: a dense graph fast and well but on a tree leaves hubs that gather star-shaped
+    #: aggregates (random recursive trees, 4-D, 8 000 nodes: 40 iterations, 5-D, 30 000:
+    #: 73; pairwise 14 and 16, 1.6x and 3x faster), while on dense graphs pairwise coarsens
+    #: by only ~4 per level (4-D to 6-D nearest-neighbour graphs and lattices: 1.6-2.5x
+    #: slower than greedy, for 2-5 fewer iterations)
     rule = "auto"
     #: K-cycle with two smoothing steps: on irregular graphs (Delaunay of random points,
     #: 50k nodes) 16 iterations against 20 for a W-cycle and 42 for a V-cycle
@@ -821,9 +839,10 @@ class AMGSolver(ActivitySolver):
         keys = None
         max_aggregate = None
         rule = self.rule
-        if rule == "auto":
-            rule = "blocks" if graph.dim <= 3 else "greedy"
         matrix = op.csr()
+        if rule == "auto":
+            edges = (matrix.nnz - nodes.size) // 2  # (the diagonal is stored)
+            rule = "blocks" if graph.dim <= 3 else "pairwise" if edges < nodes.size else "greedy"
         excess = op.excess()[nodes]
         if rule == "blocks":
             keys = position_cells(graph, nodes)

@@ -14,7 +14,7 @@ import scipy.sparse as sp
 from hypothesis import given, settings
 from hypothesis import strategies as st
 from scipy.sparse import csgraph
-from scipy.spatial import Delaunay
+from scipy.spatial import Delaunay, cKDTree
 
 from planners import Graph, GridGraph, relax, solve_activity
 from planners import _aggregation as agg
@@ -30,10 +30,10 @@ def chain(n, rng):
     return Graph(rng.random((n, 2)), np.c_[np.arange(n - 1), np.arange(1, n)])
 
 
-def random_tree(n, rng):
+def random_tree(n, rng, dim=2):
     """Random recursive tree: each node hangs from a uniformly drawn earlier one."""
     parent = np.floor(rng.random(n - 1) * np.arange(1, n)).astype(np.int64)
-    return Graph(rng.random((n, 2)), np.c_[parent, np.arange(1, n)])
+    return Graph(rng.random((n, dim)), np.c_[parent, np.arange(1, n)])
 
 
 def sparse_random(n, rng):
@@ -268,6 +268,50 @@ def test_amg_converges_on_a_mesh_with_a_randomly_placed_chain():
     a = result.activity - result.activity.mean()
     d = direct.activity - direct.activity.mean()
     assert np.abs(a - d).max() <= error_bound(graph, result, direct)
+
+
+# ---------------------------------------------------------------------------------------
+# above three dimensions: greedy, or pairwise on trees
+# ---------------------------------------------------------------------------------------
+class GreedyAMG(gs.AMGSolver):
+    rule = "greedy"
+
+
+def amg_on(graph):
+    g, src, snk, blocked = check_inputs(graph, 0, graph.n_nodes - 1, None, "neumann")
+    problem = Problem(g, src, snk, blocked, "neumann")
+    return problem, gs.AMGSolver(problem.operator), GreedyAMG(problem.operator)
+
+
+def test_a_tree_above_three_dimensions_is_aggregated_pairwise():
+    # greedy aggregation leaves a random tree's hubs gathering star-shaped aggregates: 46
+    # iterations on this one (73 on a 30 000-node 5-D tree); pairwise 16 (16), as on the
+    # trees of the blocks rule above (11-24). The bound leaves a margin of 1.5
+    graph = random_tree(8000, np.random.default_rng(11), dim=4)
+    problem, auto, greedy = amg_on(graph)
+    _, iterations, status, residual, _ = auto.solve(problem.rhs)
+    _, greedy_iterations, _, _, _ = greedy.solve(problem.rhs)
+    assert status == "converged" and residual <= 1e-8
+    assert iterations <= 25 < greedy_iterations
+    result = solve_activity(graph, 0, graph.n_nodes - 1, method="amg")
+    direct = solve_activity(graph, 0, graph.n_nodes - 1, method="direct")
+    assert result.iterations == iterations  # solve_activity takes the same rule
+    a = result.activity - result.activity.mean()
+    d = direct.activity - direct.activity.mean()
+    assert np.abs(a - d).max() <= error_bound(graph, result, direct)
+
+
+def test_a_dense_graph_above_three_dimensions_keeps_greedy_aggregation():
+    # a 4-D 8-nearest-neighbour graph (mean degree ~9.5): greedy coarsens it ~18-fold per
+    # level, pairwise only ~4-fold, which cost 1.6-2.5x the time on such graphs
+    rng = np.random.default_rng(12)
+    points = rng.random((3000, 4))
+    _, nearest = cKDTree(points).query(points, 9)
+    graph = Graph(points, np.c_[np.repeat(np.arange(3000), 8), nearest[:, 1:].ravel()])
+    _, auto, greedy = amg_on(graph)
+    assert len(auto.hierarchy.aggregates) == len(greedy.hierarchy.aggregates)
+    for a, b in zip(auto.hierarchy.aggregates, greedy.hierarchy.aggregates, strict=True):
+        np.testing.assert_array_equal(a, b)
 
 
 # ---------------------------------------------------------------------------------------
