@@ -813,7 +813,8 @@ class AMGSolver(ActivitySolver):
     #: forest), greedy otherwise. Greedy takes a seed's whole neighbourhood, which coarsens
     #: a dense graph fast and well but on a tree leaves hubs that gather star-shaped
     #: aggregates (random recursive trees, 4-D, 8 000 nodes: 40 iterations, 5-D, 30 000:
-    #: 73; pairwise 14 and 16, 1.6x and 3x faster), while on dense graphs pairwise coarsens
+    #: 73; pairwise 14 and 16, 1.6x and 3x faster; a 4-D chain of 20 000 nodes: 23 against
+    #: 18, in the same time), while on dense graphs pairwise coarsens
     #: by only ~4 per level (4-D to 6-D nearest-neighbour graphs and lattices: 1.6-2.5x
     #: slower than greedy, for 2-5 fewer iterations)
     rule = "auto"
