@@ -800,7 +800,7 @@ def position_cells(graph, nodes):
 class AMGSolver(ActivitySolver):
     """Aggregation multigrid preconditioned CG on a general graph (see the module notes:
     blocks of position cells, repaired by pairwise aggregation where the positions do not
-    follow the edges; greedy aggregation above three dimensions).
+    follow the edges; greedy aggregation above three dimensions, pairwise on trees).
 
     The hierarchy depends only on the operator (obstacles), so an :class:`OnlinePlanner`
     reuses it when only plant or goal move.
