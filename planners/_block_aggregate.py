@@ -288,6 +288,32 @@ def _partial_codes(n0, n1, n2, active, c0, c1, c2, bi, bj, bk):
     return a, e
 
 
+@njit(inline="always")
+def _label_cell(a, root, u, q, label, agg, seen, n, count):
+    """Number cell ``u`` (flat index ``q``) of a block of several pieces: its piece (the
+    component ``root``), new pieces numbered from ``count`` in the order of their first
+    active cell; inactive cells get -1. Returns the updated (seen roots, pieces)."""
+    if (a >> u) & 1:
+        if not (seen >> root) & 1:
+            seen |= 1 << root
+            label[root] = count + n
+            n += 1
+        agg[q] = label[root]
+    else:
+        agg[q] = -1
+    return seen, n
+
+
+@njit(inline="always")
+def _block_coords(coords, count, n, bi, bj, bk):
+    """The block coordinates of its ``n`` pieces from ``count`` on; returns the next count."""
+    for t in range(n):
+        coords[count + t, 0] = bi
+        coords[count + t, 1] = bj
+        coords[count + t, 2] = bk
+    return count + n
+
+
 @njit
 def _number3(n0, n1, n2, acode, ecode, roots, root_bits, popcount, agg, coords):
     """Pass 2 of the 3-D aggregation: ``agg`` (cells,) and ``coords`` (n_aggregates, 3).
@@ -326,20 +352,9 @@ def _number3(n0, n1, n2, acode, ecode, roots, root_bits, popcount, agg, coords):
                         n = 0
                         for u in range(8):
                             q = p0 + (u >> 2) * s0 + ((u >> 1) & 1) * s1 + k + (u & 1)
-                            if (a >> u) & 1:
-                                r = roots[e, u]
-                                if not (seen >> r) & 1:
-                                    seen |= 1 << r
-                                    label[r] = count + n
-                                    n += 1
-                                agg[q] = label[r]
-                            else:
-                                agg[q] = -1
-                    for t in range(n):
-                        coords[count + t, 0] = bi
-                        coords[count + t, 1] = bj
-                        coords[count + t, 2] = bk
-                    count += n
+                            seen, n = _label_cell(a, roots[e, u], u, q, label, agg, seen, n,
+                                                  count)
+                    count = _block_coords(coords, count, n, bi, bj, bk)
             for bk in range(first, b2):  # blocks missing a layer: only their own cells
                 a = acode[row + bk]
                 e = ecode[row + bk]
@@ -350,20 +365,8 @@ def _number3(n0, n1, n2, acode, ecode, roots, root_bits, popcount, agg, coords):
                     if 2 * bi + di >= n0 or 2 * bj + dj >= n1 or 2 * bk + dk >= n2:
                         continue
                     q = p0 + di * s0 + dj * s1 + 2 * bk + dk
-                    if (a >> u) & 1:
-                        r = roots[e, u]
-                        if not (seen >> r) & 1:
-                            seen |= 1 << r
-                            label[r] = count + n
-                            n += 1
-                        agg[q] = label[r]
-                    else:
-                        agg[q] = -1
-                for t in range(n):
-                    coords[count + t, 0] = bi
-                    coords[count + t, 1] = bj
-                    coords[count + t, 2] = bk
-                count += n
+                    seen, n = _label_cell(a, roots[e, u], u, q, label, agg, seen, n, count)
+                count = _block_coords(coords, count, n, bi, bj, bk)
 
 
 @njit
