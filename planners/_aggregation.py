@@ -3,11 +3,11 @@
 * :func:`csr_block_aggregate`: the connected pieces of each block of cells (the nodes with
   one ``key``); the rule of grids and of graphs whose positions follow their edges.
 * :func:`csr_greedy_aggregate`: the standard greedy scheme, for graphs of more than three
-  dimensions and where cells no longer shrink a level.
+  dimensions that are not forests, and where cells no longer shrink a level.
 * :func:`double_pairwise_aggregate` (two passes of :func:`csr_pairwise_aggregate`, Notay's
-  pairwise matching by strength of connection), and :func:`split_oversized`, which applies it
-  to the block aggregates that hold too many nodes per cell (positions that do not follow
-  the edges).
+  pairwise matching by strength of connection): for forests of more than three dimensions
+  (``AMGSolver.rule``), and through :func:`split_oversized` for the block aggregates that
+  hold too many nodes per cell (positions that do not follow the edges).
 
 Every aggregate is connected, which the coarse levels need to see a maze's topology (see
 :mod:`planners._graph_solver` for the design and the measurements). Every kernel has a slow
@@ -20,11 +20,12 @@ from ._csr_kernels import csr_galerkin
 from ._jit import njit
 
 __all__ = ["PAIRWISE_STRENGTH", "csr_block_aggregate", "csr_greedy_aggregate",
-           "csr_pairwise_aggregate", "double_pairwise_aggregate", "split_oversized"]
+           "csr_pairwise_aggregate", "double_pairwise_aggregate", "find_root", "split_oversized"]
 
 
 @njit
-def _find(parent, i):
+def find_root(parent, i):
+    """Root of ``i`` in the union-find forest ``parent``, compressing the path to it."""
     root = i
     while parent[root] != root:
         root = parent[root]
@@ -50,8 +51,8 @@ def csr_block_aggregate(indptr, indices, data, key):
         for k in range(indptr[i], indptr[i + 1]):
             j = indices[k]
             if j != i and key[j] == key[i] and data[k] != 0.0:
-                ri = _find(parent, i)
-                rj = _find(parent, j)
+                ri = find_root(parent, i)
+                rj = find_root(parent, j)
                 if ri != rj:
                     if ri < rj:
                         parent[rj] = ri
@@ -62,7 +63,7 @@ def csr_block_aggregate(indptr, indices, data, key):
     for i in range(n):
         if key[i] < 0:
             continue
-        r = _find(parent, i)
+        r = find_root(parent, i)
         if aggregate[r] < 0:
             aggregate[r] = count
             count += 1

@@ -24,7 +24,7 @@ import numpy as np
 from ._buffers import POOL
 from ._jit import njit
 
-__all__ = ["block_aggregate", "missing_axes"]
+__all__ = ["block_aggregate", "block_cells", "flat_contiguous", "missing_axes"]
 
 # ---------------------------------------------------------------------------------------
 # connectivity tables. Local cell numbers follow the reference's block order:
@@ -372,7 +372,8 @@ def _number3(n0, n1, n2, acode, ecode, roots, root_bits, popcount, agg, coords):
 @njit
 def _aggregate_generic(n0, n1, n2, active, c0, c1, c2):
     """The reference algorithm: union-find over each block's cells (an internal edge found by
-    the difference of flat indices, which aliases on thin axes: see the module docstring)."""
+    the difference of flat indices, which aliases on thin axes: see
+    :mod:`planners._block_galerkin`)."""
     f = (c0, c1, c2)
     stride = (n1 * n2, n2, 1)
     aggregate = np.full(n0 * n1 * n2, -1, dtype=np.int64)
@@ -385,7 +386,7 @@ def _aggregate_generic(n0, n1, n2, active, c0, c1, c2):
     for bi in range(b0):
         for bj in range(b1):
             for bk in range(b2):
-                m = _block_cells(n0, n1, n2, bi, bj, bk, cells)
+                m = block_cells(n0, n1, n2, bi, bj, bk, cells)
                 for u in range(m):
                     parent[u] = u
                 for u in range(m):
@@ -424,7 +425,7 @@ def _aggregate_generic(n0, n1, n2, active, c0, c1, c2):
 
 
 @njit
-def _block_cells(n0, n1, n2, bi, bj, bk, cells):
+def block_cells(n0, n1, n2, bi, bj, bk, cells):
     """Flat indices of the cells of block (bi, bj, bk) in block order; returns their number."""
     m = 0
     for di in range(2):
@@ -443,7 +444,8 @@ def _block_cells(n0, n1, n2, bi, bj, bk, cells):
     return m
 
 
-def _flat(a):
+def flat_contiguous(a):
+    """``a`` as a contiguous 1-D array (a view where it already is contiguous)."""
     return np.ascontiguousarray(a).reshape(-1)
 
 
@@ -490,7 +492,7 @@ def block_aggregate(active, c0, c1, c2):
 def _aggregate(active, c0, c1, c2, generic):
     """:func:`block_aggregate`; with ``generic`` always on the reference's path."""
     n0, n1, n2 = active.shape
-    a, f0, f1, f2 = _flat(active), _flat(c0), _flat(c1), _flat(c2)
+    a, f0, f1, f2 = (flat_contiguous(x) for x in (active, c0, c1, c2))
     n_blocks = ((n0 + 1) // 2) * ((n1 + 1) // 2) * ((n2 + 1) // 2)
     # outputs and scratch from NumPy, whose large arrays get huge pages: first-touch page
     # faults of numba-allocated arrays cost more than the kernels on this machine

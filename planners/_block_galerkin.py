@@ -36,9 +36,9 @@ See :mod:`planners._block_setup` for the measurements and the memory layout.
 
 import numpy as np
 
-from ._block_aggregate import _block_cells, _flat
+from ._block_aggregate import block_cells, flat_contiguous
 from ._buffers import POOL
-from ._csr_kernels import _sort_row
+from ._csr_kernels import sort_row
 from ._jit import njit
 
 __all__ = ["block_galerkin"]
@@ -55,7 +55,7 @@ def _generic_block(n0, n1, n2, bi, bj, bk, fine, rows, nxt, scratch):
     d, ex, f0, f1, f2, agg = fine
     indptr, indices, data, c_diag, c_excess = rows
     cells, nbr, cond = scratch
-    m = _block_cells(n0, n1, n2, bi, bj, bk, cells)
+    m = block_cells(n0, n1, n2, bi, bj, bk, cells)
     lo_agg = agg.size
     hi_agg = -1
     for u in range(m):
@@ -107,7 +107,7 @@ def _generic_block(n0, n1, n2, bi, bj, bk, fine, rows, nxt, scratch):
                     data[nxt] = 0.0
                     nxt += 1
                 data[q] -= cond[t]
-        _sort_row(indices, data, lo, nxt)
+        sort_row(indices, data, lo, nxt)
         indptr[big + 1] = nxt
     return nxt
 
@@ -274,7 +274,7 @@ def _block_rows2(
                 data[nxt + 1] = vb
                 nxt += n
         if wraps:
-            _sort_row(indices, data, row, nxt)
+            sort_row(indices, data, row, nxt)
         indptr[big + 1] = nxt
     return nxt
 
@@ -460,7 +460,7 @@ def _rows2(
             data[nxt] = face_j[row + bk]
             nxt += open_j[row + bk]
             if wraps:
-                _sort_row(indices, data, lo, nxt)
+                sort_row(indices, data, lo, nxt)
             indptr[g + 1] = nxt
         for bk in range(nf2, b2):  # partial last block of the row
             nxt = _generic_block(one, n1, n2, zero, bj, bk, fine, rows, nxt, scratch)
@@ -605,7 +605,7 @@ def _block_rows3(
                 )
                 sort = True
         if sort:
-            _sort_row(indices, data, row, nxt)
+            sort_row(indices, data, row, nxt)
         indptr[big + 1] = nxt
     return nxt
 
@@ -779,7 +779,7 @@ def _clean_rows3(
                     or (bk == 0 and opened[2, row + bkm])
                     or (bk + 1 == b2 and opened[2, row + bk])
                 ):
-                    _sort_row(indices, data, lo, nxt)
+                    sort_row(indices, data, lo, nxt)
             indptr[g + 1] = nxt
         bk += 1
     return bk, nxt
@@ -934,15 +934,15 @@ def block_galerkin(shape, diag, excess, c0, c1, c2, aggregate, n_aggregates):
 def _galerkin(shape, diag, excess, c0, c1, c2, aggregate, n_aggregates, generic):
     """:func:`block_galerkin`; with ``generic`` always on the reference's path."""
     n0, n1, n2 = (int(s) for s in shape)
-    d, ex, f0, f1, f2 = (_flat(x) for x in (diag, excess, c0, c1, c2))
-    agg = _flat(aggregate)
+    d, ex, f0, f1, f2 = (flat_contiguous(x) for x in (diag, excess, c0, c1, c2))
+    agg = flat_contiguous(aggregate)
     n_agg = int(n_aggregates)
     blocks = ((n0 + 1) // 2, (n1 + 1) // 2, (n2 + 1) // 2)
     n_blocks = blocks[0] * blocks[1] * blocks[2]
     n_full = (n0 // 2) * (n1 // 2) * (n2 // 2)
     two = n0 == 1 and min(blocks[1:]) >= 3 and not f0.any()
     fast = not generic and (two or (n0 > 1 and min(blocks) >= 3))
-    # outputs and scratch from NumPy (huge pages, see block_aggregate). Entries: a full
+    # outputs and scratch from NumPy (huge pages, see :mod:`planners._block_setup`). Entries: a full
     # block's pieces have at most one per cell and direction out of the block (8 in 2-D,
     # 24 in 3-D), a partial block's (or any block's on the reference's path) at most 6 per
     # cell

@@ -1,11 +1,13 @@
 """Fast set-up of the first coarse level of grid multigrid: block pieces and their Galerkin.
 
 :func:`block_aggregate` and :func:`block_galerkin` return exactly what the generic
-block-by-block kernels ``_aggregate_generic`` and ``_galerkin_generic`` return: the same
+block-by-block kernels ``_block_aggregate._aggregate_generic`` and
+``_block_galerkin._galerkin_generic`` return: the same
 aggregate numbering (blocks in C order, the pieces of a block in the order of their first
 active cell) and the same CSR arrays, bit for bit. The generic kernels (formerly
 ``_multigrid.grid_block_aggregate`` / ``grid_galerkin``) are the slow reference the tests
-compare with (``_aggregate(..., generic=True)``, ``_galerkin(..., generic=True)``) and run
+compare with (``_block_aggregate._aggregate(..., generic=True)``,
+``_block_galerkin._galerkin(..., generic=True)``) and run
 the shapes the fast paths do not cover. The speed comes from specialising on the 2 x 2 (x 2)
 block: the aggregation in :mod:`planners._block_aggregate` (a table lookup of each block's
 pieces by its active and edge bits), the Galerkin product in :mod:`planners._block_galerkin`

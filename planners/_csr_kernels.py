@@ -17,7 +17,7 @@ import numpy as np
 from ._jit import njit
 
 __all__ = ["csr_galerkin", "csr_gauss_seidel", "csr_matvec", "csr_residual",
-           "csr_residual_restrict", "members_of", "prolong_add", "restrict_sum"]
+           "csr_residual_restrict", "members_of", "prolong_add", "sort_row"]
 
 
 @njit
@@ -76,16 +76,6 @@ def csr_gauss_seidel(indptr, indices, data, inv_diag, x, b, reverse):
 
 
 @njit
-def restrict_sum(aggregate, fine, coarse):
-    """coarse[I] = sum of fine[i] over i in aggregate I (P^T fine); aggregate -1 is skipped."""
-    coarse[:] = 0.0
-    for i in range(aggregate.size):
-        a = aggregate[i]
-        if a >= 0:
-            coarse[a] += fine[i]
-
-
-@njit
 def prolong_add(aggregate, coarse, fine, scale):
     """fine += scale * P coarse."""
     for i in range(aggregate.size):
@@ -114,7 +104,8 @@ def members_of(aggregate, n_aggregates):
 
 
 @njit
-def _sort_row(indices, data, lo, hi):
+def sort_row(indices, data, lo, hi):
+    """Sort the entries ``lo:hi`` of a CSR row by column, ``data`` alongside."""
     for a in range(lo + 1, hi):  # insertion sort; rows are short
         col = indices[a]
         val = data[a]
@@ -173,5 +164,5 @@ def csr_galerkin(indptr, indices, data, diagonal, excess, aggregate, n_aggregate
                     c_indices[nxt] = other
                     nxt += 1
                 c_data[position[other]] += data[k]
-        _sort_row(c_indices, c_data, c_indptr[big], nxt)
+        sort_row(c_indices, c_data, c_indptr[big], nxt)
     return c_indptr, c_indices, c_data, c_diag, c_excess

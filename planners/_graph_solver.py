@@ -20,7 +20,7 @@ is symmetric (forward Gauss-Seidel before, backward after, exact coarsest solve)
 preconditions plain CG; the K-cycle is nonlinear and runs under flexible CG. The coarse part
 of a V/W-cycle runs as one compiled recursive call over the packed CSR levels.
 
-Two ways to form aggregates, and a repair of the first:
+How aggregates are formed, and a repair of the first rule:
 
 * ``"blocks"`` (grids, and graphs whose positions give cells): the nodes of one
   ``2 x 2 (x 2)`` block of cells, split into their connected pieces; the block coordinate is
@@ -272,6 +272,10 @@ def dense_matvec(a, x):
     return out
 
 
+#: the aggregation rules of :class:`AggregationHierarchy`
+RULES = ("blocks", "greedy", "pairwise")
+
+
 class AggregationHierarchy:
     """Levels, aggregates and work vectors of an aggregation multigrid.
 
@@ -284,9 +288,10 @@ class AggregationHierarchy:
     keys : ndarray of int64 (n_agg, 3) or None
         Block coordinates of the first coarse level's nodes for the ``"blocks"`` rule.
     rule : {"blocks", "greedy", "pairwise"}
-        How the CSR levels aggregate (:mod:`planners._aggregation`); where the blocks no
-        longer shrink a level, the greedy rule takes over.
-    cycle : {"W", "V"}
+        How the CSR levels aggregate (:mod:`planners._aggregation`). Where the blocks no
+        longer shrink a level by ``min_coarsening`` the greedy rule takes over; with the
+        greedy or pairwise rule coarsening stops there, and that level is the coarsest.
+    cycle : {"W", "V", "K"}
     coarse_grid : (level, aggregate, n_agg, keys) or None
         A structured first coarse level (``first_aggregate`` then maps the finest cells onto
         its cells), its aggregation to the first CSR level and that level's block keys.
@@ -294,7 +299,8 @@ class AggregationHierarchy:
         Sweeps before and after on a structured coarse level.
     max_aggregate : int or None
         With the ``"blocks"`` rule, aggregates of more nodes than this are aggregated again
-        by connectivity (:func:`split_oversized`): for general graphs, whose positions need
+        by connectivity (:func:`~planners._aggregation.split_oversized`): for general graphs,
+        whose positions need
         not follow the edges. None (grids, whose cells are the nodes) leaves them.
     """
 
@@ -329,6 +335,8 @@ class AggregationHierarchy:
         grid_smooth=1,
         max_aggregate=None,
     ):
+        if rule not in RULES:
+            raise ValueError(f"rule must be one of {RULES}, got {rule!r}")
         self.levels = [finest]
         self.max_aggregate = max_aggregate
         # the last cycle's and deferred levels' times, which a time budget plans with
@@ -600,7 +608,8 @@ class AggregationHierarchy:
         return False
 
     def cg_vectors(self, n):
-        """Five float64 work vectors of length ``n`` for :func:`pcg`, allocated once."""
+        """Five float64 work vectors of length ``n`` for :func:`~planners._pcg.pcg`, allocated
+        once."""
         vectors = getattr(self, "_cg_vectors", None)
         if vectors is None or vectors[0].size != n:
             vectors = tuple(POOL.empty(n) for _ in range(5))
@@ -800,7 +809,7 @@ def position_cells(graph, nodes):
 class AMGSolver(ActivitySolver):
     """Aggregation multigrid preconditioned CG on a general graph (see the module notes:
     blocks of position cells, repaired by pairwise aggregation where the positions do not
-    follow the edges; greedy aggregation above three dimensions, pairwise on trees).
+    follow the edges; above three dimensions greedy aggregation, pairwise on forests).
 
     The hierarchy depends only on the operator (obstacles), so an :class:`OnlinePlanner`
     reuses it when only plant or goal move.
@@ -812,9 +821,10 @@ class AMGSolver(ActivitySolver):
     #: dim <= 3; above, pairwise on a graph with fewer edges than nodes (a tree, a chain, a
     #: forest), greedy otherwise. Greedy takes a seed's whole neighbourhood, which coarsens
     #: a dense graph fast and well but on a tree leaves hubs that gather star-shaped
-    #: aggregates (random recursive trees, 4-D, 8 000 nodes: 40 iterations, 5-D, 30 000:
-    #: 73; pairwise 14 and 16, 1.6x and 3x faster; a 4-D chain of 20 000 nodes: 23 against
-    #: 18, in the same time), while on dense graphs pairwise coarsens
+    #: aggregates (random recursive trees, 4-D, 8 000 nodes, two draws: greedy 40 and 46
+    #: iterations, pairwise 14 and 16, 1.6x faster; 5-D, 30 000 nodes: 73 against 16, 3x
+    #: faster; a 4-D chain of 20 000 nodes: pairwise 23 against greedy 18, in the same
+    #: time), while on dense graphs pairwise coarsens
     #: by only ~4 per level (4-D to 6-D nearest-neighbour graphs and lattices: 1.6-2.5x
     #: slower than greedy, for 2-5 fewer iterations)
     rule = "auto"
@@ -825,7 +835,8 @@ class AMGSolver(ActivitySolver):
     post_smooth = 2
     correction_scale = 1.0
     #: "blocks" rule: an aggregate of more than this many nodes per cell of its block
-    #: (``2**dim`` cells) is aggregated again by connectivity (:func:`split_oversized`).
+    #: (``2**dim`` cells) is aggregated again by connectivity
+    #: (:func:`~planners._aggregation.split_oversized`).
     #: Faithful positions put at most 15 nodes in a 2 x 2 block (Delaunay of random points,
     #: 3.75 per cell) and 18 in a 2 x 2 x 2 one (3-D 6-nearest-neighbour graph) on any
     #: level, positions that do not follow the edges thousands. Limits of 2 to 64 per cell
@@ -842,7 +853,8 @@ class AMGSolver(ActivitySolver):
         rule = self.rule
         matrix = op.csr()
         if rule == "auto":
-            edges = (matrix.nnz - nodes.size) // 2  # (the diagonal is stored)
+            # the stored diagonal entries are the non-zero ones (scipy drops a zero)
+            edges = (matrix.nnz - np.count_nonzero(matrix.diagonal())) // 2
             rule = "blocks" if graph.dim <= 3 else "pairwise" if edges < nodes.size else "greedy"
         excess = op.excess()[nodes]
         if rule == "blocks":

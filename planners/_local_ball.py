@@ -35,7 +35,7 @@ from collections import namedtuple
 
 import numpy as np
 
-from ._aggregation import _find
+from ._aggregation import find_root
 from ._box_exits import BoxExits, add_guess, grown_enough, next_region_late
 from ._buffers import SCRATCH
 from ._jit import njit
@@ -191,8 +191,8 @@ def _exits_search(shape, stride, periodic, unknown, cells, depth, inside, group,
                     queue[count] = nb
                     count += 1
                 else:
-                    g = _find(parent, group[cell] - 1)
-                    h = _find(parent, group[nb] - 1)
+                    g = find_root(parent, group[cell] - 1)
+                    h = find_root(parent, group[nb] - 1)
                     if g != h:
                         parent[max(g, h)] = min(g, h)
                         groups -= 1

@@ -23,7 +23,7 @@ from functools import partial
 
 import numpy as np
 
-from ._block_aggregate import _block_cells as cells_of_block
+from ._block_aggregate import block_cells as cells_of_block
 from ._grid_coarse import MAX_EXTRA, PatchedGridLevel, coarsen_structured
 from ._jit import njit
 from ._refresh import dilate, refresh_finest

@@ -90,7 +90,7 @@ def prolong_smooth_numpy(x, b, diag, conductances, sweeps, aggregate, coarse, sc
 
 def block_pieces_numpy(active, conductances):
     """Connected pieces of each 2x2(x2) block of active cells (mirrors
-    ``grid_block_aggregate``), as a label per cell (-1 inactive)."""
+    ``planners._block_aggregate._aggregate_generic``), as a label per cell (-1 inactive)."""
     shape = active.shape
     n = active.size
     idx = np.arange(n).reshape(shape)

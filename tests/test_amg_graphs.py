@@ -314,6 +314,15 @@ def test_a_dense_graph_above_three_dimensions_keeps_greedy_aggregation():
         np.testing.assert_array_equal(a, b)
 
 
+def test_an_unknown_aggregation_rule_is_refused():
+    graph = chain(50, np.random.default_rng(13))
+    g, src, snk, blocked = check_inputs(graph, 0, 49, None, "neumann")
+    problem = Problem(g, src, snk, blocked, "neumann")
+    level = gs.CSRLevel.from_scipy(problem.operator.csr(), problem.operator.excess())
+    with pytest.raises(ValueError, match="rule must be one of"):
+        gs.AggregationHierarchy(level, rule="blockz")
+
+
 # ---------------------------------------------------------------------------------------
 # faithful positions: as before
 # ---------------------------------------------------------------------------------------
@@ -371,3 +380,4 @@ def test_relaxation_that_stops_short_says_why_and_a_fixed_run_does_not():
     assert f"relative residual {short.residual:.3g}" in short.message
     fixed = relax(graph, 0, graph.n_nodes - 1, steps=5, rtol=None)  # ran the steps it was given
     assert fixed.message == ""
+
