@@ -163,10 +163,7 @@ def _number2(n1, n2, code, labels, counts, agg, coords):
                 g0[k + 1] = max(-1, count + labels[c, 1])
                 g1[k] = max(-1, count + labels[c, 2])
                 g1[k + 1] = max(-1, count + labels[c, 3])
-                for t in range(counts[c]):
-                    coords[count + t, 1] = bj
-                    coords[count + t, 2] = bk
-                count += counts[c]
+                count = _block_coords(coords, count, counts[c], 0, bj, bk)
             if nf < b2:
                 c = row[nf]
                 g0[n2 - 1] = max(-1, count + labels[c, 0])
@@ -177,18 +174,12 @@ def _number2(n1, n2, code, labels, counts, agg, coords):
                 k = 2 * bk
                 g0[k] = max(-1, count + labels[c, 0])
                 g0[k + 1] = max(-1, count + labels[c, 1])
-                for t in range(counts[c]):
-                    coords[count + t, 1] = bj
-                    coords[count + t, 2] = bk
-                count += counts[c]
+                count = _block_coords(coords, count, counts[c], 0, bj, bk)
             if nf < b2:
                 c = row[nf]
                 g0[n2 - 1] = max(-1, count + labels[c, 0])
         if nf < b2:
-            for t in range(counts[row[nf]]):
-                coords[count + t, 1] = bj
-                coords[count + t, 2] = nf
-            count += counts[row[nf]]
+            count = _block_coords(coords, count, counts[row[nf]], 0, bj, nf)
 
 
 @njit
