@@ -7,7 +7,6 @@ deadline with the iteration that passes it. :func:`scale_start` scales a warm st
 best multiple first.
 """
 
-import time
 
 import numpy as np
 
@@ -68,7 +67,8 @@ def pcg(level, hierarchy, b, x, rtol, max_iter, deadline, restarts=3, zero=None)
 
     ``deadline``: a ``time.perf_counter()`` (None: none). No preconditioner application
     starts that would end past it by ``hierarchy.fits_before`` (the last cycle's time),
-    and no iteration starts after it; the status is then ``"time_budget"``.
+    and none after it; a direction made is always used for its step, even where its cycle
+    ended past the deadline. The status is then ``"time_budget"``.
 
     Returns (iterations, status, relative residual of the final x).
     """
@@ -123,9 +123,9 @@ def pcg(level, hierarchy, b, x, rtol, max_iter, deadline, restarts=3, zero=None)
             if iterations >= max_iter:
                 status = "max_iter"
                 break
-            if deadline is not None and time.perf_counter() > deadline:
-                status = "time_budget"
-                break
+            # no deadline check here: a direction made is always used, even where its cycle
+            # ended past the deadline (dropping it would leave a budget shorter than one
+            # cycle with no progress at all); whether the next cycle fits is asked below
             pq = level.matvec(p, q)
             if pq <= 0.0:  # breakdown: p in the null space (only by round-off)
                 break

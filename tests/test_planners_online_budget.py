@@ -151,3 +151,38 @@ def test_no_cycle_starts_that_the_last_one_says_would_end_past_the_budget():
     assert statuses[3][0] == "converged" and statuses[3][1] > 0
     assert 0 < hierarchy.cycle_seconds < 60.0
     _matches_cold(graph, planner, planner._blocked)
+
+
+def test_a_cycle_that_ends_past_the_budget_is_still_used(monkeypatch):
+    # A budget shorter than one cycle: the estimate lets the cycle start, the cycle overruns
+    # the deadline. Its direction must still be stepped along; dropping it would leave such
+    # a budget with no progress at all, update after update.
+    import time
+
+    from planners import _graph_solver as gs
+
+    graph, planner, blocked = _open_planner(64)
+    original = gs.AggregationHierarchy.precondition
+    budget = 0.05
+
+    def overrunning(self, r, z):
+        original(self, r, z)  # (times the cycle itself: the estimate stays that short)
+        time.sleep(2 * budget)
+
+    _move_obstacle(graph, planner, blocked, 1)
+    warm = planner.update(time_budget=1e-9)  # the warm start's residual, no direction made
+    assert warm.status == "time_budget" and warm.iterations == 0
+    monkeypatch.setattr(gs.AggregationHierarchy, "precondition", overrunning)
+    residuals = [warm.residual]
+    for _ in range(30):
+        r = planner.update(time_budget=budget)
+        # the first cycle ends past the deadline, so no second one starts
+        assert r.iterations == 1
+        residuals.append(r.residual)
+        if r.status == "converged":
+            break
+    assert r.status == "converged"
+    # each step is a CG step from the last map: its energy error falls, and with it (a
+    # hierarchy gains ~8x per cycle) the residual, well before 30 steps
+    assert residuals[-1] < residuals[0] * 1e-3
+    _matches_cold(graph, planner, planner._blocked)
