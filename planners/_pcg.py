@@ -7,7 +7,6 @@ deadline with the iteration that passes it. :func:`scale_start` scales a warm st
 best multiple first.
 """
 
-
 import numpy as np
 
 from ._cg_vectors import (  # the CG vector kernels (threaded for long vectors)
