@@ -32,6 +32,28 @@ def _shape(size, dims=2, name="size"):
     return shape
 
 
+#: full-scale value of the greyscale modes whose conversion to RGBA clips at 255: 16-bit
+#: (Pillow opens 16-bit PNGs as I;16; older Pillow, and 32-bit TIFFs, as I) and float
+_FULL_SCALE = {"I;16": 65535, "I;16L": 65535, "I;16B": 65535, "I;16N": 65535, "I": 65535,
+               "F": 1.0}
+
+
+def _wide_luminance(image, path):
+    """Luminance in [0, 1] of a 16-bit, 32-bit integer or float greyscale image (a mode in
+    :data:`_FULL_SCALE`), divided by the mode's full scale; pixels equal to the image's
+    transparent value read as free."""
+    values = np.asarray(image, dtype=float)
+    full = _FULL_SCALE[image.mode]
+    if not (np.isfinite(values).all() and values.min() >= 0.0 and values.max() <= full):
+        raise ValueError(f"map image {path}: mode {image.mode} pixel values must lie in "
+                         f"[0, {full:g}], got [{values.min():g}, {values.max():g}]")
+    luminance = values / full
+    transparent = image.info.get("transparency")
+    if isinstance(transparent, int | float):
+        luminance[values == transparent] = 1.0
+    return luminance
+
+
 def load_map(path, threshold=0.5):
     """Read a map image: dark pixels are obstacles.
 
@@ -39,6 +61,9 @@ def load_map(path, threshold=0.5):
     ----------
     path : str or os.PathLike
         An image file Pillow can read (PNG, BMP, ...). Transparent pixels count as free space.
+        Greyscale images wider than 8 bits are scaled by their full range: 16-bit (Pillow
+        modes I;16 and I, values in [0, 65535]) by 1/65535, float (mode F) taken as
+        luminance in [0, 1]; values outside that range raise ``ValueError``.
     threshold : float, default 0.5
         Luminance in [0, 1] below which a pixel is an obstacle.
 
@@ -57,6 +82,8 @@ def load_map(path, threshold=0.5):
 
     try:
         with Image.open(path) as image:
+            if image.mode in _FULL_SCALE:
+                return _wide_luminance(image, path) < threshold
             rgba = image.convert("RGBA")
     except Image.DecompressionBombError as error:  # Pillow's own guard (~179 Mpixel)
         raise MemoryError(f"map image {path}: {error}") from None

@@ -275,6 +275,44 @@ def test_load_map_reads_dark_as_obstacle(tmp_path):
 
 
 @pytest.mark.parametrize(
+    ("dtype", "full", "suffix"),
+    [(np.uint16, 65535, "png"), (">u2", 65535, "tif"), (np.int32, 65535, "tif"),
+     (np.float32, 1.0, "tif")],
+    ids=["I;16-png", "I;16B-tiff", "I-tiff", "F-tiff"],
+)
+def test_load_map_scales_wide_greyscale_by_its_full_range(tmp_path, dtype, full, suffix):
+    from PIL import Image
+
+    # rows at 0.3 and just under / over the threshold 0.5 of the full scale, and white; one
+    # 16-bit step is 1.5e-5 of it, far from the 4e-3 margin either side
+    levels = np.array([0.3, 0.496, 0.504, 1.0]) * full
+    pixels = np.repeat(levels[:, None], 5, axis=1).astype(dtype)
+    Image.fromarray(pixels).save(tmp_path / f"m.{suffix}")
+    blocked = load_map(tmp_path / f"m.{suffix}")
+    np.testing.assert_array_equal(blocked.all(axis=1), [True, True, False, False])
+    np.testing.assert_array_equal(blocked.any(axis=1), [True, True, False, False])
+
+
+def test_load_map_16bit_transparent_value_is_free(tmp_path):
+    from PIL import Image
+
+    pixels = np.full((3, 4), 65535, dtype=np.uint16)
+    pixels[1] = 0
+    pixels[2] = 1000
+    Image.fromarray(pixels).save(tmp_path / "m.png", transparency=0)
+    np.testing.assert_array_equal(load_map(tmp_path / "m.png").any(axis=1),
+                                  [False, False, True])
+
+
+def test_load_map_refuses_float_pixels_outside_unit_range(tmp_path):
+    from PIL import Image
+
+    Image.fromarray(np.full((2, 2), 255.0, dtype=np.float32)).save(tmp_path / "m.tif")
+    with pytest.raises(ValueError, match=r"mode F pixel values must lie in \[0, 1\]"):
+        load_map(tmp_path / "m.tif")
+
+
+@pytest.mark.parametrize(
     ("call", "error", "fragment"),
     [
         (lambda: dfs_maze(2), ValueError, "at least 3"),
