@@ -12,6 +12,7 @@ import time
 
 import numpy as np
 
+from ._blas import blas_on_one_thread
 from ._box_exits import OutsidePieces
 from ._buffers import POOL
 from ._graph import check_blocked
@@ -437,10 +438,12 @@ class OnlinePlanner:
                 local_skipped = True
             elif kind is not None:
                 began = time.perf_counter()
-                if kind == "obstacle":
-                    local_cells = self._correct_obstacle_move(problem, x0, changed, deadline)
-                else:
-                    local_cells = self._correct_locally(problem, x0, key, support, deadline)
+                with blas_on_one_thread():  # small factors: see planners._blas
+                    if kind == "obstacle":
+                        local_cells = self._correct_obstacle_move(problem, x0, changed,
+                                                                  deadline)
+                    else:
+                        local_cells = self._correct_locally(problem, x0, key, support, deadline)
                 if local_cells:  # (a move that changed nothing here measures nothing)
                     self._local_seconds[kind] = time.perf_counter() - began
         result = run_solver(self._solver, problem, x0, self.rtol, max_cycles, time_budget, start,
