@@ -10,7 +10,16 @@ import numpy as np
 import scipy.sparse as sp
 from scipy.sparse import csgraph
 
-__all__ = ["Graph", "check_blocked"]
+__all__ = ["Graph", "check_blocked", "check_real"]
+
+
+def check_real(value, name):
+    """``value`` as a float; ``TypeError`` naming the argument unless it is a real number (a
+    Python or NumPy int or float, or a 0-d array of one; a bool is not). Callers check the
+    range themselves, NaN included."""
+    if np.ndim(value) != 0 or np.asarray(value).dtype.kind not in "iuf":
+        raise TypeError(f"{name} must be a real number, got {type(value).__name__}")
+    return float(value)
 
 
 def check_blocked(blocked, n_nodes, *, shape=None, name="blocked"):

@@ -70,10 +70,13 @@ class GridGraph(Graph):
     """
 
     def __init__(self, shape, spacing=1.0, origin=0.0, periodic=False):
-        try:
-            shape = tuple(int(s) for s in np.atleast_1d(np.asarray(shape)))
-        except (TypeError, ValueError):
-            raise TypeError(f"shape must be a sequence of ints, got {shape!r}") from None
+        given = np.atleast_1d(np.asarray(shape))
+        # whole floats pass (as for Graph's edges); 5.5 is not truncated to 5
+        if given.dtype.kind not in "iuf" or given.ndim != 1 or (
+            given.dtype.kind == "f" and not np.all(np.isfinite(given) & (given == np.round(given)))
+        ):
+            raise TypeError(f"shape must be a sequence of ints, got {shape!r}")
+        shape = tuple(int(s) for s in given)
         if len(shape) < 1 or any(s < 1 for s in shape):
             raise ValueError(f"shape must contain positive ints, got {shape}")
         d = len(shape)

@@ -40,7 +40,8 @@ from dataclasses import dataclass, field
 import numpy as np
 
 from ._baselines import _wrap_delta, edge_lengths, path_length
-from ._sources import FREE_SOURCE
+from ._graph import check_real
+from ._sources import FREE_SOURCE, node_weights
 
 __all__ = ["Path", "descent_path", "descent_successors", "streamline"]
 
@@ -111,8 +112,6 @@ def _map_parts(graph, result, goal):
     if sink is None:
         if goal is None:
             raise ValueError("goal is required with a bare activity map")
-        from ._sources import node_weights
-
         sink = node_weights(goal, graph.n_nodes, "goal")
     goal_mask = (sink > 0) & live
     return activity, live, goal_mask, reachable
@@ -178,8 +177,9 @@ def descent_path(graph, result, start=None, *, goal=None, tolerance=0.0, success
         Goal nodes; default the result's sink.
     tolerance : float, default 0.0
         A neighbour counts as lower when its activity is lower by more than
-        ``tolerance * (max - min)`` of the map on live nodes. The steepest step is taken, so
-        round-off in current-free plateaus does not divert the walk; 0 is the natural choice.
+        ``tolerance * (max - min)`` of the map on live nodes, ``0 <= tolerance < 1``. The
+        steepest step is taken, so round-off in current-free plateaus does not divert the
+        walk; 0 is the natural choice.
     successors : ndarray of int64, optional
         Precomputed :func:`descent_successors` (reuse for many starts).
 
@@ -187,6 +187,9 @@ def descent_path(graph, result, start=None, *, goal=None, tolerance=0.0, success
     -------
     Path
     """
+    tolerance = check_real(tolerance, "tolerance")
+    if not 0.0 <= tolerance < 1.0:  # NaN fails too
+        raise ValueError(f"tolerance must be in [0, 1), got {tolerance!r}")
     activity, live, goal_mask, reachable = _map_parts(graph, result, goal)
     positions = np.asarray(graph.positions, dtype=float)
     if not reachable:
@@ -449,15 +452,21 @@ def _prepare_streamline(field, start, result, goal, step, goal_radius, max_lengt
     free = field.live if result is None else np.asarray(result.reached, dtype=bool)
     is_grid = hasattr(graph, "shape") and hasattr(graph, "axis_conductance")
     spacing = float(np.min(graph.spacing)) if is_grid else float(np.median(edge_lengths(graph)))
-    step = 0.25 * spacing if step is None else float(step)
-    goal_radius = 2.0 * step if goal_radius is None else float(goal_radius)
+    step = 0.25 * spacing if step is None else check_real(step, "step")
+    goal_radius = 2.0 * step if goal_radius is None else check_real(goal_radius, "goal_radius")
     if max_length is None:
         max_length = 2.0 * spacing * max(int(free.sum()), 1)
-    max_length = float(max_length)
-    stall = field.eps if stall_tolerance is None else float(stall_tolerance)
-    if not (step > 0 and goal_radius > 0 and max_length > 0):
-        raise ValueError("step, goal_radius and max_length must be positive")
-    if goal is None and result is not None:
+    max_length = check_real(max_length, "max_length")
+    stall = field.eps if stall_tolerance is None else check_real(stall_tolerance,
+                                                                 "stall_tolerance")
+    if not all(np.isfinite(x) and x > 0 for x in (step, goal_radius, max_length)):
+        raise ValueError("step, goal_radius and max_length must be finite and positive, got "
+                         f"{step!r}, {goal_radius!r}, {max_length!r}")
+    if not (np.isfinite(stall) and stall >= 0):
+        raise ValueError(f"stall_tolerance must be finite and >= 0, got {stall!r}")
+    if goal is not None:
+        goal = np.flatnonzero(node_weights(goal, graph.n_nodes, "goal"))
+    elif result is not None:
         goal = np.flatnonzero(np.asarray(result.sink) > 0)
     if is_grid:
         nearest = _nearest_node(graph)

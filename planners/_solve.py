@@ -47,7 +47,7 @@ import numpy as np
 
 from ._buffers import POOL
 from ._cg_vectors import SEGMENT, segment_bands, segment_count
-from ._graph import Graph, check_blocked
+from ._graph import Graph, check_blocked, check_real
 from ._grid import GridGraph, available_memory_bytes
 from ._jit import njit
 from ._refresh import box_degree
@@ -612,6 +612,9 @@ def check_inputs(graph, source, sink, blocked, boundary):
 
 
 def _check_options(rtol, max_iter, time_budget, initial, n):
+    rtol = check_real(rtol, "rtol")
+    if time_budget is not None:
+        time_budget = check_real(time_budget, "time_budget")
     if not (np.isfinite(rtol) and 0 < rtol < 1):
         raise ValueError(f"rtol must be in (0, 1), got {rtol}")
     if max_iter is not None and (not isinstance(max_iter, int | np.integer) or max_iter < 1):

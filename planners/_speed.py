@@ -51,6 +51,7 @@ from __future__ import annotations
 import numpy as np
 
 from ._baselines import _wrap_delta, as_node_mask, edge_lengths
+from ._graph import check_real
 from ._jit import njit
 
 __all__ = ["SpeedField", "speed_field", "node_velocity", "SPEED_PROFILES"]
@@ -573,7 +574,7 @@ def speed_field(
     k_neighbors : int, optional
         Nodes used by ``"idw"`` (default dim + 1; 1 is winner-takes-all).
     eps : float, default 1e-6
-        Relative regularisation of the normalisation.
+        Relative regularisation of the normalisation, finite and >= 0.
 
     Returns
     -------
@@ -591,6 +592,9 @@ def speed_field(
         raise ValueError(f"profile must be one of {names} or a callable, got {profile!r}")
     if not (np.isfinite(max_speed) and max_speed > 0):
         raise ValueError(f"max_speed must be positive, got {max_speed!r}")
+    eps = check_real(eps, "eps")
+    if not (np.isfinite(eps) and eps >= 0):
+        raise ValueError(f"eps must be finite and >= 0, got {eps!r}")
     is_grid = hasattr(graph, "shape") and hasattr(graph, "axis_conductance")
     if interpolation == "auto":
         interpolation = "multilinear" if is_grid else "idw"

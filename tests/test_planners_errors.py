@@ -3,7 +3,16 @@
 import numpy as np
 import pytest
 
-from planners import Graph, GridGraph, OnlinePlanner, relax, solve_activity
+from planners import (
+    Graph,
+    GridGraph,
+    OnlinePlanner,
+    descent_path,
+    relax,
+    solve_activity,
+    speed_field,
+    streamline,
+)
 
 GRID = GridGraph((6, 7))
 N = GRID.n_nodes
@@ -16,6 +25,11 @@ def _planner_without_goal():
     p = OnlinePlanner(GRID)
     p.set_source(0)
     return p.update()
+
+
+def _streamline(**options):
+    result = solve_activity(GRID, 0, N - 1)
+    return streamline(speed_field(GRID, result), GRID.positions[0], result=result, **options)
 
 
 def _planner_bad_cycles():
@@ -37,6 +51,7 @@ CASES = {
     "neighbors-index": (lambda: GRID.neighbors(N), ValueError, "i must be"),
     "grid-shape": (lambda: GridGraph((4, 0)), ValueError, "shape"),
     "grid-spacing": (lambda: GridGraph((4, 4), spacing=-1.0), ValueError, "spacing"),
+    "grid-shape-fraction": (lambda: GridGraph((5.5, 5)), TypeError, "shape"),
     "grid-periodic-short": (lambda: GridGraph((2, 4), periodic=True), ValueError, "periodic"),
     "grid-periodic-type": (lambda: GridGraph((4, 4), periodic=[1, 0]), TypeError, "periodic"),
     "cell-range": (lambda: GRID.index([6, 0]), ValueError, "cell"),
@@ -70,8 +85,14 @@ CASES = {
     ),
     "boundary": (lambda: solve_activity(GRID, 0, 1, boundary="robin"), ValueError, "boundary"),
     "rtol": (lambda: solve_activity(GRID, 0, 1, rtol=0.0), ValueError, "rtol"),
+    "rtol-type": (lambda: solve_activity(GRID, 0, 1, rtol="x"), TypeError, "rtol"),
     "max-iter": (lambda: solve_activity(GRID, 0, 1, max_iter=0), ValueError, "max_iter"),
     "time-budget": (lambda: solve_activity(GRID, 0, 1, time_budget=-1), ValueError, "time_budget"),
+    "time-budget-type": (
+        lambda: solve_activity(GRID, 0, 1, time_budget="1"),
+        TypeError,
+        "time_budget",
+    ),
     "initial-shape": (
         lambda: solve_activity(GRID, 0, 1, initial=np.zeros(3)),
         ValueError,
@@ -88,6 +109,30 @@ CASES = {
         "graph",
     ),
     "positions-too-large": (lambda: GridGraph((10**6, 10**6)).positions, MemoryError, "graph"),
+    # speed fields and paths
+    "speed-eps-nan": (
+        lambda: speed_field(GRID, solve_activity(GRID, 0, 1), eps=np.nan),
+        ValueError,
+        "eps",
+    ),
+    "speed-eps-type": (
+        lambda: speed_field(GRID, solve_activity(GRID, 0, 1), eps="x"),
+        TypeError,
+        "eps",
+    ),
+    "descent-tolerance-nan": (
+        lambda: descent_path(GRID, solve_activity(GRID, 0, 1), tolerance=np.nan),
+        ValueError,
+        "tolerance",
+    ),
+    "streamline-goal-range": (lambda: _streamline(goal=10**6), ValueError, "goal node index"),
+    "streamline-goal-type": (lambda: _streamline(goal="x"), TypeError, "goal"),
+    "streamline-step-inf": (lambda: _streamline(step=np.inf), ValueError, "step"),
+    "streamline-stall-nan": (
+        lambda: _streamline(stall_tolerance=np.nan),
+        ValueError,
+        "stall_tolerance",
+    ),
     # relax
     "relax-rate": (lambda: relax(GRID, 0, 1, rate=0.3), ValueError, "rate"),
     "relax-steps": (lambda: relax(GRID, 0, 1, steps=-1), ValueError, "steps"),
