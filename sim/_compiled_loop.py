@@ -56,7 +56,7 @@ from sim._controllers import (
 )
 from sim._jit import njit
 from sim._loop import INTEGRATORS, ArmReached
-from sim._plants import Arm, Bioreactor
+from sim._plants import CROSSED_C1, Arm, Bioreactor, crossed_pole
 from sim._result import SimulationResult
 from sim._speed_fields import ArmAccelerationField, LinearSpeedField, PDAccelerationField
 
@@ -68,6 +68,8 @@ SF_LINEAR, SF_ARM_ACCELERATION, SF_PD = 0, 1, 2
 STOP_NONE, STOP_ARM_REACHED = 0, 1
 STATUS_COMPLETED, STATUS_REACHED, STATUS_DIVERGED_STATE, STATUS_DIVERGED_CONTROL = 0, 1, 2, 3
 STATUS_LEFT_DOMAIN = 4  # the bioreactor model's singular line c1 = 0 (as the NumPy twin)
+# a step across c1 = 0 or across the pole c2 = 1 + β (Bioreactor.step_leaves_model)
+STATUS_CROSSED_C1, STATUS_CROSSED_POLE = 5, 6
 
 # Exact types only: a user's subclass may override a method the kernel cannot see.
 _PLANT_TYPES = {Bioreactor: PLANT_BIOREACTOR, Arm: PLANT_ARM}
@@ -329,6 +331,15 @@ def _closed_loop(codes, reals, plant_params, change_steps, phi_params, sf_target
             status = STATUS_DIVERGED_STATE
             steps_done = i + 1
             break
+        if plant == PLANT_BIOREACTOR:
+            pole = 1.0 + p[0]
+            if (x[0] > 0.0) != (x_new[0] > 0.0):
+                status = STATUS_CROSSED_C1
+            elif (x[1] < pole) != (x_new[1] < pole):
+                status = STATUS_CROSSED_POLE
+            if status != STATUS_COMPLETED:
+                steps_done = i + 1
+                break
         for j in range(nx):
             x[j] = x_new[j]
         x_index = i + 1
@@ -478,8 +489,14 @@ def run_compiled(p) -> SimulationResult:
     else:
         t_final = steps_done * h
         status = "diverged"
-        message = (f"the state left the domain of the model at t = {t_final:.6g}: c is on the "
-                   "singular line c1 = 0 of B(c)")
+        if status_code == STATUS_LEFT_DOMAIN:
+            why = "c is on the singular line c1 = 0 of B(c)"
+        elif status_code == STATUS_CROSSED_C1:
+            why = CROSSED_C1
+        else:  # the pole of the parameters in force at the last step
+            row = int(np.searchsorted(change_steps, steps_done - 1, side="right"))
+            why = crossed_pole(plant_params[row, 0])
+        message = f"the state left the domain of the model at t = {t_final:.6g}: {why}"
     return SimulationResult(
         t=out_t[:n_rec].copy(), state=out_x[:n_rec].copy(), control=out_u[:n_rec].copy(),
         integrator=out_w[:n_rec].copy(), tracking_error=out_e[:n_rec].copy(), status=status,

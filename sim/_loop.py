@@ -8,8 +8,9 @@ hold) until the next tick. One step ``i`` (time ``t_i = i h``):
 2. at a control tick (``i % n == 0``): measure q̇ (:mod:`sim._sensors`), let an adapting Φ̂
    observe ``(q, q̇_meas, u_held)``, compute the control ``u`` (:mod:`sim._controllers`);
 3. record (every ``record_every`` steps);
-4. integrate one step with ``u`` held; stop on divergence (a non-finite state or
-   ``max |x| > divergence_bound``) or when ``stop(t, x)`` holds.
+4. integrate one step with ``u`` held; stop on divergence (a non-finite state,
+   ``max |x| > divergence_bound``, or a step that ``plant.step_leaves_model``: across a set
+   no solution crosses, such as the bioreactor's pole) or when ``stop(t, x)`` holds.
 
 The Python engine (:func:`_run_python`) is the slow, obvious reference that accepts any plant,
 controller, Φ̂, speed field and stop condition; the compiled engine
@@ -298,6 +299,12 @@ def _run_python(p: _Problem) -> SimulationResult:
             status = "diverged"
             message = (f"state diverged at t = {(i + 1) * h:.6g} (non-finite or beyond "
                        f"{p.bound:g})")
+            steps_done, t_final = i + 1, (i + 1) * h
+            break
+        crossing = plant.step_leaves_model(x, x_new)
+        if crossing is not None:
+            status = "diverged"
+            message = f"the state left the domain of the model at t = {(i + 1) * h:.6g}: {crossing}"
             steps_done, t_final = i + 1, (i + 1) * h
             break
         x = x_new

@@ -23,7 +23,7 @@ import numpy as np
 from sim._arm import ArmParams, arm_forward_dynamics
 from sim._bioreactor import BioreactorParams, bioreactor_rhs
 
-__all__ = ["PLANTS", "Arm", "Bioreactor", "Plant", "make_plant"]
+__all__ = ["CROSSED_C1", "PLANTS", "Arm", "Bioreactor", "Plant", "crossed_pole", "make_plant"]
 
 
 class Plant:
@@ -93,6 +93,12 @@ class Plant:
         """``ẏ`` given ``x`` and ``ẋ``: the exact value of the measured q̇ of Φ̂."""
         raise NotImplementedError
 
+    def step_leaves_model(self, x: np.ndarray, x_new: np.ndarray) -> str | None:
+        """Why the integration step ``x -> x_new`` cannot follow the model's flow (it
+        crossed a set that no solution crosses: the step was too long for the state's
+        speed there), or None. The closed loop stops there with the status "diverged"."""
+        return None
+
 
 class Bioreactor(Plant):
     """The bioreactor of Eq. 9; ``x = c = (c1, c2)``, control ``(u, feed)``."""
@@ -115,6 +121,26 @@ class Bioreactor(Plant):
 
     def measured_derivative(self, x, xdot):
         return xdot
+
+    def step_leaves_model(self, x, x_new):
+        # c1 = 0 is invariant (ċ1 has the factor c1), and near the pole c2 = 1 + β the
+        # growth term drives c2 away from it on either side: a step across either is
+        # the integrator's, not the model's (twin of the compiled loop's check)
+        if (x[0] > 0.0) != (x_new[0] > 0.0):
+            return CROSSED_C1
+        pole = 1.0 + self.params.beta
+        if (x[1] < pole) != (x_new[1] < pole):
+            return crossed_pole(self.params.beta)
+        return None
+
+
+CROSSED_C1 = "the step crossed the line c1 = 0, which no solution of Eq. 9 crosses"
+
+
+def crossed_pole(beta):
+    """The message of a bioreactor step across its pole (both engines)."""
+    return (f"the step crossed the pole c2 = 1 + beta = {1.0 + beta:g} of Eq. 9, which no "
+            "solution crosses")
 
 
 class Arm(Plant):

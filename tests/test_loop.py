@@ -234,6 +234,27 @@ def test_divergence_stops_with_status_time_and_finite_arrays(engine):
     assert result.t[-1] < result.t_final
 
 
+@pytest.mark.parametrize("target, crossed", [((0.1, 1.5), "pole c2 = 1 + beta = 1.02"),
+                                             ((-0.1, 0.5), "line c1 = 0")])
+def test_a_step_across_an_invariant_set_of_the_bioreactor_stops_the_run(target, crossed):
+    # SDS chasing a set point beyond the pole c2 = 1 + beta (or with c1 < 0) pushes the
+    # state against a set that no solution of Eq. 9 crosses: the step that jumps it is the
+    # integrator's artefact, and the run ends there, the same in both engines
+    # (λ = 1: at 0.3 the state creeps up to the pole, c2 = 1.0102 after 20 s, and stays)
+    field = sim.LinearSpeedField(np.array(target), 1.0)
+    runs = [sim.simulate("bioreactor", sim.FirstOrderSDS(_bio_phi(), field, 1.0), C0, 20.0,
+                         control_period=0.5, initial_control=[0.7688, 0.0004], engine=engine)
+            for engine in ("compiled", "python")]
+    for result in runs:
+        assert result.status == "diverged" and crossed in result.message, result.message
+        assert f"{result.t_final:.6g}" in result.message
+        # every recorded state is on the start's side of both sets
+        assert np.all(result.state[:, 0] > 0.0) and np.all(result.state[:, 1] < 1.02)
+    compiled, python = runs
+    assert compiled.message == python.message and compiled.n_steps == python.n_steps
+    np.testing.assert_allclose(compiled.state, python.state, rtol=1e-9, atol=1e-12)
+
+
 def test_record_every_keeps_the_last_state():
     result = sim.simulate("arm", sim.ArmSDS(ARM_PHI, THETA_D, **ARM_GAINS), X0_ARM, 1.005,
                           record_every=10)
