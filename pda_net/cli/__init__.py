@@ -31,7 +31,10 @@ def build_parser():
     parser = argparse.ArgumentParser(
         prog="pda-net",
         description="Self-organising path planning and SDS robust control "
-                    "(Szepesvári & Lőrincz): reproduce, simulate, plan, train, evaluate.")
+                    "(Szepesvári & Lőrincz): reproduce, simulate, plan, train, evaluate.",
+        epilog="Outputs are checked before any work starts: the folder of an output file "
+               "must exist; a figure folder (reproduce/evaluate --out) is created if its "
+               "parent exists. See pda-net COMMAND --help.")
     sub = parser.add_subparsers(dest="command", required=True)
     for name, (module, help_text) in _available().items():
         sub_parser = sub.add_parser(name, help=help_text, description=help_text)

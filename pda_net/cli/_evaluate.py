@@ -14,9 +14,12 @@ import sys
 
 
 def add_arguments(parser):
+    from pda_net.cli._paths import FILE_RULE, FOLDER_RULE
+
     parser.add_argument("model", help="model file written by pda-net train")
-    parser.add_argument("--json", required=True, help="JSON file to write ('-' for stdout)")
-    parser.add_argument("--out", default=None, help="folder for the figures")
+    parser.add_argument("--json", required=True,
+                        help=f"JSON file to write ('-' for stdout; {FILE_RULE}, or be --out)")
+    parser.add_argument("--out", default=None, help=f"folder for the figures ({FOLDER_RULE})")
     parser.add_argument("--plant", choices=("bioreactor", "arm"), default=None,
                         help="the plant (default: the one stored in the model)")
     parser.add_argument("--heldout", type=int, default=2000, help="held-out triples")
@@ -81,7 +84,12 @@ def run(args) -> int:
 
     from pda_net._evaluation import evaluate_network, learning_curves
     from pda_net._io import load_network
+    from pda_net.cli._paths import check_output_file, check_output_folder
 
+    if args.out:
+        check_output_folder(args.out, "--out")
+    check_output_file(args.json, "--json", stdout=True,
+                      created_folders=[args.out] if args.out else [])
     network = load_network(args.model)
     state = network.training_state_ or {}
     plant = args.plant or state.get("plant")

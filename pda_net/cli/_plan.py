@@ -20,11 +20,12 @@ with ``--boundary dirichlet`` in mazes, whose map is flat to round-off far from 
 from __future__ import annotations
 
 import json
-import os
 import sys
 
 
 def add_arguments(parser):
+    from pda_net.cli._paths import FILE_RULE
+
     source = parser.add_mutually_exclusive_group(required=True)
     source.add_argument("--map", metavar="PNG", help="map image; dark pixels are obstacles")
     source.add_argument("--maze", metavar="SIZE", type=int,
@@ -55,10 +56,11 @@ def add_arguments(parser):
     parser.add_argument("--method", default="auto", help="equilibrium solver (default: auto)")
     parser.add_argument("--rtol", type=float, default=1e-8,
                         help="relative residual of the solve (default: 1e-8)")
-    parser.add_argument("--out", metavar="FIG.png", help="write a figure of the plan")
+    parser.add_argument("--out", metavar="FIG.png",
+                        help=f"write a figure of the plan ({FILE_RULE})")
     parser.add_argument("--field", choices=("quiver", "streamplot"), default="quiver",
                         help="how the figure draws the speed field (default: quiver)")
-    parser.add_argument("--json", metavar="FILE", help="write the numbers as JSON")
+    parser.add_argument("--json", metavar="FILE", help=f"write the numbers as JSON ({FILE_RULE})")
     parser.add_argument("--quiet", action="store_true", help="print nothing on success")
 
 
@@ -110,13 +112,14 @@ def run(args):
     import numpy as np
 
     import planners
+    from pda_net.cli._paths import check_output_file
 
     if not 0 < args.rtol < 1:
         raise ValueError(f"--rtol must be in (0, 1), got {args.rtol}")
-    if args.out is not None and not os.path.isdir(os.path.dirname(os.path.abspath(args.out))):
-        raise FileNotFoundError(f"--out: directory of {args.out} does not exist")
-    if args.json is not None and not os.path.isdir(os.path.dirname(os.path.abspath(args.json))):
-        raise FileNotFoundError(f"--json: directory of {args.json} does not exist")
+    if args.out is not None:
+        check_output_file(args.out, "--out")
+    if args.json is not None:
+        check_output_file(args.json, "--json")
     blocked = _build_map(args)
     start = _cell(blocked, args.start, "start", 0)
     goal = _cell(blocked, args.goal, "goal", -1)

@@ -28,12 +28,15 @@ TARGETS = ("bioreactor", "arm", "lambda-sweep", "all")
 
 
 def add_arguments(parser):
+    from pda_net.cli._paths import FILE_RULE, FOLDER_RULE
+
     parser.add_argument("target", choices=TARGETS, help="which experiments to run")
     parser.add_argument("--out", metavar="DIR", default="out",
-                        help="directory of the PNG figures (default: out)")
+                        help=f"directory of the PNG figures ({FOLDER_RULE}; default: out)")
     parser.add_argument("--no-figures", action="store_true", help="do not draw figures")
     parser.add_argument("--json", metavar="FILE",
-                        help="write the numbers as JSON ('-': standard output)")
+                        help=f"write the numbers as JSON ('-': standard output; {FILE_RULE}, "
+                             "or be --out)")
     parser.add_argument("--quick", action="store_true",
                         help="the short version (CI): same code path, shorter runs")
     parser.add_argument("--no-progress", action="store_true", help="no progress bar")
@@ -79,6 +82,7 @@ def _print_sweep(sweep, out):
 
 
 def run(args) -> int:
+    from pda_net.cli._paths import check_output_file, check_output_folder
     from sim.experiments import (
         run_arm_experiment,
         run_bioreactor_experiment,
@@ -86,6 +90,11 @@ def run(args) -> int:
         save_figures,
     )
 
+    figure_folders = [] if args.no_figures else [args.out]
+    if not args.no_figures:
+        check_output_folder(args.out, "--out")
+    if args.json:
+        check_output_file(args.json, "--json", stdout=True, created_folders=figure_folders)
     # with --json - the JSON owns standard output; the human-readable report goes to stderr
     out = sys.stderr if args.json == "-" else sys.stdout
     progress = not args.no_progress and not args.quiet

@@ -55,6 +55,8 @@ _DEFAULTS = {
 
 
 def add_arguments(parser):
+    from pda_net.cli._paths import FILE_RULE
+
     parser.add_argument("--plant", choices=("bioreactor", "arm"), required=True)
     parser.add_argument("--preset", choices=("nominal", "perturbed"),
                         help="arm parameters (default nominal); not for the bioreactor")
@@ -89,7 +91,8 @@ def add_arguments(parser):
     parser.add_argument("--stop-tolerance", type=float,
                         help="arm: stop when Σ|θ − θd| + Σ|θ̇| < this (e.g. 0.05)")
     parser.add_argument("--record-every", type=int, default=1, help="record every N steps")
-    parser.add_argument("--output", metavar="FILE", help="write the trajectory (.npz or .json)")
+    parser.add_argument("--output", metavar="FILE",
+                        help=f"write the trajectory (.npz or .json; {FILE_RULE})")
     parser.add_argument("--quiet", action="store_true", help="print nothing on success")
 
 
@@ -136,6 +139,7 @@ def build(args):
     import numpy as np
 
     import sim
+    from pda_net.cli._paths import check_output_file
     from sim.experiments import GAINS
 
     plant_name = args.plant
@@ -248,8 +252,10 @@ def build(args):
         if plant_name != "arm":
             raise ValueError("--stop-tolerance is for the arm only")
         stop = sim.ArmReached(target, args.stop_tolerance)
-    if args.output is not None and not args.output.endswith((".npz", ".json")):
-        raise ValueError(f"--output must end in .npz or .json, got {args.output!r}")
+    if args.output is not None:
+        if not args.output.endswith((".npz", ".json")):
+            raise ValueError(f"--output must end in .npz or .json, got {args.output!r}")
+        check_output_file(args.output, "--output")
     kwargs = {
         "duration": args.duration if args.duration is not None else defaults["duration"],
         "step": args.step,

@@ -25,6 +25,8 @@ _FRESH_DEFAULTS = {"nodes": 100, "samples": 40000, "seed": 0, "batch_size": 1000
 
 
 def add_arguments(parser):
+    from pda_net.cli._paths import FILE_RULE
+
     on_resume = "; on --resume: the checkpoint's"
     parser.add_argument("--plant", choices=("bioreactor", "arm"), default=None,
                         help="plant to explore (required unless --resume)")
@@ -35,7 +37,8 @@ def add_arguments(parser):
                              f"40000{on_resume}; on --resume a larger value trains further)")
     parser.add_argument("--seed", type=int, default=None,
                         help=f"seed of exploration and network (default 0{on_resume})")
-    parser.add_argument("--out", required=True, help="model file (.npz); also the checkpoint")
+    parser.add_argument("--out", required=True,
+                        help=f"model file (.npz); also the checkpoint ({FILE_RULE})")
     parser.add_argument("--batch-size", type=int, default=None,
                         help=f"samples per batch (default 1000{on_resume}; fixed for a run)")
     parser.add_argument("--checkpoint-every", type=int, default=10000,
@@ -114,7 +117,9 @@ def run(args) -> int:
     from pda_net._exploration import Exploration
     from pda_net._io import load_network, save_network
     from pda_net._network import PDANetwork
+    from pda_net.cli._paths import check_output_file
 
+    check_output_file(args.out, "--out")
     for key, minimum in (("nodes", 3), ("samples", 1), ("batch_size", 1),
                          ("geometry_samples", 1)):
         if getattr(args, key) is not None:
