@@ -1,6 +1,7 @@
 """``pda-net plan``: the JSON it writes is a correct plan on the map it was given."""
 
 import json
+import re
 
 import numpy as np
 import pytest
@@ -108,7 +109,21 @@ def test_png_map_without_a_way_across_is_unreachable(tmp_path):
         (["--maze", "15", "--start", "-1", "3"], "outside the map"),
         (["--map", "no/such/map.png"], "not found"),
         (["--maze", "15", "--start", "1", "1", "--goal", "1", "1"], "same cell"),
-        (["--maze", "2"], "at least 3"),
+        (["--maze", "2"], "--maze SIZE must be at least 3"),
+        (["--maze", "-5"], "--maze SIZE must be at least 3, got -5"),
+        (["--random-blocks", "2"], "--random-blocks SIZE must be at least 3"),
+        (["--maze", "15", "--seed", "-1"], "--seed must be >= 0, got -1"),
+        (["--random-blocks", "32", "--density", "1.5"], "--density must be in [0, 0.9]"),
+        (["--maze", "15", "--method", "foo"], "--method must be 'auto' or one of"),
+        # options that have no effect on this map source or output
+        (["--maze", "15", "--threshold", "0.3"], "--threshold is for --map only"),
+        (["--maze", "15", "--density", "0.1"], "--density is for --random-blocks only"),
+        (["--random-blocks", "15", "--maze-kind", "dfs"], "--maze-kind is for --maze only"),
+        (["--random-blocks", "15", "--corridor", "2"], "--corridor is for --maze only"),
+        (["--maze", "15", "--maze-kind", "serpentine", "--seed", "3"],
+         "--seed has no effect on a serpentine maze"),
+        (["--maze", "15", "--field", "streamplot"], "--field is for the --out figure only"),
+        (["--maze", "15", "--out", "plan.txt"], "--out: the extension of plan.txt names no"),
         (["--maze", "15", "--rtol", "2"], "--rtol"),
         (["--maze", "15", "--json", "no/such/dir/x.json"], "does not exist"),
         # 10^10 cells: refused at once, before the maze generator would run for minutes
@@ -116,11 +131,93 @@ def test_png_map_without_a_way_across_is_unreachable(tmp_path):
         (["--random-blocks", "100000"], "more than this machine's memory"),
     ],
     ids=["start-obstacle", "goal-range", "start-negative", "missing-file", "same-cell",
-         "tiny-maze", "bad-rtol", "bad-json-dir", "huge-maze", "huge-blocks"],
+         "tiny-maze", "negative-maze", "tiny-blocks", "negative-seed", "density-range",
+         "unknown-method", "threshold-without-map", "density-without-blocks",
+         "maze-kind-with-blocks", "corridor-with-blocks", "seed-of-serpentine",
+         "field-without-out", "out-extension", "bad-rtol", "bad-json-dir", "huge-maze",
+         "huge-blocks"],
 )
-def test_plan_reports_clear_errors(capsys, argv, fragment):
+def test_plan_reports_clear_errors(capsys, monkeypatch, argv, fragment):
+    import planners
+
+    def solve(*args, **kwargs):
+        raise AssertionError("solved before the options were checked")
+
+    monkeypatch.setattr(planners, "solve_activity", solve)
     assert main(["plan", *argv]) == 2
     assert fragment in capsys.readouterr().err
+
+
+def test_map_options_are_checked_for_a_png_map(tmp_path, capsys):
+    image = tmp_path / "room.png"
+    _write_png(image, np.zeros((8, 8), dtype=bool))
+    cases = [
+        (["--threshold", "2"], "--threshold must be in (0, 1), got 2.0"),
+        (["--seed", "1"], "--seed has no effect on a --map image"),
+    ]
+    for argv, fragment in cases:
+        assert main(["plan", "--map", str(image), *argv]) == 2
+        assert fragment in capsys.readouterr().err
+
+
+@pytest.mark.parametrize(
+    ("start", "goal", "fragment"),
+    [
+        (None, None, "the map (1 x 1) has a single free cell, (0, 0): a plan needs two"),
+        (None, (0, 0), "--goal 0 0 is the first free cell, the default of --start"),
+        ((0, 0), None, "--start 0 0 is the last free cell, the default of --goal"),
+    ],
+    ids=["both-defaulted", "start-defaulted", "goal-defaulted"],
+)
+def test_a_map_with_one_free_cell_is_named_as_such(tmp_path, capsys, start, goal, fragment):
+    image = tmp_path / "tiny.png"
+    _write_png(image, np.zeros((1, 1), dtype=bool))
+    argv = ["plan", "--map", str(image)]
+    argv += ["--start", *map(str, start)] if start else []
+    argv += ["--goal", *map(str, goal)] if goal else []
+    assert main(argv) == 2
+    assert fragment in capsys.readouterr().err
+
+
+def test_json_dash_is_standard_output(tmp_path, capsys, monkeypatch):
+    # as in pda-net reproduce and evaluate: stdout is exactly the JSON, the report goes to
+    # stderr, and no file named "-" appears
+    monkeypatch.chdir(tmp_path)
+    assert main(["plan", "--maze", "21", "--seed", "7", "--start", "1", "1", "--goal", "19",
+                 "19", "--json", "-", "--out", "plan.png"]) == 0
+    captured = capsys.readouterr()
+    _check_plan(json.loads(captured.out), dfs_maze(21, seed=7), (1, 1), (19, 19))
+    assert "harmonic path length" in captured.err
+    assert sorted(p.name for p in tmp_path.iterdir()) == ["plan.png"]
+
+
+def test_a_stuck_descent_names_its_cell_once(tmp_path, capsys):
+    # --boundary dirichlet in a serpentine: the map is flat to round-off far from the goal,
+    # so the descent stops (exit 1, see the module docstring)
+    from planners import serpentine_maze
+
+    code, report = _plan(tmp_path, "--maze", "20", "--maze-kind", "serpentine", "--corridor",
+                         "2", "--boundary", "dirichlet")
+    assert code == 1 and report["reachable"] and report["path"] == []
+    capsys.readouterr()
+    assert main(["plan", "--maze", "20", "--maze-kind", "serpentine", "--corridor", "2",
+                 "--boundary", "dirichlet"]) == 1
+    captured = capsys.readouterr()
+    text = captured.out + captured.err
+    assert text.count("no strictly lower free neighbour") == 1
+    assert "node" not in text
+    match = re.search(r"stopped at cell \((\d+), (\d+)\)", captured.err)
+    # the library's own descent stops at that cell (its flat index in row-major order)
+    from planners import descent_path, solve_activity
+
+    blocked = serpentine_maze(20, corridor=2, wall=2)
+    free = np.argwhere(~blocked)
+    graph = GridGraph(blocked.shape)
+    start, goal = graph.index(free[0]), graph.index(free[-1])
+    result = solve_activity(graph, start, goal, blocked, boundary="dirichlet", rtol=1e-8)
+    path = descent_path(graph, result, start)
+    assert path.status == "stuck"
+    assert (int(match[1]), int(match[2])) == np.unravel_index(path.nodes[-1], blocked.shape)
 
 
 def test_plan_reports_unreadable_and_empty_maps_clearly(tmp_path, capsys):
