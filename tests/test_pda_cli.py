@@ -165,6 +165,15 @@ def test_resume_rejects_settings_that_contradict_the_checkpoint(uninterrupted, t
     assert out.read_bytes() == uninterrupted.read_bytes()  # the checkpoint is untouched
 
 
+def test_resume_of_a_finished_model_says_nothing_is_left(uninterrupted, tmp_path, capsys):
+    out = tmp_path / "copy.npz"
+    out.write_bytes(uninterrupted.read_bytes())
+    assert main(RESUME_ONLY + ["--out", str(out)]) == 0
+    assert capsys.readouterr().out.startswith(
+        f"nothing left to train: {out} has seen all --samples 4000")
+    assert out.read_bytes() == uninterrupted.read_bytes()
+
+
 def test_resume_accepts_the_stored_geometry_samples_spelled_out(uninterrupted, tmp_path):
     # The file stores geometry_samples=None; 1800 is its effective value, so no conflict.
     out = tmp_path / "copy.npz"
@@ -183,3 +192,21 @@ def test_evaluate_errors(tmp_path, capsys):
     assert f"{junk}: not an .npz archive" in capsys.readouterr().err
     assert main(["evaluate", str(tmp_path / "absent.npz"), "--json", "-"]) == 2
     assert "no such model file" in capsys.readouterr().err
+
+
+def test_evaluate_refuses_a_plant_the_model_was_not_trained_on(uninterrupted, tmp_path,
+                                                               capsys):
+    report = tmp_path / "e.json"
+    assert main(["evaluate", str(uninterrupted), "--json", str(report), "--plant", "arm",
+                 "--no-curves"]) == 2
+    assert (f"--plant arm conflicts with the model {uninterrupted}, which was trained on the "
+            "bioreactor") in capsys.readouterr().err
+    # a model file without a training state does not name its plant: the state dimension
+    # still tells the bioreactor (2-D) from the arm (3-D)
+    from pda_net._io import load_network, save_network
+
+    bare = save_network(load_network(uninterrupted), tmp_path / "bare.npz")
+    assert main(["evaluate", str(bare), "--json", str(report), "--plant", "arm",
+                 "--no-curves"]) == 2
+    assert "--plant arm: the model" in capsys.readouterr().err
+    assert not report.exists()

@@ -85,14 +85,21 @@ BAD_INPUT = [
     (["--plant", "arm", "--param", "X=3"], "unknown parameter 'X'"),
     (["--plant", "arm", "--param", "M2"], "NAME=VALUE"),
     (["--plant", "arm", "--param", "M2=heavy"], "not a number"),
-    (["--plant", "arm", "--param", "M2=-1"], "M2 must be > 0"),
+    # the parameters' own range checks, naming the option that set the parameter
+    (["--plant", "arm", "--param", "M2=-1"], "--param: M2 must be > 0"),
+    (["--plant", "arm", "--model-param", "M2=-1"], "--model-param: M2 must be > 0"),
     (["--plant", "arm", "--model-param", "k=nan"], "must be finite"),
     (["--plant", "bioreactor", "--preset", "perturbed"], "--preset is for the arm only"),
     (["--plant", "bioreactor", "--controller", "computed-torque"], "for the arm only"),
     (["--plant", "bioreactor", "--initial", "0.1", "0.2", "0.3"], "--initial takes 2"),
     (["--plant", "arm", "--initial", "0.1", "0.2"], "--initial takes 3 or 6"),
     (["--plant", "arm", "--target", "0.1", "inf", "0.2"], "--target must be finite"),
-    (["--plant", "bioreactor", "--control-period", "0.033"], "whole multiple of step"),
+    (["--plant", "bioreactor", "--control-period", "0.033"],
+     "--control-period 0.033 must be a whole multiple of --step 0.01"),
+    (["--plant", "arm", "--control-period", "0.015"],
+     "--control-period 0.015 must be a whole multiple of --step 0.01"),
+    (["--plant", "bioreactor", "--step", "0.03"],
+     "the bioreactor's default --control-period 0.5 must be a whole multiple of --step 0.03"),
     (["--plant", "bioreactor", "--step", "0"], "--step must be finite and > 0"),
     (["--plant", "arm", "--duration", "-1"], "--duration must be finite and > 0"),
     (["--plant", "arm", "--feedback-gain", "nan"], "--feedback-gain must be finite"),
@@ -115,6 +122,12 @@ BAD_INPUT = [
 def test_bad_input_is_a_clear_error(argv, fragment, capsys):
     assert main(["simulate", *argv]) == 2
     assert fragment in capsys.readouterr().err
+
+
+def test_summary_says_the_outcome_once(capsys):
+    assert main(["simulate", "--plant", "arm", "--duration", "1"]) == 0
+    first = capsys.readouterr().out.splitlines()[0]
+    assert first == "arm / sds: completed 100 steps; t_final = 1 s"
 
 
 @pytest.mark.parametrize("argv", [["--plant", "moon"], ["--plant", "arm", "--controller",

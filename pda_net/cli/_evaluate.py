@@ -92,7 +92,12 @@ def run(args) -> int:
                       created_folders=[args.out] if args.out else [])
     network = load_network(args.model)
     state = network.training_state_ or {}
-    plant = args.plant or state.get("plant")
+    stored = state.get("plant")
+    if args.plant is not None and stored is not None and args.plant != stored:
+        raise ValueError(f"--plant {args.plant} conflicts with the model {args.model}, which "
+                         f"was trained on the {stored} (leave --plant out to use the stored "
+                         "plant)")
+    plant = args.plant or stored
     if plant not in ("bioreactor", "arm"):
         raise ValueError("the model does not say which plant it learned: pass --plant")
     if args.heldout < 10:
@@ -100,6 +105,11 @@ def run(args) -> int:
     if network.phase_ != "pda":
         raise ValueError(f"{args.model}: the network is still in its development phase "
                          f"({network.n_samples_seen_} samples); train it further first")
+    # a model without a stored plant: its state dimension still tells the plants apart
+    dim = 2 if plant == "bioreactor" else 3
+    if network.state_dim != dim:
+        raise ValueError(f"--plant {plant}: the model {args.model} has {network.state_dim}-D "
+                         f"states, the {plant} {dim}-D")
     result = evaluate_network(network, plant, n_heldout=args.heldout)
     report = result.to_json()
     curves = None

@@ -114,7 +114,12 @@ def _parse_assignments(items, option, params):
         if not math.isfinite(number):
             raise ValueError(f"{option} {name} must be finite, got {value!r}")
         changes[name] = number
-    return dataclasses.replace(params, **changes) if changes else params
+    if not changes:
+        return params
+    try:
+        return dataclasses.replace(params, **changes)
+    except ValueError as exc:  # the parameters' own range checks
+        raise ValueError(f"{option}: {exc}") from exc
 
 
 def _vector(values, option, sizes):
@@ -132,6 +137,18 @@ def _positive(value, option):
     if value is not None and not (math.isfinite(value) and value > 0):
         raise ValueError(f"{option} must be finite and > 0, got {value}")
     return value
+
+
+def _check_control_period(control_period, step, defaulted, plant_name):
+    """sim.simulate's rule (a whole multiple of the step, to a relative 1e-9), named for the
+    command line's options."""
+    ratio = control_period / step
+    substeps = round(ratio)
+    if substeps < 1 or abs(ratio - substeps) > 1e-9 * max(1.0, ratio):
+        given = (f"the {plant_name}'s default --control-period {control_period:g}" if defaulted
+                 else f"--control-period {control_period:g}")
+        raise ValueError(f"{given} must be a whole multiple of --step {step:g} (their ratio is "
+                         f"{ratio:.12g})")
 
 
 def build(args):
@@ -256,11 +273,13 @@ def build(args):
         if not args.output.endswith((".npz", ".json")):
             raise ValueError(f"--output must end in .npz or .json, got {args.output!r}")
         check_output_file(args.output, "--output")
+    control_period = (args.control_period if args.control_period is not None
+                      else max(defaults["control_period"], args.step))
+    _check_control_period(control_period, args.step, args.control_period is None, plant_name)
     kwargs = {
         "duration": args.duration if args.duration is not None else defaults["duration"],
         "step": args.step,
-        "control_period": (args.control_period if args.control_period is not None
-                           else max(defaults["control_period"], args.step)),
+        "control_period": control_period,
         "integrator": args.integrator,
         "sensor": sensor,
         "stop": stop,
@@ -281,7 +300,10 @@ def run(args) -> int:
         result.save(args.output)
     if not args.quiet or result.status == "diverged":
         with np.printoptions(precision=6, suppress=False):
-            print(f"{args.plant} / {args.controller}: {result.status} ({result.message}); "
+            # the message names the status itself in most cases ("completed 2000 steps")
+            outcome = (result.message if result.status in result.message
+                       else f"{result.status} ({result.message})")
+            print(f"{args.plant} / {args.controller}: {outcome}; "
                   f"t_final = {result.t_final:g} s", file=sys.stdout)
             print(f"  final state   {result.state[-1]}", file=sys.stdout)
             print(f"  final control {result.control[-1]}", file=sys.stdout)

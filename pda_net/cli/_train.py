@@ -162,6 +162,14 @@ def run(args) -> int:
         save_network(net, args.out,
                      training=_training_state(args, batch_size, n_done, explorer, complete))
 
+    if args.resume and done == args.samples:
+        if not state.get("complete"):  # a checkpoint written just as the last batch ended
+            save(network, done, exploration, True)
+        print(f"nothing left to train: {args.out} has seen all --samples {args.samples} "
+              f"({network.nodes_.shape[0]} nodes, {network.edges_.shape[0]} lateral "
+              "connections); give a larger --samples to train further")
+        return 0
+
     bar = tqdm(total=args.samples, initial=done, unit="sample", desc=f"train {args.plant}",
                disable=args.no_progress or not sys.stderr.isatty())
     last_checkpoint = done
