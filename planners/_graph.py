@@ -12,6 +12,29 @@ from scipy.sparse import csgraph
 
 __all__ = ["Graph", "check_blocked", "check_real"]
 
+#: smallest conductance: a normal float (a subnormal one has lost digits, and SuperLU calls
+#: a matrix of them exactly singular)
+MIN_CONDUCTANCE = float(np.finfo(float).tiny)
+#: largest total conductance of a graph: half the largest float, so the Laplacian's diagonal
+#: (which counts each conductance at both ends) sums to a finite number, and so does every
+#: sum over edges the solvers form (a node's degree, the entries of coarse levels)
+MAX_TOTAL_CONDUCTANCE = float(np.finfo(float).max) / 2
+
+
+def check_conductance_range(conductance, counts, what):
+    """``ValueError`` beginning with ``what`` unless the conductances (ndarray, each held
+    by ``counts`` edges) are normal floats of a total at most
+    :data:`MAX_TOTAL_CONDUCTANCE`."""
+    low = float(np.min(conductance)) if conductance.size else MIN_CONDUCTANCE
+    if not low >= MIN_CONDUCTANCE:
+        raise ValueError(f"{what} must be at least {MIN_CONDUCTANCE:.4g} (a normal float), "
+                         f"got {low:.4g}")
+    with np.errstate(over="ignore"):
+        total = float(np.sum(conductance * np.asarray(counts, dtype=float)))
+    if not total <= MAX_TOTAL_CONDUCTANCE:
+        raise ValueError(f"{what} must sum to at most {MAX_TOTAL_CONDUCTANCE:.4g} over all "
+                         f"edges (half the largest float), got {total:.4g}")
+
 
 def check_real(value, name):
     """``value`` as a float; ``TypeError`` naming the argument unless it is a real number (a
@@ -54,7 +77,10 @@ class Graph:
         Duplicates (in either orientation) are merged into one edge whose conductance is the
         sum of theirs (parallel connections add, as in the Laplacian of a multigraph).
     conductance : array_like of shape (n_edges,), optional
-        Positive conductance of each edge; default 1.
+        Positive conductance of each edge; default 1. Each (after merging duplicates) must be
+        a normal float, at least ``MIN_CONDUCTANCE`` (2.2e-308), and their total at most
+        ``MAX_TOTAL_CONDUCTANCE`` (9e307, half the largest float), so that no sum over edges
+        overflows; the map does not depend on a common scale of the conductances.
 
     Attributes
     ----------
@@ -104,6 +130,7 @@ class Graph:
         key = lo * n + hi
         unique, inverse = np.unique(key, return_inverse=True)
         merged = np.bincount(inverse, weights=c, minlength=unique.size)
+        check_conductance_range(merged, 1, "conductance")
         self._positions = pos
         self._edges = np.stack([unique // n, unique % n], axis=1).astype(np.int64)
         self._conductance = merged

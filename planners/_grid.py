@@ -15,7 +15,7 @@ import scipy.sparse as sp
 from scipy.sparse import csgraph
 
 from ._degree import grid_degree
-from ._graph import Graph, _check_node, check_blocked
+from ._graph import Graph, _check_node, check_blocked, check_conductance_range
 
 __all__ = ["GridGraph", "available_memory_bytes"]
 
@@ -46,6 +46,21 @@ def _per_axis(value, d, name, kind):
     return arr
 
 
+def axis_conductance(spacing):
+    """``prod(spacing) / spacing[k]**2`` per axis, ndarray of shape (dim,), as the product of
+    the other axes' spacings over axis k's, with mantissas and exponents taken apart: no
+    intermediate product over- or underflows when the result is representable (spacing 1e-120
+    in 3-D gives 1e-120, not 1e-360 / 1e-240 = 0)."""
+    mantissa, exponent = np.frexp(spacing)
+    out = np.empty(len(spacing))
+    for k in range(len(spacing)):
+        others = np.arange(len(spacing)) != k
+        scale = int(exponent[others].sum()) - int(exponent[k])
+        with np.errstate(over="ignore", under="ignore"):  # the caller refuses 0 and inf
+            out[k] = np.ldexp(np.prod(mantissa[others]) / mantissa[k], scale)
+    return out
+
+
 class GridGraph(Graph):
     """A regular grid of ``prod(shape)`` cells; same interface as :class:`Graph`.
 
@@ -54,7 +69,8 @@ class GridGraph(Graph):
     shape : sequence of int
         Cells per axis, at least 1 each (2-D, 3-D or n-D).
     spacing : float or sequence of float, default 1.0
-        Cell size per axis.
+        Cell size per axis. The conductances it gives must be in the range of a
+        :class:`Graph`'s (normal floats, total at most 9e307), else ``ValueError``.
     origin : float or sequence of float, default 0.0
         Position of the centre of cell (0, ..., 0).
     periodic : bool or sequence of bool, default False
@@ -89,9 +105,14 @@ class GridGraph(Graph):
                 raise ValueError(
                     f"periodic axis {k} needs at least 3 cells, got shape[{k}] = {shape[k]}"
                 )
-        volume = float(np.prod(self._spacing))
-        self._axis_conductance = volume / self._spacing**2
+        self._axis_conductance = axis_conductance(self._spacing)
         self._n_nodes = int(np.prod(shape, dtype=object))
+        check_conductance_range(
+            self._axis_conductance, self.axis_edge_counts(),
+            f"spacing {self._spacing.tolist()}: the axis conductances "
+            f"{self._axis_conductance.tolist()} (the product of the other axes' spacings over "
+            "the axis's own)",
+        )
         self._positions = None
         self._edges = None
         self._conductance = None

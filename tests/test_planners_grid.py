@@ -9,7 +9,7 @@ from hypothesis import given, settings
 from hypothesis import strategies as st
 from scipy.sparse import csgraph
 
-from planners import Graph, GridGraph
+from planners import Graph, GridGraph, solve_activity
 from planners._degree import grid_degree, grid_degree_reference
 
 GRIDS = {
@@ -66,6 +66,47 @@ def test_grid_conductance_is_finite_volume():
     counts = g.axis_edge_counts()
     np.testing.assert_allclose(g.conductance[: counts[0]], 4.0)
     np.testing.assert_allclose(g.conductance[counts[0] :], 0.25)
+
+
+@pytest.mark.parametrize(
+    ("spacing", "expected"),
+    [((1e-300, 1e-300), (1.0, 1.0)), ((1e300, 1e300), (1.0, 1.0)),
+     ((1e-120,) * 3, (1e-120,) * 3), ((1e-150, 1e-100, 1e-120), (1e-70, 1e-170, 1e-130))],
+    ids=["2d-tiny", "2d-huge", "3d-1e-120", "3d-mixed"],
+)
+def test_grid_conductance_of_extreme_spacing(spacing, expected):
+    # prod(spacing) itself under- or overflows in each case; the conductance does not. Three
+    # roundings of the decimal spacings and two of the arithmetic: 5 half-ulps < 1e-15.
+    g = GridGraph((3,) * len(spacing), spacing=spacing)
+    np.testing.assert_allclose(g.axis_conductance, expected, rtol=1e-15)
+    if len(spacing) == 2:
+        assert g.axis_conductance.tolist() == [1.0, 1.0]  # equal spacing in 2-D: exactly 1
+
+
+@pytest.mark.parametrize("method", ["direct", "multigrid"])
+@pytest.mark.parametrize("exponent", [-1000, -400, 400])
+def test_grid_map_scales_exactly_with_power_of_two_spacing(method, exponent):
+    # In 3-D the conductance is the spacing; scaling by a power of two is exact in every
+    # floating-point operation of the solve, so the map is the unit map over 2**exponent
+    shape = (6, 7, 5)
+    unit = solve_activity(GridGraph(shape), 0, 209, method=method)
+    scaled = solve_activity(GridGraph(shape, spacing=2.0**exponent), 0, 209, method=method)
+    assert scaled.status == unit.status == "converged"
+    np.testing.assert_array_equal(np.ldexp(scaled.activity, exponent), unit.activity)
+
+
+@pytest.mark.parametrize("method", ["direct", "amg"])
+@pytest.mark.parametrize("exponent", [-1000, 1000])
+def test_graph_map_scales_exactly_with_power_of_two_conductance(method, exponent):
+    rng = np.random.default_rng(5)
+    positions = rng.random((40, 2))
+    edges = [[i, i + 1] for i in range(39)] + [[i, i + 5] for i in range(35)]
+    conductance = rng.uniform(0.5, 2.0, len(edges))
+    unit = solve_activity(Graph(positions, edges, conductance), 0, 39, method=method)
+    scaled = solve_activity(Graph(positions, edges, np.ldexp(conductance, exponent)), 0, 39,
+                            method=method)
+    assert scaled.status == unit.status == "converged"
+    np.testing.assert_array_equal(np.ldexp(scaled.activity, exponent), unit.activity)
 
 
 @pytest.mark.parametrize("shape, periodic", GRIDS.values(), ids=GRIDS.keys())
