@@ -40,6 +40,18 @@ def _extent(graph):
     return (c0 - hc / 2, c0 + (cols - 0.5) * hc, r0 + (rows - 0.5) * hr, r0 - hr / 2)
 
 
+def _colour_range(values):
+    """(vmin, vmax) of the heat map of live activity values (any shape): the point source
+    makes the map logarithmically peaked at the plant, so the scale runs from the minimum to
+    the 99.5th percentile; (0, 1) when no value is finite (nothing reached)."""
+    values = np.asarray(values, dtype=float).reshape(-1)
+    values = values[np.isfinite(values)]
+    if not values.size:
+        return 0.0, 1.0
+    vmin, vmax = float(values.min()), float(np.percentile(values, 99.5))
+    return vmin, max(vmax, vmin + 1e-12)
+
+
 def _axes(ax):
     if ax is None:
         plt = _pyplot()
@@ -73,13 +85,9 @@ def plot_activity(graph, result, blocked=None, *, ax=None, cmap="viridis", color
     blocked = np.asarray(blocked, dtype=bool).reshape(graph.shape)
     live = np.asarray(getattr(result, "reached", ~blocked.reshape(-1))).reshape(graph.shape)
     shown = np.ma.masked_where(~live, activity)
-    # The point source makes the map logarithmically peaked at the plant; clip the colour
-    # scale at a high percentile so the rest of the map stays readable.
-    values = activity[live]
-    vmax = float(np.percentile(values, 99.5)) if values.size else 1.0
-    vmin = float(values.min()) if values.size else 0.0
+    vmin, vmax = _colour_range(activity[live])
     image = ax.imshow(shown, extent=_extent(graph), origin="upper", cmap=cmap,
-                      vmin=vmin, vmax=max(vmax, vmin + 1e-12), interpolation="nearest")
+                      vmin=vmin, vmax=vmax, interpolation="nearest")
     walls = np.ma.masked_where(~blocked, np.ones(graph.shape))
     ax.imshow(walls, extent=_extent(graph), origin="upper",
               cmap=ListedColormap([obstacle_color]), interpolation="nearest")
@@ -183,7 +191,8 @@ def animate_replanning(graph, frames, filename, *, fps=8, dpi=80):
     frames : sequence of dict
         One per control tick, with keys ``"activity"`` (n_nodes,), ``"blocked"`` (n_nodes,)
         bool, ``"reached"`` (n_nodes,) bool, ``"path"`` (a :class:`~planners.Path`, or None),
-        ``"plant"`` and ``"goal"`` (positions (2,)) and ``"text"`` (a caption).
+        ``"plant"`` and ``"goal"`` (positions (2,)) and ``"text"`` (a caption). A frame
+        with nothing reached (goal cut off) shows only the walls, plant, goal and caption.
     filename : str or os.PathLike
         Output ``.gif``.
 
@@ -201,11 +210,13 @@ def animate_replanning(graph, frames, filename, *, fps=8, dpi=80):
 
     fig, ax = plt.subplots(figsize=(6, 4.2))
     extent = _extent(graph)
-    live_values = np.concatenate([np.asarray(f["activity"])[f["reached"]] for f in frames])
-    vmin, vmax = float(live_values.min()), float(np.percentile(live_values, 99.5))
+    # frames where nothing is reached add no value; with none at all the scale is (0, 1)
+    vmin, vmax = _colour_range(np.concatenate(
+        [np.asarray(f["activity"], dtype=float)[np.asarray(f["reached"], dtype=bool)]
+         for f in frames]))
     first = frames[0]
     image = ax.imshow(np.zeros(graph.shape), extent=extent, origin="upper", cmap="viridis",
-                      vmin=vmin, vmax=max(vmax, vmin + 1e-12), interpolation="nearest")
+                      vmin=vmin, vmax=vmax, interpolation="nearest")
     walls = ax.imshow(np.zeros(graph.shape), extent=extent, origin="upper",
                       cmap=ListedColormap(["0.15"]), interpolation="nearest")
     (line,) = ax.plot([], [], color="tab:red", linewidth=2)

@@ -10,6 +10,7 @@ import pytest  # noqa: E402
 
 from planners import (  # noqa: E402
     GridGraph,
+    animate_replanning,
     descent_path,
     plot_plan,
     plot_speed_field,
@@ -91,6 +92,45 @@ def test_streamplot_stays_out_of_obstacles():
         cells = np.rint(segments[:, ::-1]).astype(int)
         cells = np.clip(cells, 0, np.array(blocked.shape) - 1)
         assert not blocked[cells[:, 0], cells[:, 1]].any()
+    finally:
+        plt.close(fig)
+
+
+def _frame(graph, result, blocked, text):
+    return dict(activity=result.activity, blocked=blocked.reshape(-1), reached=result.reached,
+                path=descent_path(graph, result) if result.reachable else None,
+                plant=graph.positions[0], goal=graph.positions[-1], text=text)
+
+
+@pytest.mark.parametrize("reachable", [(False,), (False, True, False)],
+                         ids=["none-reached", "one-of-three"])
+def test_animation_draws_frames_where_the_goal_is_cut_off(tmp_path, reachable):
+    from PIL import Image
+
+    open_wall, closed_wall = _wall_with_gap(10, 12), np.zeros((10, 12), dtype=bool)
+    closed_wall[:, 5] = True
+    graph = GridGraph((10, 12))
+    frames = []
+    for k, ok in enumerate(reachable):
+        blocked = open_wall if ok else closed_wall
+        result = solve_activity(graph, 0, graph.n_nodes - 1, blocked.reshape(-1))
+        assert result.reachable == ok
+        frames.append(_frame(graph, result, blocked, f"tick {k}"))
+    written = animate_replanning(graph, frames, tmp_path / "run.gif", dpi=40)
+    with Image.open(written) as gif:
+        assert gif.n_frames == len(frames)
+
+
+def test_activity_plot_of_an_unreachable_map_has_the_default_scale():
+    blocked = np.zeros((10, 12), dtype=bool)
+    blocked[:, 5] = True
+    graph = GridGraph(blocked.shape)
+    result = solve_activity(graph, 0, graph.n_nodes - 1, blocked.reshape(-1))
+    fig, ax = plt.subplots()
+    try:
+        plot_plan(graph, result, ax=ax)
+        assert ax.images[0].get_clim() == (0.0, 1.0)
+        assert ax.images[0].get_array().mask.all()  # nothing reached, nothing coloured
     finally:
         plt.close(fig)
 
