@@ -27,7 +27,7 @@ from functools import cache
 import numba
 from numba.core import caching, config
 
-__all__ = ["JIT_OPTIONS", "PACKAGES", "njit", "source_closure", "source_stamp"]
+__all__ = ["JIT_OPTIONS", "PACKAGES", "CompileTimer", "njit", "source_closure", "source_stamp"]
 
 JIT_OPTIONS = {"cache": True, "nogil": True, "fastmath": False, "error_model": "numpy"}
 
@@ -51,6 +51,30 @@ def njit(function=None, **overrides):
     if function is None:
         return lambda f: numba.njit(**options)(f)
     return numba.njit(**options)(function)
+
+
+class CompileTimer:
+    """Seconds numba spends compiling kernels (of any package, in any thread) inside a
+    ``with`` block: ``with CompileTimer() as timer: ...``, then ``timer.seconds``. Loading a
+    kernel from the cache is not compiling; nested compilations count once (numba's own
+    ``TimingListener`` on its "numba:compile" event). A first run's time is mostly this,
+    which a report should keep apart from the work it measures."""
+
+    def __enter__(self):
+        from numba.core import event
+
+        self._listener = event.TimingListener()
+        event.register("numba:compile", self._listener)
+        return self
+
+    def __exit__(self, *exc_info):
+        from numba.core import event
+
+        event.unregister("numba:compile", self._listener)
+
+    @property
+    def seconds(self):
+        return self._listener.duration if self._listener.done else 0.0
 
 
 def _module_file(name, root):

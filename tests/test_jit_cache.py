@@ -148,3 +148,22 @@ def test_project_modules_import_project_code_at_the_top_level_or_inside_function
 
             visit(ast.parse(path.read_text()), False)
     assert not offenders
+
+
+def test_the_compile_timer_counts_compiling_and_not_running():
+    import numba
+
+    kernel = numba.njit(lambda x: x + 1)  # not cached: the first call compiles
+    with pda_jit.CompileTimer() as first:
+        kernel(1.0)
+    with pda_jit.CompileTimer() as second:
+        kernel(2.0)  # the same signature: compiled already
+    with pda_jit.CompileTimer() as third:
+        kernel(3)  # a new signature compiles again
+    assert first.seconds > 0 and third.seconds > 0
+    assert second.seconds == 0.0
+    # and only inside the block: the listener is gone afterwards
+    with pda_jit.CompileTimer() as outer:
+        pass
+    numba.njit(lambda x: x - 1)(1.0)
+    assert outer.seconds == 0.0

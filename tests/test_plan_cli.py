@@ -10,7 +10,7 @@ from pda_net.cli import main
 from planners import GridGraph, dfs_maze, random_blocks, shortest_path
 
 KEYS = {"reachable", "path", "path_length", "shortest_length", "solve_seconds", "iterations",
-        "residual"}
+        "residual", "compile_seconds"}
 
 
 def _plan(tmp_path, *argv):
@@ -33,6 +33,7 @@ def _check_plan(report, blocked, start, goal):
     assert report["shortest_length"] == pytest.approx(best.length)
     assert report["path_length"] >= report["shortest_length"]
     assert report["iterations"] >= 1 and report["solve_seconds"] >= 0
+    assert report["compile_seconds"] >= 0
     assert report["residual"] <= 1e-8  # the default --rtol
 
 

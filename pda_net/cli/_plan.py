@@ -10,7 +10,12 @@ and ``--json`` the numbers (``--json -``: to standard output, the report then go
 standard error)::
 
     {"reachable": bool, "path": [[row, col], ...], "path_length": float,
-     "shortest_length": float, "solve_seconds": float, "iterations": int, "residual": float}
+     "shortest_length": float, "solve_seconds": float, "iterations": int, "residual": float,
+     "compile_seconds": float}
+
+``compile_seconds`` is the time numba spent compiling kernels for the solve, the descent and
+the shortest path (a first run's cost: they are cached for the next run, 0 then); most of it
+falls inside ``solve_seconds`` on a first run.
 
 When the goal cannot be reached, ``path`` is ``[]`` and both lengths are ``null`` (JSON has
 no infinity). Exit code 0 for a finished plan (reachable or not), 1 when the goal is reachable
@@ -214,6 +219,7 @@ def run(args):
     import numpy as np
 
     import planners
+    from pda_jit import CompileTimer
 
     args = _resolve(args)
     _check_options(args)
@@ -230,10 +236,11 @@ def run(args):
     start_node = graph.index(np.array(start))
     goal_node = graph.index(np.array(goal))
     source = start_node if args.inflow == "start" else "free"
-    result = planners.solve_activity(graph, source, goal_node, blocked,
-                                     method=args.method, boundary=args.boundary, rtol=args.rtol)
-    shortest = planners.shortest_path(graph, start_node, goal_node, blocked)
-    path = planners.descent_path(graph, result, start_node)
+    with CompileTimer() as compiling:  # a first run compiles the kernels (cached after)
+        result = planners.solve_activity(graph, source, goal_node, blocked, method=args.method,
+                                         boundary=args.boundary, rtol=args.rtol)
+        shortest = planners.shortest_path(graph, start_node, goal_node, blocked)
+        path = planners.descent_path(graph, result, start_node)
     reached = path.reached
     report = {
         "reachable": bool(result.reachable),
@@ -243,6 +250,7 @@ def run(args):
         "solve_seconds": float(result.seconds),
         "iterations": int(result.iterations),
         "residual": float(result.residual),
+        "compile_seconds": float(compiling.seconds),
     }
     if args.json is not None:
         # dumps, not dump: only the one-shot encoder is the C one (a 1001^2 maze's path,
@@ -261,6 +269,9 @@ def run(args):
               f"start {start}, goal {goal}", file=out)
         print(f"solve: {result.method}, {result.status}, {result.iterations} iterations, "
               f"residual {result.residual:.2e}, {result.seconds:.3f} s", file=out)
+        if compiling.seconds >= 0.05:
+            print(f"compiling numba kernels: {compiling.seconds:.1f} s (a first run's cost: "
+                  "they are cached for the next)", file=out)
         if reached:
             print(f"harmonic path length {path.length:.1f}, shortest {shortest.length:.1f}, "
                   f"ratio {path.length / shortest.length:.3f}", file=out)
