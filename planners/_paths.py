@@ -53,7 +53,10 @@ class Path:
     Attributes
     ----------
     positions : ndarray of shape (n_points, dim)
-        The points of the path, start first.
+        The points of the path, start first. On a periodic axis of a grid they lie in the
+        grid's range (cell boxes from ``origin - spacing / 2``, one period long), so where
+        the path crosses the seam two consecutive points are about a period apart
+        (:func:`planners.plot_path` breaks the line there when given the grid).
     nodes : ndarray of int, shape (n_points,) or None
         Node indices of a discrete path (None for a streamline).
     status : str
@@ -328,6 +331,24 @@ def _graph_domain(graph, free, tree):
     return nearest, is_free
 
 
+def _grid_period(graph):
+    """``(low, period)`` of a grid's axes, ndarrays of shape (dim,): the cells span
+    ``[low, low + period)``; the compiled kernel is handed the same two arrays."""
+    return (graph.origin - 0.5 * graph.spacing,
+            graph.spacing * np.asarray(graph.shape, dtype=float))
+
+
+def _wrap_position(q, periodic, low, period):
+    """A position into ``[low, low + period)`` on the periodic axes, in place: the
+    compiled kernel's ``_wrap_position``, operation for operation."""
+    for i in np.flatnonzero(periodic):
+        top = low[i] + period[i]
+        while q[i] < low[i]:
+            q[i] += period[i]
+        while q[i] >= top:
+            q[i] -= period[i]
+
+
 def _strides(shape):
     return np.array([int(np.prod(shape[k + 1 :])) for k in range(len(shape))], dtype=np.int64)
 
@@ -348,6 +369,7 @@ class _Streamline:
     successors: np.ndarray | None  # descent successors (n_nodes,), None without a result
     is_free: object  # position (dim,) -> bool
     nearest: object  # positions (k, dim) -> nodes (k,)
+    wrap: object  # position (dim,) -> None: into the periodic range in place (grids)
     activity: np.ndarray | None = None  # the map (n_nodes,), None without a result
     graph_hops: bool = False  # general graph: hops go by the nearest node, along connections
 
@@ -442,7 +464,7 @@ def _prepare_streamline(field, start, result, goal, step, goal_radius, max_lengt
                         stall_tolerance):
     """Check the arguments, fill in the defaults; a :class:`Path` when there is nothing to do."""
     graph = field.graph
-    start = np.asarray(start, dtype=float).reshape(-1)
+    start = np.array(start, dtype=float).reshape(-1)  # a copy: wrapped in place below
     if start.shape != (graph.dim,) or not np.isfinite(start).all():
         raise ValueError(f"start must be a finite position of shape ({graph.dim},)")
     if result is not None and not result.reachable:
@@ -473,13 +495,22 @@ def _prepare_streamline(field, start, result, goal, step, goal_radius, max_lengt
         low = graph.origin - 0.5 * graph.spacing
         high = graph.origin + (np.asarray(graph.shape) - 0.5) * graph.spacing
         bounded = ~np.asarray(graph.periodic, dtype=bool)
+        low_wrap, period = _grid_period(graph)
 
         def is_free(q):
             if np.any(bounded & ((q < low) | (q > high))):
                 return False
             return bool(free[int(nearest(q[None])[0])])
+
+        def wrap(q):
+            _wrap_position(q, ~bounded, low_wrap, period)
+
+        wrap(start)
     else:
         nearest, is_free = _graph_domain(graph, free, field.node_tree())
+
+        def wrap(q):
+            pass
     if goal is None:
         goal = np.atleast_1d(nearest(field.goal_position[None]))
     goal_positions = np.asarray(graph.positions, dtype=float)[np.atleast_1d(goal)]
@@ -505,6 +536,7 @@ def _prepare_streamline(field, start, result, goal, step, goal_radius, max_lengt
         successors=successors,
         is_free=is_free,
         nearest=nearest,
+        wrap=wrap,
         activity=None if result is None else np.asarray(result.activity, dtype=float),
         graph_hops=not is_grid,
     )
@@ -586,6 +618,7 @@ def _integrate_python(problem):
                 code = k.COLLISION
                 break
             q = q + move
+            problem.wrap(q)
             length += _norm(move)
             points.append(q.copy())
             steps_taken += 1
@@ -629,6 +662,7 @@ def _integrate_python(problem):
         if steps_taken > problem.max_steps:
             break
         q = q + move
+        problem.wrap(q)
         length += _norm(move)
         points.append(q.copy())
     return _streamline_path(points, code, q, length, problem, slides, hops)
@@ -670,15 +704,16 @@ def _integrate_compiled(problem):
     field = problem.field
     graph = field.graph
     shape, origin, spacing, periodic = field._grid_arrays
+    low, period = _grid_period(graph)  # period: also that of _wrap_delta
     grid = (
         shape,
         origin,
         spacing,
         periodic,
         _strides(shape),
-        graph.origin - 0.5 * graph.spacing,
+        low,
         graph.origin + (np.asarray(graph.shape) - 0.5) * graph.spacing,
-        graph.spacing * np.asarray(graph.shape, dtype=float),  # the period of _wrap_delta
+        period,
     )
     hops = problem.successors is not None
     successors = problem.successors if hops else np.full(graph.n_nodes, -1, dtype=np.int64)

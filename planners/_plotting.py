@@ -134,13 +134,31 @@ def plot_speed_field(field, *, ax=None, kind="quiver", stride=None, color="white
     return ax
 
 
-def plot_path(path, *, ax=None, color="tab:red", label=None, linewidth=2.0, markers=True):
-    """Draw a :class:`~planners.Path` (columns on x, rows on y), with start and end markers."""
+def _break_at_seams(positions, graph):
+    """Positions (n, dim) with a NaN row between two points more than half a period apart
+    along a periodic axis of ``graph`` (where a wrapped path crosses the seam), so the line
+    is not drawn across the whole map; unchanged without a periodic grid."""
+    if graph is None or not np.any(getattr(graph, "periodic", False)) or len(positions) < 2:
+        return positions
+    period = np.asarray(graph.spacing) * np.asarray(graph.shape, dtype=float)
+    across = np.abs(np.diff(positions, axis=0)) > 0.5 * period
+    seams = np.flatnonzero(np.any(across & np.asarray(graph.periodic, dtype=bool), axis=1))
+    return np.insert(positions, seams + 1, np.nan, axis=0)
+
+
+def plot_path(path, *, graph=None, ax=None, color="tab:red", label=None, linewidth=2.0,
+              markers=True):
+    """Draw a :class:`~planners.Path` (columns on x, rows on y), with start and end markers.
+
+    ``graph``: the grid of the path; on its periodic axes the line is broken where the path
+    crosses the seam (its positions are wrapped into the grid) instead of crossing the map.
+    """
     ax = _axes(ax)
     p = np.asarray(path.positions, dtype=float)
     if p.shape[1] != 2:
         raise ValueError("plot_path draws 2-D paths")
-    ax.plot(p[:, 1], p[:, 0], color=color, linewidth=linewidth, label=label)
+    drawn = _break_at_seams(p, graph)
+    ax.plot(drawn[:, 1], drawn[:, 0], color=color, linewidth=linewidth, label=label)
     if markers and len(p):
         ax.plot(p[0, 1], p[0, 0], "o", color=color, markersize=7, markeredgecolor="k")
         ax.plot(p[-1, 1], p[-1, 0], "*", color=color, markersize=12, markeredgecolor="k")
@@ -166,7 +184,7 @@ def plot_plan(graph, result, *, field=None, paths=(), labels=(), title=None, ax=
     colors = ["tab:red", "tab:orange", "magenta", "cyan"]
     labels = list(labels) + [None] * (len(paths) - len(labels))
     for k, (path, label) in enumerate(zip(paths, labels, strict=True)):
-        plot_path(path, ax=ax, color=colors[k % len(colors)], label=label)
+        plot_path(path, graph=graph, ax=ax, color=colors[k % len(colors)], label=label)
     if any(labels):
         handles, names = ax.get_legend_handles_labels()
         if own_figure:
@@ -235,7 +253,8 @@ def animate_replanning(graph, frames, filename, *, fps=8, dpi=80):
         walls.set_data(np.ma.masked_where(~blocked, np.ones(graph.shape)))
         path = frame.get("path")
         if path is not None and len(path.positions):
-            line.set_data(path.positions[:, 1], path.positions[:, 0])
+            drawn = _break_at_seams(np.asarray(path.positions, dtype=float), graph)
+            line.set_data(drawn[:, 1], drawn[:, 0])
         else:
             line.set_data([], [])
         plant.set_data([frame["plant"][1]], [frame["plant"][0]])

@@ -12,7 +12,9 @@ the same floating-point operations in the same order, so that both give bit-iden
   :func:`~planners._speed.multilinear_kernel`; the normalisation is ``raw / sqrt(|raw|^2 + floor)``;
 * the slide options are tried by decreasing norm, ties in mask order (a stable sort, like
   ``list.sort`` in ``_slide``);
-* no ``fastmath``: LLVM neither reassociates nor fuses multiply-adds.
+* no ``fastmath``: LLVM neither reassociates nor fuses multiply-adds;
+* on a periodic axis each new position is wrapped into ``[low, low + period)`` by adding or
+  subtracting the period (:func:`_wrap_position`, the reference's ``_wrap_position``).
 
 The walk is one call (a Python step costs ~60 us, a compiled one under a microsecond);
 the points go into a buffer that doubles when full.
@@ -64,6 +66,19 @@ def _wrap(delta, periodic, period):
     for i in range(delta.shape[0]):
         if periodic[i]:
             delta[i] = delta[i] - period[i] * np.rint(delta[i] / period[i])
+
+
+@njit(inline="always")
+def _wrap_position(q, periodic, low, period):
+    """A position into ``[low, low + period)`` on the periodic axes, in place (the loops
+    only run more than once for a step longer than the period)."""
+    for i in range(q.shape[0]):
+        if periodic[i]:
+            top = low[i] + period[i]
+            while q[i] < low[i]:
+                q[i] += period[i]
+            while q[i] >= top:
+                q[i] -= period[i]
 
 
 @njit(inline="always")
@@ -130,7 +145,8 @@ def streamline_kernel(start, grid, values, goals, descent, settings):
         ``(shape, origin, spacing, periodic, strides, low, high, period)``: the grid's shape
         (dim,) int64, origin and spacing (dim,) float, periodic (dim,) bool, C-order strides
         (dim,) int64, the box ``[low, high]`` (dim,) of the cells on bounded axes and the
-        period ``shape * spacing`` (dim,).
+        period ``shape * spacing`` (dim,); on periodic axes the points are kept in
+        ``[low, low + period)`` (``start`` must be there already).
     values : ndarray of shape (n_nodes, dim)
         The interpolated node vectors (the field's ghosted ``_interpolated``).
     goals : ndarray of shape (n_goals, dim)
@@ -223,6 +239,7 @@ def streamline_kernel(start, grid, values, goals, descent, settings):
                 status = COLLISION
                 break
             q[:] = probe
+            _wrap_position(q, periodic, low, period)
             length += _norm(move)
             points = _append(points, count, q)
             count += 1
@@ -288,6 +305,7 @@ def streamline_kernel(start, grid, values, goals, descent, settings):
         if steps_taken > max_steps:
             break
         q[:] = probe
+        _wrap_position(q, periodic, low, period)
         length += _norm(move)
         points = _append(points, count, q)
         count += 1

@@ -113,6 +113,27 @@ def test_periodic_seam_is_used_when_shorter():
     assert path.reached and path.length == pytest.approx(3.0)
 
 
+@pytest.mark.parametrize("turns", [0, -2, 1], ids=["in-range", "two-periods-below", "one-above"])
+def test_periodic_streamline_positions_stay_in_the_grid(turns):
+    blocked = np.zeros((10, 30), dtype=bool)
+    graph, s, t, result = _plan(blocked, (5, 1), (5, 28), periodic=(False, True))
+    start = graph.positions[s] + np.array([0.0, turns * 30.0])  # the same point, wrapped
+    line = streamline(speed_field(graph, result), start, result=result)
+    assert line.reached, line.message
+    columns = line.positions[:, 1]
+    assert np.all((columns >= -0.5) & (columns < 29.5))  # cell boxes of columns 0..29
+    np.testing.assert_array_equal(line.positions[-1], graph.positions[t])
+    # the short way round: 3 columns, each point within a step of the last one once the
+    # seam is unwrapped; the steps sum to the length up to a few ulps of |q| <= 30 per point
+    steps = np.diff(line.positions, axis=0)
+    steps[:, 1] -= 30.0 * np.rint(steps[:, 1] / 30.0)
+    lengths = np.linalg.norm(steps, axis=1)
+    assert np.all(lengths <= 0.5 + 1e-12)  # a step of 0.25, the goal radius of 0.5
+    assert np.sum(lengths) == pytest.approx(line.length, rel=0,
+                                            abs=8 * len(lengths) * 30.0 * np.finfo(float).eps)
+    assert 3.0 - 1e-12 <= line.length < 4.0  # 3 columns at least; the long way is 27
+
+
 def test_unreachable_goal_everywhere_agrees():
     blocked = np.zeros((7, 9), dtype=bool)
     blocked[:, 4] = True

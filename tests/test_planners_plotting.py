@@ -12,6 +12,7 @@ from planners import (  # noqa: E402
     GridGraph,
     animate_replanning,
     descent_path,
+    plot_path,
     plot_plan,
     plot_speed_field,
     solve_activity,
@@ -131,6 +132,23 @@ def test_activity_plot_of_an_unreachable_map_has_the_default_scale():
         plot_plan(graph, result, ax=ax)
         assert ax.images[0].get_clim() == (0.0, 1.0)
         assert ax.images[0].get_array().mask.all()  # nothing reached, nothing coloured
+    finally:
+        plt.close(fig)
+
+
+def test_path_across_a_periodic_seam_is_drawn_in_two_pieces():
+    graph = GridGraph((10, 30), periodic=(False, True))
+    result = solve_activity(graph, graph.index(np.array([5, 1])), graph.index(np.array([5, 28])))
+    line = streamline(speed_field(graph, result), graph.positions[graph.index(np.array([5, 1]))],
+                      result=result)
+    fig, ax = plt.subplots()
+    try:
+        for path in (line, descent_path(graph, result)):
+            (drawn, *_) = plot_path(path, graph=graph, ax=ax).lines[-3:]
+            x = np.asarray(drawn.get_xdata(), dtype=float)  # columns
+            assert np.isnan(x).sum() == 1  # one crossing, one break
+            jumps = np.abs(np.diff(x))
+            assert np.nanmax(jumps) <= 1.0  # no segment across the map
     finally:
         plt.close(fig)
 

@@ -100,6 +100,21 @@ def test_kernel_walks_the_reference_path_from_the_plant(name):
         assert reference.reached, reference.message
 
 
+@pytest.mark.parametrize("name", ["periodic-seam", "periodic-both-blocks", "blocks-3d-periodic"])
+def test_both_keep_positions_in_the_periodic_range(name):
+    blocked, (start, goal), grid = CASES[name]
+    graph, s, _, result = _plan(blocked, start, goal, **grid)
+    low = graph.origin - 0.5 * graph.spacing
+    period = graph.spacing * np.asarray(graph.shape)
+    periodic = np.asarray(graph.periodic)
+    # from the plant, and from the same point given a period too high on every periodic axis
+    for q in (graph.positions[s], graph.positions[s] + np.where(periodic, period, 0.0)):
+        for line in _both(speed_field(graph, result), q, result=result):
+            assert line.reached, line.message
+            inside = (line.positions >= low) & (line.positions < low + period)
+            assert inside[:, periodic].all()
+
+
 def test_kernel_grows_its_point_buffer():
     # the buffer starts at 4096 rows and doubles: a path of more points than that (469 cells
     # of corridor at a tenth of a cell per step)
