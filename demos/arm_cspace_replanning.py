@@ -66,6 +66,7 @@ import numpy as np
 
 import planners
 import sim
+from pda_jit import CompileTimer
 from planners import Box, Floor, Sphere, cspace_occupancy
 from planners._cspace import arm_link_points
 from sim.experiments import GAINS
@@ -134,6 +135,7 @@ class PlannedField:
         self.tick = 0
         self.field = None
         self.log = []  # (t, map seconds, update seconds, iterations, set-up updated)
+        self.compile_seconds = 0.0  # numba compiling inside the updates (first run only)
         self.skipped = 0  # re-plans left out: the arm overlapped an inflated obstacle
 
     def __call__(self, theta):
@@ -162,8 +164,10 @@ class PlannedField:
         self.planner.set_blocked(cmap.occupied)
         self.planner.set_source(source)
         start = time.perf_counter()
-        result = self.planner.update()
-        update_seconds = time.perf_counter() - start
+        with CompileTimer() as compiling:  # a first run compiles kernels: kept apart
+            result = self.planner.update()
+        self.compile_seconds += compiling.seconds
+        update_seconds = time.perf_counter() - start - compiling.seconds
         if not result.reachable:
             self.skipped += 1
             return
@@ -229,6 +233,9 @@ for name, r in runs.items():
           f"{r['field'].skipped} skipped), median map {np.median(log[:, 1]) * 1e3:.0f} ms + "
           f"update {np.median(log[:, 2]) * 1e3:.0f} ms ({np.median(log[:, 3]):.0f} "
           f"iterations); the run took {r['seconds']:.1f} s")
+    if r["field"].compile_seconds >= 0.05:
+        print(f"{'':>29}  (the updates' times leave out {r['field'].compile_seconds:.1f} s of "
+              "compiling numba kernels: a first run's cost, cached for the next)")
 
 if args.json:
     numbers = {name: {"status": r["result"].status, "time_to_reach": r["t_reach"],
