@@ -18,6 +18,12 @@ the same floating-point operations in the same order, so that both give bit-iden
 
 The walk is one call (a Python step costs ~60 us, a compiled one under a microsecond);
 the points go into a buffer that doubles when full.
+
+Compile time is a first run's user time: the kernel is written with element loops (numba's
+generic slice assignment cost ~5 s to compile) and calls the RK4 stage instead of inlining
+it with its interpolation three times. Measured on the 512^2 serpentine of
+``bench_planners.py --streamline`` (fresh cache, 2-D): 16.0 s -> 7.3 s to compile; the
+walk 87-88 ms -> 98-104 ms (min of 15, three alternated processes).
 """
 
 import math
@@ -103,7 +109,7 @@ def _is_free(q, free, shape, origin, spacing, periodic, strides, low, high):
     return free[_nearest(q, shape, origin, spacing, periodic, strides)]
 
 
-@njit(inline="always")
+@njit  # a call, not inlined: three inlined interpolations tripled the compile time
 def _rk4_stage(values, grid, q, h, k_in, floor, scratch, k_out):
     """k_out = the normalised field at q + h k_in (one RK4 stage)."""
     shape, origin, spacing, periodic, strides = grid[:5]
@@ -125,11 +131,16 @@ def _normalise(raw, floor, out):
 @njit(inline="always")
 def _append(points, count, q):
     """Store ``q`` as point ``count``, doubling the buffer when it is full."""
+    # element loops, not slice assignments: numba's generic setitem took ~5 s to compile
+    dim = points.shape[1]
     if count == points.shape[0]:
-        grown = np.empty((2 * points.shape[0], points.shape[1]))
-        grown[:count] = points[:count]
+        grown = np.empty((2 * points.shape[0], dim))
+        for r in range(count):
+            for i in range(dim):
+                grown[r, i] = points[r, i]
         points = grown
-    points[count] = q
+    for i in range(dim):
+        points[count, i] = q[i]
     return points
 
 
@@ -176,7 +187,8 @@ def streamline_kernel(start, grid, values, goals, descent, settings):
     dim = start.shape[0]
     points = np.empty((max(capacity, 2), dim))
     q = start.copy()
-    points[0] = q
+    for i in range(dim):
+        points[0, i] = q[i]
     count = 1
     length = 0.0
     status = MAX_LENGTH
@@ -238,7 +250,8 @@ def streamline_kernel(start, grid, values, goals, descent, settings):
             if not _is_free(probe, free, shape, origin, spacing, periodic, strides, low, high):
                 status = COLLISION
                 break
-            q[:] = probe
+            for i in range(dim):
+                q[i] = probe[i]
             _wrap_position(q, periodic, low, period)
             length += _norm(move)
             points = _append(points, count, q)
@@ -304,7 +317,8 @@ def streamline_kernel(start, grid, values, goals, descent, settings):
         steps_taken += 1
         if steps_taken > max_steps:
             break
-        q[:] = probe
+        for i in range(dim):
+            q[i] = probe[i]
         _wrap_position(q, periodic, low, period)
         length += _norm(move)
         points = _append(points, count, q)
