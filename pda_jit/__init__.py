@@ -15,6 +15,12 @@ code it could have inlined changed, and only then. The locators are numba's own
 cache directory) with that stamp; kernels of other packages keep numba's locators. Cost:
 the project's files are read once per process (imports found by a regular expression); the
 stamps of the 158 kernels took 38 ms at import, under cProfile.
+
+Calls between the project's kernels are typed without the values of their constant
+arguments (:func:`_unliteral_project_calls`): numba would compile a callee once per
+combination of constants its callers pass. Three 2-D plans on a fresh cache (64^2 and
+600^2 mazes, 300^2 random blocks) compiled for 32.7 s before, 21.7 s after, with the same
+run times (cold solves and the sim benchmark, alternated).
 """
 
 from __future__ import annotations
@@ -209,3 +215,28 @@ def _install():
 
 
 _install()
+
+
+def _unliteral_project_calls():
+    """Type the arguments of calls between the project's kernels without their literal
+    values: numba types a constant argument of a nested call as ``Literal[int](0)`` and
+    compiles the callee once per combination of constants (the 2-D pipelined smoother was
+    compiled three times, 1.5-2.2 s each, by the callers that pass it other constants).
+    The project's kernels never ask for a literal (``numba.literally``)."""
+    from numba.core import types
+
+    original = types.Dispatcher.get_call_type
+    if getattr(original, "_pda_unliteral", False):
+        return
+
+    def get_call_type(self, context, args, kws):
+        if _in_project(self.dispatcher.py_func.__code__.co_filename):
+            args = tuple(types.unliteral(a) for a in args)
+            kws = {name: types.unliteral(a) for name, a in kws.items()}
+        return original(self, context, args, kws)
+
+    get_call_type._pda_unliteral = True
+    types.Dispatcher.get_call_type = get_call_type
+
+
+_unliteral_project_calls()

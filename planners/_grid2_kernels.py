@@ -344,9 +344,6 @@ def grid2_seam(x, b, inv_diag, c0, c1, stages, first, colour_offset, aggregate, 
                        s, i, False, tmp)
 
 
-_NO_AGGREGATE = np.zeros((1, 1), dtype=np.int32)
-_NO_COARSE = np.zeros(1)
-
 
 @njit
 def grid2_red_black(x, b, inv_diag, c0, c1, reverse, sweeps, independent):
@@ -364,8 +361,11 @@ def grid2_red_black(x, b, inv_diag, c0, c1, reverse, sweeps, independent):
                 i = n0 - 1 - ii if backward else ii
                 _rb_row(x, b, inv_diag, c0, c1, i, colour, backward, tmp)
         return
+    # no aggregate or coarse vector (no restriction stage): small local arrays, not module
+    # constants, which numba types as read-only arrays and so as another specialisation of
+    # the pipeline to compile (~2 s)
     grid2_pipeline(x, b, inv_diag, c0, c1, stages, FIRST_SWEEP, 1 if reverse else 0,
-                   _NO_AGGREGATE, _NO_COARSE, 0.0, backward, 0, n0, 0, 0)
+                   np.zeros((1, 1), dtype=np.int32), np.zeros(1), 0.0, backward, 0, n0, 0, 0)
 
 
 @njit

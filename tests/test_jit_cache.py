@@ -167,3 +167,38 @@ def test_the_compile_timer_counts_compiling_and_not_running():
         pass
     numba.njit(lambda x: x - 1)(1.0)
     assert outer.seconds == 0.0
+
+
+def test_calls_between_project_kernels_compile_one_specialisation_for_any_constants(tmp_path):
+    # numba types a constant argument of a nested call by its value (Literal[int](0)) and
+    # would compile the callee once per constant; the project's calls are typed without
+    # the values, and calls into other packages keep numba's typing
+    root = str(tmp_path)
+    shutil.copytree(os.path.dirname(pda_jit.__file__), os.path.join(root, "pda_jit"),
+                    ignore=shutil.ignore_patterns("__pycache__"))
+    kernels = """\
+        from pda_jit import njit
+
+        @njit
+        def callee(k, flag):
+            return k + 1 if flag else k - 1
+
+        @njit
+        def caller():
+            return callee(0, True) + callee(1, False) + callee(2, True)
+        """
+    write(root, "sim/__init__.py", "")  # a stand-in project package
+    write(root, "sim/kernels.py", kernels)
+    write(root, "other/__init__.py", "")  # not a project package
+    write(root, "other/kernels.py", kernels)
+    script = textwrap.dedent("""\
+        import sim.kernels as s, other.kernels as o
+        print(s.caller(), len(s.callee.overloads), o.caller(), len(o.callee.overloads))
+        """)
+    env = {**os.environ, "PYTHONPATH": root, "NUMBA_CACHE_DIR": str(tmp_path / "cache")}
+    run = subprocess.run([sys.executable, "-c", script], cwd=root, env=env,
+                         capture_output=True, text=True, check=True)
+    project_value, project_count, other_value, other_count = map(int, run.stdout.split())
+    assert project_value == other_value == 1 + 0 + 3
+    assert project_count == 1
+    assert other_count == 3  # numba's own typing: (0, True), (1, False), (2, True)
