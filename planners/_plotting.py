@@ -52,6 +52,51 @@ def _colour_range(values):
     return vmin, max(vmax, vmin + 1e-12)
 
 
+#: how map images are resampled: cells stay sharp squares where a cell covers 3 or more
+#: pixels, and a map with more cells than pixels is filtered in colour (a 1-cell maze at
+#: 1001^2 drew as a moire checkerboard with nearest-neighbour sampling). The map is one RGBA
+#: image (:func:`_map_colours`): two filtered layers, heat map and walls, each partly
+#: transparent where they meet, would let the white background through.
+_IMAGE_SAMPLING = {"interpolation": "antialiased", "interpolation_stage": "rgba"}
+
+
+def _map_colours(activity, live, blocked, cmap, vmin, vmax, obstacle_color):
+    """RGBA (rows, cols, 4) of a map: live cells by ``cmap`` over (vmin, vmax), walls in
+    ``obstacle_color``, other cells (free, not reached) transparent."""
+    from matplotlib import colormaps
+    from matplotlib.colors import Normalize, to_rgba
+
+    rgba = np.zeros((*activity.shape, 4))
+    cmap = colormaps[cmap] if isinstance(cmap, str) else cmap
+    rgba[live] = cmap(Normalize(vmin, vmax)(activity[live]))
+    rgba[blocked] = to_rgba(obstacle_color)
+    return rgba
+
+
+def _map_image(ax, graph, rgba, cmap, vmin, vmax):
+    """``imshow`` of a map's RGBA that carries the heat map's scale (for a colour bar)."""
+    image = ax.imshow(rgba, extent=_extent(graph), origin="upper", **_IMAGE_SAMPLING)
+    image.set_cmap(cmap)  # (the pixels are RGBA already: these only serve the colour bar)
+    image.set_clim(vmin, vmax)
+    return image
+
+
+def _integer_ticks(ax, graph):
+    """Whole-number ticks where cell positions are whole numbers (2.5 and 7.5 are no cell)."""
+    from matplotlib.ticker import MaxNLocator
+
+    whole = [float(v).is_integer() for v in (*graph.origin, *graph.spacing)]
+    if all(whole):
+        ax.xaxis.set_major_locator(MaxNLocator(integer=True))
+        ax.yaxis.set_major_locator(MaxNLocator(integer=True))
+
+
+def _path_width(graph):
+    """Line width of paths: 2 points up to 200 cells across, thinner on larger maps so that
+    the corridors stay visible under the lines (0.6 points from ~670 cells)."""
+    return float(np.clip(400.0 / max(graph.shape), 0.6, 2.0))
+
+
 def _axes(ax):
     if ax is None:
         plt = _pyplot()
@@ -76,21 +121,16 @@ def plot_activity(graph, result, blocked=None, *, ax=None, cmap="viridis", color
     matplotlib Axes
     """
     _check_grid2d(graph)
-    from matplotlib.colors import ListedColormap
-
     ax = _axes(ax)
     activity = np.asarray(getattr(result, "activity", result), dtype=float).reshape(graph.shape)
     if blocked is None:
         blocked = getattr(result, "blocked", np.zeros(graph.n_nodes, dtype=bool))
     blocked = np.asarray(blocked, dtype=bool).reshape(graph.shape)
     live = np.asarray(getattr(result, "reached", ~blocked.reshape(-1))).reshape(graph.shape)
-    shown = np.ma.masked_where(~live, activity)
     vmin, vmax = _colour_range(activity[live])
-    image = ax.imshow(shown, extent=_extent(graph), origin="upper", cmap=cmap,
-                      vmin=vmin, vmax=vmax, interpolation="nearest")
-    walls = np.ma.masked_where(~blocked, np.ones(graph.shape))
-    ax.imshow(walls, extent=_extent(graph), origin="upper",
-              cmap=ListedColormap([obstacle_color]), interpolation="nearest")
+    rgba = _map_colours(activity, live, blocked, cmap, vmin, vmax, obstacle_color)
+    image = _map_image(ax, graph, rgba, cmap, vmin, vmax)
+    _integer_ticks(ax, graph)
     if colorbar:
         ax.figure.colorbar(image, ax=ax, shrink=0.8, label="activity")
     ax.set_xlabel("column")
@@ -184,7 +224,8 @@ def plot_plan(graph, result, *, field=None, paths=(), labels=(), title=None, ax=
     colors = ["tab:red", "tab:orange", "magenta", "cyan"]
     labels = list(labels) + [None] * (len(paths) - len(labels))
     for k, (path, label) in enumerate(zip(paths, labels, strict=True)):
-        plot_path(path, graph=graph, ax=ax, color=colors[k % len(colors)], label=label)
+        plot_path(path, graph=graph, ax=ax, color=colors[k % len(colors)], label=label,
+                  linewidth=_path_width(graph))
     if any(labels):
         handles, names = ax.get_legend_handles_labels()
         if own_figure:
@@ -224,23 +265,19 @@ def animate_replanning(graph, frames, filename, *, fps=8, dpi=80):
         raise ValueError("frames must not be empty")
     plt = _pyplot()
     from matplotlib.animation import FuncAnimation, PillowWriter
-    from matplotlib.colors import ListedColormap
 
     fig, ax = plt.subplots(figsize=(6, 4.2))
-    extent = _extent(graph)
     # frames where nothing is reached add no value; with none at all the scale is (0, 1)
     vmin, vmax = _colour_range(np.concatenate(
         [np.asarray(f["activity"], dtype=float)[np.asarray(f["reached"], dtype=bool)]
          for f in frames]))
     first = frames[0]
-    image = ax.imshow(np.zeros(graph.shape), extent=extent, origin="upper", cmap="viridis",
-                      vmin=vmin, vmax=vmax, interpolation="nearest")
-    walls = ax.imshow(np.zeros(graph.shape), extent=extent, origin="upper",
-                      cmap=ListedColormap(["0.15"]), interpolation="nearest")
-    (line,) = ax.plot([], [], color="tab:red", linewidth=2)
+    image = _map_image(ax, graph, np.zeros((*graph.shape, 4)), "viridis", vmin, vmax)
+    _integer_ticks(ax, graph)
+    (line,) = ax.plot([], [], color="tab:red", linewidth=_path_width(graph))
     (plant,) = ax.plot([], [], "o", color="tab:red", markeredgecolor="k", markersize=8)
     (goal,) = ax.plot([], [], "*", color="gold", markeredgecolor="k", markersize=14)
-    caption = ax.set_title(first.get("text", ""), fontsize=9)
+    caption = ax.set_title(first.get("text", ""), fontsize=11)  # (80 dpi: 9 pt was tiny)
     ax.set_xlabel("column")
     ax.set_ylabel("row")
 
@@ -249,8 +286,7 @@ def animate_replanning(graph, frames, filename, *, fps=8, dpi=80):
         reached = np.asarray(frame["reached"]).reshape(graph.shape)
         blocked = np.asarray(frame["blocked"]).reshape(graph.shape)
         activity = np.asarray(frame["activity"]).reshape(graph.shape)
-        image.set_data(np.ma.masked_where(~reached, activity))
-        walls.set_data(np.ma.masked_where(~blocked, np.ones(graph.shape)))
+        image.set_data(_map_colours(activity, reached, blocked, "viridis", vmin, vmax, "0.15"))
         path = frame.get("path")
         if path is not None and len(path.positions):
             drawn = _break_at_seams(np.asarray(path.positions, dtype=float), graph)
@@ -260,7 +296,7 @@ def animate_replanning(graph, frames, filename, *, fps=8, dpi=80):
         plant.set_data([frame["plant"][1]], [frame["plant"][0]])
         goal.set_data([frame["goal"][1]], [frame["goal"][0]])
         caption.set_text(frame.get("text", ""))
-        return image, walls, line, plant, goal, caption
+        return image, line, plant, goal, caption
 
     animation = FuncAnimation(fig, draw, frames=len(frames), blit=False)
     filename = os.fspath(filename)

@@ -12,6 +12,7 @@ from planners import (  # noqa: E402
     GridGraph,
     animate_replanning,
     descent_path,
+    plot_activity,
     plot_path,
     plot_plan,
     plot_speed_field,
@@ -131,7 +132,8 @@ def test_activity_plot_of_an_unreachable_map_has_the_default_scale():
     try:
         plot_plan(graph, result, ax=ax)
         assert ax.images[0].get_clim() == (0.0, 1.0)
-        assert ax.images[0].get_array().mask.all()  # nothing reached, nothing coloured
+        rgba = ax.images[0].get_array()  # nothing reached, nothing coloured: only walls
+        assert np.all(rgba[..., 3][~blocked] == 0) and np.all(rgba[..., 3][blocked] == 1)
     finally:
         plt.close(fig)
 
@@ -162,3 +164,51 @@ def test_plotting_refuses_what_it_cannot_draw():
     result = solve_activity(cube, 0, 63)
     with pytest.raises(ValueError, match="2-D GridGraph"):
         plot_plan(cube, result)
+
+
+def _map_luminance(graph, blocked, inches):
+    """Mean luminance of the map area of ``plot_activity`` drawn ``inches`` wide at 100 dpi,
+    and the standard deviation of its column means."""
+    fig, ax = plt.subplots(figsize=(inches, inches), dpi=100)
+    plot_activity(graph, np.arange(graph.n_nodes, dtype=float), blocked.ravel(), ax=ax,
+                  colorbar=False)
+    fig.canvas.draw()
+    rgb = np.asarray(fig.canvas.buffer_rgba())[..., :3].astype(float) / 255
+    box = ax.get_window_extent()
+    height = rgb.shape[0]
+    crop = rgb[height - int(box.y1) + 3:height - int(box.y0) - 3, int(box.x0) + 3:int(box.x1) - 3]
+    plt.close(fig)
+    return float(crop.mean()), float(crop.mean(axis=(0, 2)).std())
+
+
+def test_a_map_with_more_cells_than_pixels_is_drawn_as_its_mean_colour():
+    # one-cell stripes of wall and corridor, 200 cells across ~100 pixels: nearest-neighbour
+    # sampling gives each pixel column the colour of one cell, wall or corridor (stripes and
+    # beats that are not in the map: moire); filtered, each column is the mean of the cells
+    # it covers. At 6 pixels a cell the same map is drawn exactly: its column deviation is
+    # half the stripes' contrast.
+    n = 200
+    graph = GridGraph((n, n))
+    blocked = np.zeros((n, n), dtype=bool)
+    blocked[:, ::2] = True
+    exact_mean, stripes = _map_luminance(graph, blocked, 14.0)
+    mean, deviation = _map_luminance(graph, blocked, 1.5)
+    assert abs(mean - exact_mean) < 0.05 * exact_mean
+    assert deviation < 0.25 * stripes
+
+
+def test_small_maps_get_whole_cell_ticks_and_large_maps_thin_paths():
+    graph = GridGraph((11, 11))
+    result = solve_activity(graph, 0, graph.n_nodes - 1, np.zeros(graph.n_nodes, dtype=bool))
+    path = descent_path(graph, result, 0)
+    fig = plot_plan(graph, result, paths=[path], labels=["descent"])
+    ax = fig.axes[0]
+    for ticks in (ax.get_xticks(), ax.get_yticks()):
+        assert np.all(ticks == np.round(ticks))  # no tick at 2.5: no such cell
+    assert ax.lines[0].get_linewidth() == 2.0
+    plt.close(fig)
+    big = GridGraph((800, 800))
+    result = solve_activity(big, 0, big.n_nodes - 1, np.zeros(big.n_nodes, dtype=bool))
+    fig = plot_plan(big, result, paths=[descent_path(big, result, 0)], labels=["descent"])
+    assert fig.axes[0].lines[0].get_linewidth() < 1.0  # the corridors stay visible
+    plt.close(fig)
