@@ -15,7 +15,7 @@ import numpy as np
 from ._blas import blas_on_one_thread
 from ._box_exits import OutsidePieces
 from ._buffers import POOL
-from ._graph import check_blocked
+from ._graph import check_blocked, check_real
 from ._grid import GridGraph
 from ._incremental import patch_components
 from ._jit import njit
@@ -228,6 +228,7 @@ class OnlinePlanner:
             # on a 200k-node Delaunay graph: 77 ms per plant move against 0.57 s for amg)
             method = "direct" if graph.n_nodes <= ONLINE_DIRECT_MAX_NODES else "amg"
         self._solver_cls = resolve_method(method, graph)
+        rtol = check_real(rtol, "rtol")
         if not (np.isfinite(rtol) and 0 < rtol < 1):
             raise ValueError(f"rtol must be in (0, 1), got {rtol}")
         if boundary not in BOUNDARIES:
@@ -349,7 +350,9 @@ class OnlinePlanner:
             not isinstance(max_cycles, int | np.integer) or max_cycles < 1
         ):
             raise ValueError(f"max_cycles must be a positive int or None, got {max_cycles!r}")
-        if time_budget is not None and not (np.isfinite(time_budget) and time_budget > 0):
+        if time_budget is not None and not (
+            np.isfinite(check_real(time_budget, "time_budget")) and time_budget > 0
+        ):
             raise ValueError(f"time_budget must be positive seconds or None, got {time_budget!r}")
         blocked = self._blocked
         if not self._space_valid:

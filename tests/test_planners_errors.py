@@ -39,6 +39,13 @@ def _planner_bad_cycles():
     return p.update(max_cycles=0)
 
 
+def _planner_budget(budget):
+    p = OnlinePlanner(GRID)
+    p.set_source(0)
+    p.set_sink(1)
+    return p.update(time_budget=budget)
+
+
 CASES = {
     # graphs
     "positions-nan": (lambda: Graph([[0, np.nan]], []), ValueError, "positions"),
@@ -161,6 +168,8 @@ CASES = {
     "online-not-set": (_planner_without_goal, ValueError, "set_sink"),
     "online-cycles": (_planner_bad_cycles, ValueError, "max_cycles"),
     "online-rtol": (lambda: OnlinePlanner(GRID, rtol=2.0), ValueError, "rtol"),
+    "online-rtol-type": (lambda: OnlinePlanner(GRID, rtol="x"), TypeError, "rtol"),
+    "online-budget-type": (lambda: _planner_budget("1"), TypeError, "time_budget"),
     "online-boundary": (lambda: OnlinePlanner(GRID, boundary="x"), ValueError, "boundary"),
     "online-blocked": (lambda: OnlinePlanner(GRID).set_blocked(np.zeros(3)), ValueError, "blocked"),
     "online-source": (lambda: OnlinePlanner(GRID).set_source(N + 1), ValueError, "source"),
