@@ -35,6 +35,9 @@ args = parser.parse_args()
 os.makedirs(args.out, exist_ok=True)
 rng = np.random.default_rng(args.seed)
 n_nodes = 300 if args.quick else 1500
+# what the sensors report: a position in the unit square (dimensionless), which is all the
+# network ever sees of the space it plans in
+axis_labels = ("x1 (position, unit square)", "x2 (position, unit square)")
 
 # %% learn the geometry and the lateral connections from sensory samples
 samples = rng.random((200 * n_nodes, 2))
@@ -50,7 +53,7 @@ print(f"Delaunay agreement (Jaccard) {agreement.agreement:.3f}: precision "
       f"{agreement.precision:.3f}, recall {agreement.recall:.3f} "
       f"({agreement.n_shared} of {agreement.n_learned} learned, {agreement.n_reference} induced)")
 plt = _pyplot()
-ax = plot_geometry(layer, lateral, data=samples)
+ax = plot_geometry(layer, lateral, data=samples, axis_labels=axis_labels)
 ax.figure.savefig(os.path.join(args.out, "pda_geometry.png"), dpi=120)
 plt.close(ax.figure)
 
@@ -74,7 +77,7 @@ for name, obstacles in layouts.items():
           f", length {follow.length:.3f}, {follow.n_steps} steps, {follow.n_fallback_moves} "
           f"certified discrete moves, min clearance {clearance:.4f} "
           f"(guaranteed >= {planner.clearance - follow.step / 2:.4f})")
-    fig = plot_planning(planner, follow, data=samples)
+    fig = plot_planning(planner, follow, data=samples, axis_labels=axis_labels)
     fig.savefig(os.path.join(args.out, f"pda_planning_{name}.png"), dpi=110)
     plt.close(fig)
 

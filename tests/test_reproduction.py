@@ -105,6 +105,36 @@ def test_fig4_stable_focus_and_limit_cycle(bioreactor):
     assert 0.05 < unstable.final_amplitude < 0.5
 
 
+def test_fig4_tick_labels_do_not_run_into_each_other(bioreactor):
+    """On the 3-D panels no two tick labels shown on an axis overlap.
+
+    The stable focus spirals in a box ~1e-4 wide in c1, where matplotlib's default locator
+    printed ten five-digit ticks along a foreshortened axis."""
+    from itertools import combinations
+
+    from sim.experiments._figures import _pyplot, plot_bioreactor_open_loop
+
+    fig = plot_bioreactor_open_loop(bioreactor)
+    try:
+        fig.canvas.draw()
+        renderer = fig.canvas.get_renderer()
+        panels = [ax for ax in fig.axes if ax.name == "3d"]
+        assert len(panels) == 2
+        for ax in panels:
+            for axis in (ax.xaxis, ax.yaxis, ax.zaxis):
+                lo, hi = sorted(axis.get_view_interval())
+                shown = [tick.label1 for tick in axis.get_major_ticks()
+                         if lo <= tick.get_loc() <= hi and tick.label1.get_visible()
+                         and tick.label1.get_text()]
+                assert len(shown) >= 2, axis.label.get_text()
+                for a, b in combinations(shown, 2):
+                    assert not a.get_window_extent(renderer).overlaps(
+                        b.get_window_extent(renderer)), (ax.get_title(), a.get_text(),
+                                                         b.get_text())
+    finally:
+        _pyplot().close(fig)
+
+
 # ---------------------------------------------------------------------------------------
 # bioreactor: closed loop (Figs. 5 and 6)
 

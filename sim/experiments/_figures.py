@@ -49,6 +49,8 @@ def _pyplot():
 
 def plot_bioreactor_open_loop(experiment):
     """Fig. 4: the open-loop state (c2, c1) against time at the two constant controls."""
+    from matplotlib.ticker import MaxNLocator
+
     plt = _pyplot()
     fig = plt.figure(figsize=(15, 4.8))
     for k, run in enumerate(experiment.open_loop):
@@ -56,8 +58,12 @@ def plot_bioreactor_open_loop(experiment):
         result = run.result
         ax.plot(result.state[:, 1], result.state[:, 0], result.t, lw=0.7)
         ax.scatter([run.equilibrium[1]], [run.equilibrium[0]], [0.0], color="k", s=12)
-        ax.set_xlabel("c2")
-        ax.set_ylabel("c1")
+        # The stable focus spirals in a box ~1e-4 wide: matplotlib's default of up to ten
+        # five-digit ticks runs them into one another along the foreshortened 3-D axes.
+        for axis in (ax.xaxis, ax.yaxis):
+            axis.set_major_locator(MaxNLocator(nbins=4))
+        ax.set_xlabel("c2 (substrate)", labelpad=8)
+        ax.set_ylabel("c1 (cell mass)", labelpad=8)
         ax.set_zlabel("t (s)")
         kind = "stable focus" if np.max(run.eigenvalues.real) < 0 else "limit cycle"
         ax.set_title(f"(u, feed) = ({run.control[0]:.4f}, {run.control[1]:.4f}): {kind}\n"
