@@ -26,7 +26,18 @@ def uninterrupted(tmp_path_factory):
     return out
 
 
-def test_evaluate_writes_the_documented_json(uninterrupted, tmp_path):
+def test_evaluate_writes_the_documented_json(uninterrupted, tmp_path, monkeypatch):
+    import matplotlib.figure
+
+    labels = {}  # figure file -> the (x, y) labels of its axes
+    save = matplotlib.figure.Figure.savefig
+
+    def recording(figure, path, *args, **kwargs):
+        labels[str(path).split("/")[-1]] = [(ax.get_xlabel(), ax.get_ylabel())
+                                            for ax in figure.axes if ax.get_label() != "<colorbar>"]
+        return save(figure, path, *args, **kwargs)
+
+    monkeypatch.setattr(matplotlib.figure.Figure, "savefig", recording)
     report = tmp_path / "eval.json"
     figures = tmp_path / "figs"
     code = main(["evaluate", str(uninterrupted), "--json", str(report), "--out", str(figures),
@@ -51,6 +62,10 @@ def test_evaluate_writes_the_documented_json(uninterrupted, tmp_path):
                      "bioreactor_learning_curves.png"}
     for path in data["figures"]:
         assert (figures / path.split("/")[-1]).stat().st_size > 1000
+    # the network's panels are drawn in the bioreactor's own coordinates
+    assert labels["bioreactor_network.png"]
+    assert all(pair == ("c1 (cell mass)", "c2 (substrate)")
+               for pair in labels["bioreactor_network.png"])
 
 
 class _Interrupt:

@@ -62,7 +62,7 @@ def _plot_network(network, plant, folder):
         planner.set_plant(start)
         planner.set_goal(goal)
         planner.replan()
-        fig = plot_planning(planner, planner.follow())
+        fig = plot_planning(planner, planner.follow(), axis_labels=plant)
     else:
         fig = plt.figure(figsize=(7, 6))
         ax = plot_geometry(network.geometry_, network.lateral_,
