@@ -16,9 +16,9 @@ cache directory) with that stamp; kernels of other packages keep numba's locator
 the project's files are read once per process (imports found by a regular expression); the
 stamps of the 158 kernels took 38 ms at import, under cProfile.
 
-Calls between the project's kernels are typed without the values of their constant
-arguments (:func:`_unliteral_project_calls`): numba would compile a callee once per
-combination of constants its callers pass. Three 2-D plans on a fresh cache (64^2 and
+Calls to the project's kernels from compiled code are typed without the values of their
+scalar constant arguments (:func:`_unliteral_project_calls`): numba would compile a callee
+once per combination of constants its callers pass. Three 2-D plans on a fresh cache (64^2 and
 600^2 mazes, 300^2 random blocks) compiled for 32.7 s before, 21.7 s after, with the same
 run times (cold solves and the sim benchmark, alternated).
 """
@@ -60,16 +60,22 @@ def njit(function=None, **overrides):
 
 
 class CompileTimer:
-    """Seconds numba spends compiling kernels (of any package, in any thread) inside a
-    ``with`` block: ``with CompileTimer() as timer: ...``, then ``timer.seconds``. Loading a
-    kernel from the cache is not compiling; nested compilations count once (numba's own
-    ``TimingListener`` on its "numba:compile" event). A first run's time is mostly this,
-    which a report should keep apart from the work it measures."""
+    """Seconds numba spends compiling kernels (of any package) inside a ``with`` block:
+    ``with CompileTimer() as timer: ...``, then ``timer.seconds``. Loading a kernel from the
+    cache is not compiling; nested compilations count once (numba's own ``TimingListener``
+    on its "numba:compile" event). A first run's time is mostly this, which a report should
+    keep apart from the work it measures. Meant for one thread's work: numba's events are
+    process-wide, and a compilation another thread began before the block would unbalance
+    the count."""
+
+    def __init__(self):
+        from numba.core import event
+
+        self._listener = event.TimingListener()
 
     def __enter__(self):
         from numba.core import event
 
-        self._listener = event.TimingListener()
         event.register("numba:compile", self._listener)
         return self
 
@@ -217,23 +223,44 @@ def _install():
 _install()
 
 
+#: the literal types whose values calls between the project's kernels drop (scalars: the
+#: others, a literal list or dict of constants, have no plain type to fall back to)
+_SCALAR_LITERALS = ("IntegerLiteral", "BooleanLiteral", "StringLiteral")
+
+
+@cache
+def _project_file(filename):
+    try:
+        return _in_project(filename)
+    except ValueError:  # (Windows: another drive than the project's)
+        return False
+
+
 def _unliteral_project_calls():
-    """Type the arguments of calls between the project's kernels without their literal
-    values: numba types a constant argument of a nested call as ``Literal[int](0)`` and
-    compiles the callee once per combination of constants (the 2-D pipelined smoother was
-    compiled three times, 1.5-2.2 s each, by the callers that pass it other constants).
-    The project's kernels never ask for a literal (``numba.literally``)."""
+    """Type the scalar constant arguments of calls to the project's kernels by their types,
+    not their values: numba types a constant argument of a nested call as
+    ``Literal[int](0)`` and compiles the callee once per combination of constants (the 2-D
+    pipelined smoother was compiled three times, 1.5-2.2 s each, by callers passing it other
+    constants). The callee decides (a kernel of another package calling a project kernel is
+    typed the same way); the project's kernels never ask for a literal (``numba.literally``
+    would fail in them). Where numba's internals differ from what this expects, nothing is
+    changed: kernels then compile as numba types them, only more often."""
     from numba.core import types
 
-    original = types.Dispatcher.get_call_type
-    if getattr(original, "_pda_unliteral", False):
+    original = getattr(getattr(types, "Dispatcher", None), "get_call_type", None)
+    if original is None or getattr(original, "_pda_unliteral", False):
         return
+    scalar = tuple(getattr(types, name) for name in _SCALAR_LITERALS if hasattr(types, name))
 
-    def get_call_type(self, context, args, kws):
-        if _in_project(self.dispatcher.py_func.__code__.co_filename):
-            args = tuple(types.unliteral(a) for a in args)
-            kws = {name: types.unliteral(a) for name, a in kws.items()}
-        return original(self, context, args, kws)
+    def plain(argument):
+        return types.unliteral(argument) if isinstance(argument, scalar) else argument
+
+    def get_call_type(self, context, args, kws, *rest):
+        code = getattr(getattr(self.dispatcher, "py_func", None), "__code__", None)
+        if code is not None and _project_file(code.co_filename):
+            args = tuple(plain(a) for a in args)
+            kws = {name: plain(a) for name, a in kws.items()}
+        return original(self, context, args, kws, *rest)
 
     get_call_type._pda_unliteral = True
     types.Dispatcher.get_call_type = get_call_type

@@ -167,6 +167,11 @@ def test_the_compile_timer_counts_compiling_and_not_running():
         pass
     numba.njit(lambda x: x - 1)(1.0)
     assert outer.seconds == 0.0
+    # a timer entered again adds to its count (pda-net plan: the solve, then the figure)
+    before = first.seconds
+    with first:
+        kernel(4.0j)  # a complex argument: a third signature
+    assert first.seconds > before and pda_jit.CompileTimer().seconds == 0.0
 
 
 def test_calls_between_project_kernels_compile_one_specialisation_for_any_constants(tmp_path):
@@ -186,6 +191,14 @@ def test_calls_between_project_kernels_compile_one_specialisation_for_any_consta
         @njit
         def caller():
             return callee(0, True) + callee(1, False) + callee(2, True)
+
+        @njit
+        def first(mapping):
+            return mapping["a"]
+
+        @njit
+        def literal_dict():  # a literal dict keeps its literal type (it has no plain one)
+            return first({"a": 1, "b": 2.0})
         """
     write(root, "sim/__init__.py", "")  # a stand-in project package
     write(root, "sim/kernels.py", kernels)
@@ -193,12 +206,13 @@ def test_calls_between_project_kernels_compile_one_specialisation_for_any_consta
     write(root, "other/kernels.py", kernels)
     script = textwrap.dedent("""\
         import sim.kernels as s, other.kernels as o
-        print(s.caller(), len(s.callee.overloads), o.caller(), len(o.callee.overloads))
+        print(s.caller(), len(s.callee.overloads), o.caller(), len(o.callee.overloads),
+              s.literal_dict())
         """)
     env = {**os.environ, "PYTHONPATH": root, "NUMBA_CACHE_DIR": str(tmp_path / "cache")}
     run = subprocess.run([sys.executable, "-c", script], cwd=root, env=env,
                          capture_output=True, text=True, check=True)
-    project_value, project_count, other_value, other_count = map(int, run.stdout.split())
-    assert project_value == other_value == 1 + 0 + 3
+    project_value, project_count, other_value, other_count, first = map(int, run.stdout.split())
+    assert project_value == other_value == 1 + 0 + 3 and first == 1
     assert project_count == 1
     assert other_count == 3  # numba's own typing: (0, True), (1, False), (2, True)

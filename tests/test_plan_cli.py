@@ -33,7 +33,7 @@ def _check_plan(report, blocked, start, goal):
     assert report["shortest_length"] == pytest.approx(best.length)
     assert report["path_length"] >= report["shortest_length"]
     assert report["iterations"] >= 1 and report["solve_seconds"] >= 0
-    assert report["compile_seconds"] >= 0
+    assert isinstance(report["compile_seconds"], float)
     assert report["residual"] <= 1e-8  # the default --rtol
 
 

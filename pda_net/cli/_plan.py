@@ -263,7 +263,8 @@ def run(args):
             with open(args.json, "w") as handle:
                 handle.write(text)
     if args.out is not None:
-        _figure(graph, result, path, shortest, args, out)
+        with compiling:  # the figure's streamline kernel: in the printed total, not the JSON
+            _figure(graph, result, path, shortest, args, out)
     if not args.quiet:
         print(f"map {blocked.shape[0]}x{blocked.shape[1]}, {int(blocked.sum())} obstacle cells; "
               f"start {start}, goal {goal}", file=out)
