@@ -13,20 +13,37 @@ with SuperLU took the same time either way (1.7-1.9 s).
 
 threadpoolctl sets and restores the thread count of every BLAS library loaded in the
 process (~30 us for the pair). The limit is process-wide: BLAS calls of other Python threads
-in that window run on one thread too.
+in that window run on one thread too. Nested or concurrent blocks (two planners updated from
+two threads) share one limit, set by the first to enter and undone by the last to leave, so
+that no interleaving of their exits leaves BLAS on one thread for good.
 """
+
+import contextlib
+import threading
 
 __all__ = ["blas_on_one_thread"]
 
-_controller = None
+_lock = threading.Lock()
+_state = {"controller": None, "depth": 0, "limit": None}
 
 
+@contextlib.contextmanager
 def blas_on_one_thread():
     """A context manager: the loaded BLAS libraries on one thread inside it."""
-    global _controller
-    if _controller is None:
-        import scipy.linalg  # noqa: F401  (loads scipy's OpenBLAS: the controller must see it)
-        from threadpoolctl import ThreadpoolController
+    with _lock:
+        if _state["depth"] == 0:
+            if _state["controller"] is None:
+                import scipy.linalg  # noqa: F401  (loads scipy's OpenBLAS: it must be seen)
+                from threadpoolctl import ThreadpoolController
 
-        _controller = ThreadpoolController()
-    return _controller.limit(limits=1, user_api="blas")
+                _state["controller"] = ThreadpoolController()
+            _state["limit"] = _state["controller"].limit(limits=1, user_api="blas")
+        _state["depth"] += 1
+    try:
+        yield
+    finally:
+        with _lock:
+            _state["depth"] -= 1
+            if _state["depth"] == 0:
+                _state["limit"].restore_original_limits()
+                _state["limit"] = None
