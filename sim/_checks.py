@@ -58,3 +58,15 @@ def as_count(value, name: str, *, minimum: int = 1) -> int:
     if value < minimum:
         raise ValueError(f"{name} must be >= {minimum}, got {value}")
     return int(value)
+
+
+def whole_substeps(period: float, step: float) -> int | None:
+    """``period / step`` as a count of whole steps (>= 1), or None where it is not one to a
+    relative 1e-9 (which accepts 0.05/0.01 = 5.000000000000001 and rejects anything a user
+    could mean as a different period) or does not fit a float (1e10 / 1e-300)."""
+    with np.errstate(over="ignore"):
+        ratio = np.float64(period) / np.float64(step)
+    if not np.isfinite(ratio) or ratio < 0.5:
+        return None
+    substeps = round(float(ratio))
+    return substeps if abs(ratio - substeps) <= 1e-9 * max(1.0, ratio) else None

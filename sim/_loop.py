@@ -25,7 +25,7 @@ import os
 
 import numpy as np
 
-from sim._checks import as_count, as_real, as_vector
+from sim._checks import as_count, as_real, as_vector, whole_substeps
 from sim._controllers import Controller
 from sim._plants import make_plant
 from sim._result import SimulationResult
@@ -104,14 +104,11 @@ def _validate(plant, controller, initial_state, duration, step, control_period, 
     if control_period is None:
         control_period = p.step
     control_period = as_real(control_period, "control_period", positive=True)
-    ratio = control_period / p.step
-    substeps = round(ratio)
-    # A relative slack of 1e-9 accepts 0.05/0.01 = 5.000000000000001 and rejects anything a
-    # user could mean as a different period.
-    if substeps < 1 or abs(ratio - substeps) > 1e-9 * max(1.0, ratio):
+    substeps = whole_substeps(control_period, p.step)
+    if substeps is None:
         raise ValueError(
             f"control_period ({control_period}) must be a whole multiple of step ({p.step}); "
-            f"got control_period/step = {ratio:.12g}"
+            f"got control_period/step = {control_period / p.step:.12g}"
         )
     p.substeps = substeps
     p.control_period = substeps * p.step

@@ -42,6 +42,8 @@ SIMULATE_CASES = [
      "whole multiple of step"),
     ("period-shorter-than-step", _simulate(control_period=0.005), ValueError,
      "whole multiple of step"),
+    ("period-ratio-overflows", _simulate(control_period=1e10, step=1e-300), ValueError,
+     "whole multiple of step"),
     ("integrator", _simulate(integrator="rk45"), ValueError, "integrator"),
     ("engine", _simulate(engine="gpu"), ValueError, "engine"),
     ("sensor", _simulate(sensor="magic"), ValueError, "sensor"),

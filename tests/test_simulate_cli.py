@@ -101,6 +101,8 @@ BAD_INPUT = [
     (["--plant", "bioreactor", "--step", "0.03"],
      "the bioreactor's default --control-period 0.5 must be a whole multiple of --step 0.03"),
     (["--plant", "bioreactor", "--step", "0"], "--step must be finite and > 0"),
+    (["--plant", "arm", "--control-period", "1e10", "--step", "1e-300"],  # ratio past 1e308
+     "--control-period 1e+10 must be a whole multiple of --step 1e-300"),
     (["--plant", "arm", "--duration", "-1"], "--duration must be finite and > 0"),
     (["--plant", "arm", "--feedback-gain", "nan"], "--feedback-gain must be finite"),
     (["--plant", "arm", "--controller", "sds", "--control", "1", "2", "3"],

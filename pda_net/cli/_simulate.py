@@ -142,9 +142,10 @@ def _positive(value, option):
 def _check_control_period(control_period, step, defaulted, plant_name):
     """sim.simulate's rule (a whole multiple of the step, to a relative 1e-9), named for the
     command line's options."""
-    ratio = control_period / step
-    substeps = round(ratio)
-    if substeps < 1 or abs(ratio - substeps) > 1e-9 * max(1.0, ratio):
+    from sim._checks import whole_substeps
+
+    if whole_substeps(control_period, step) is None:
+        ratio = control_period / step
         given = (f"the {plant_name}'s default --control-period {control_period:g}" if defaulted
                  else f"--control-period {control_period:g}")
         raise ValueError(f"{given} must be a whole multiple of --step {step:g} (their ratio is "
