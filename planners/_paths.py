@@ -265,9 +265,11 @@ def _nearest_node(graph):
     strides = _strides(shape)
 
     def nearest(q):  # GridGraph.locate(clip=True) + index, without the checks
-        cell = np.rint((q - origin) / spacing).astype(np.int64)
-        cell = np.where(periodic, np.mod(cell, shape), np.clip(cell, 0, shape - 1))
-        return cell @ strides
+        t = np.rint((q - origin) / spacing)
+        # reduced (fmod: exact) or clipped before the cast, which is undefined at |t| >= 2**63
+        # (a probe a huge step away): the kernel's _nearest
+        cell = np.where(periodic, np.fmod(t, shape), np.clip(t, 0, shape - 1)).astype(np.int64)
+        return np.where(periodic, np.mod(cell, shape), cell) @ strides
 
     return nearest
 
@@ -338,15 +340,28 @@ def _grid_period(graph):
             graph.spacing * np.asarray(graph.shape, dtype=float))
 
 
+def _wrapped(x, low, period):
+    """One coordinate ``x`` into ``[low, low + period)`` in O(1): the compiled kernel's
+    ``_wrapped``, operation for operation (``np.fmod`` is exact in both)."""
+    top = low + period
+    if low <= x < top:
+        return x
+    shifted = x + period if x < low else x - period  # one period out: as it always was
+    if low <= shifted < top:
+        return shifted
+    # farther out: by fmod, not a loop of additions (1e20 - 30 == 1e20)
+    r = np.fmod(np.fmod(x, period) - np.fmod(low, period), period)
+    if r < 0.0:
+        r += period
+    x = low + r
+    return low if x >= top else x  # rounded up onto the seam, which is low
+
+
 def _wrap_position(q, periodic, low, period):
     """A position into ``[low, low + period)`` on the periodic axes, in place: the
-    compiled kernel's ``_wrap_position``, operation for operation."""
+    compiled kernel's ``_wrap_position``."""
     for i in np.flatnonzero(periodic):
-        top = low[i] + period[i]
-        while q[i] < low[i]:
-            q[i] += period[i]
-        while q[i] >= top:
-            q[i] -= period[i]
+        q[i] = _wrapped(float(q[i]), float(low[i]), float(period[i]))
 
 
 def _strides(shape):
@@ -391,7 +406,8 @@ def streamline(
     ----------
     field : SpeedField
     start : array_like of shape (dim,)
-        Start position (e.g. the plant's node position).
+        Start position (e.g. the plant's node position), finite; on a periodic axis of a grid
+        it is wrapped into the grid however far out it is.
     result : ActivityResult, optional
         The map the field came from; its ``reached`` mask tells which cells are free (default:
         the field's non-blocked nodes) and its sink the goal nodes.
@@ -400,6 +416,8 @@ def streamline(
         goal position).
     step : float, optional
         Arc-length step of RK4; default a quarter of the grid spacing (or of the median edge).
+        At most ``sqrt(max float / (36 dim))`` (2.2e153 in 2-D), where a move's squared length
+        would overflow.
     goal_radius : float, optional
         Stop when this close to a goal node; default two steps.
     max_length : float, optional
@@ -486,6 +504,12 @@ def _prepare_streamline(field, start, result, goal, step, goal_radius, max_lengt
                          f"{step!r}, {goal_radius!r}, {max_length!r}")
     if not (np.isfinite(stall) and stall >= 0):
         raise ValueError(f"stall_tolerance must be finite and >= 0, got {stall!r}")
+    # a move's length is summed from its squares, and RK4 scales a sum of up to 6 unit
+    # vectors by the step: beyond this both could overflow (inf lengths, positions, cells)
+    largest = math.sqrt(np.finfo(float).max / (36.0 * graph.dim))
+    if step > largest:
+        raise ValueError(f"step must be at most {largest:.3g} (the squared length of a move "
+                         f"must be finite), got {step!r}")
     if goal is not None:
         goal = np.flatnonzero(node_weights(goal, graph.n_nodes, "goal"))
     elif result is not None:

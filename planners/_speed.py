@@ -417,7 +417,9 @@ def multilinear_point(values, shape, origin, spacing, periodic, strides, q, lowe
         if periodic[axis]:
             base = np.floor(t)
             frac[axis] = t - base
-            lower[axis] = int(base) % n
+            # fmod (exact) first: int() of |base| >= 2**63 (a probe a huge step out) is
+            # undefined; the same cell as int(base) % n below that
+            lower[axis] = int(np.fmod(base, n)) % n
         else:
             t = min(max(t, 0.0), n - 1.0)
             low = min(int(np.floor(t)), max(n - 2, 0))
@@ -487,7 +489,7 @@ def _multilinear(graph, values, points, reflect=False):
         if periodic[axis]:
             base = np.floor(t[:, axis])
             frac[:, axis] = t[:, axis] - base
-            lower[:, axis] = np.mod(base.astype(np.int64), n)
+            lower[:, axis] = np.mod(np.fmod(base, n).astype(np.int64), n)  # as the kernel
         else:
             # Outside the grid the border value is held.
             clipped = np.clip(t[:, axis], 0.0, n - 1.0)

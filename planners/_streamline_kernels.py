@@ -14,7 +14,9 @@ the same floating-point operations in the same order, so that both give bit-iden
   ``list.sort`` in ``_slide``);
 * no ``fastmath``: LLVM neither reassociates nor fuses multiply-adds;
 * on a periodic axis each new position is wrapped into ``[low, low + period)`` by adding or
-  subtracting the period (:func:`_wrap_position`, the reference's ``_wrap_position``).
+  subtracting the period once, or with ``fmod`` when it is farther out (:func:`_wrapped`, the
+  reference's ``_wrapped``): O(1) however far (a loop of additions never ended at 1e20,
+  where ``1e20 - 30 == 1e20``).
 
 The walk is one call (a Python step costs ~60 us, a compiled one under a microsecond);
 the points go into a buffer that doubles when full.
@@ -75,16 +77,31 @@ def _wrap(delta, periodic, period):
 
 
 @njit(inline="always")
+def _wrapped(x, low, period):
+    """One coordinate into ``[low, low + period)`` in O(1) (the reference's ``_wrapped``)."""
+    top = low + period
+    if low <= x < top:
+        return x
+    # one period out (a step across the seam): a single add or subtract, as it always was
+    shifted = x + period if x < low else x - period
+    if low <= shifted < top:
+        return shifted
+    # farther out (a far start, a step longer than the period; NaN stays NaN): fmod is exact,
+    # so r = x - low mod period up to the rounding of one difference of two numbers below the
+    # period (not of x - low, whose ulp at x = 1e20 is 16384)
+    r = np.fmod(np.fmod(x, period) - np.fmod(low, period), period)
+    if r < 0.0:
+        r += period
+    x = low + r
+    return low if x >= top else x  # low + r rounded up onto the seam, which is low
+
+
+@njit(inline="always")
 def _wrap_position(q, periodic, low, period):
-    """A position into ``[low, low + period)`` on the periodic axes, in place (the loops
-    only run more than once for a step longer than the period)."""
+    """A position into ``[low, low + period)`` on the periodic axes, in place."""
     for i in range(q.shape[0]):
         if periodic[i]:
-            top = low[i] + period[i]
-            while q[i] < low[i]:
-                q[i] += period[i]
-            while q[i] >= top:
-                q[i] -= period[i]
+            q[i] = _wrapped(q[i], low[i], period[i])
 
 
 @njit(inline="always")
@@ -92,11 +109,13 @@ def _nearest(q, shape, origin, spacing, periodic, strides):
     """Node of the cell centre nearest to ``q`` (``GridGraph.locate(clip=True)`` + index)."""
     index = 0
     for i in range(q.shape[0]):
-        cell = int(np.rint((q[i] - origin[i]) / spacing[i]))
+        t = np.rint((q[i] - origin[i]) / spacing[i])
+        # reduced (fmod: exact) or clipped before int(): that of |t| >= 2**63 is undefined,
+        # and a probe a huge step away gets there; the same cell as int(t) % n or clipping
         if periodic[i]:
-            cell %= shape[i]
+            cell = int(np.fmod(t, shape[i])) % shape[i]
         else:
-            cell = min(max(cell, 0), shape[i] - 1)
+            cell = int(min(max(t, 0.0), shape[i] - 1.0))
         index += cell * strides[i]
     return index
 

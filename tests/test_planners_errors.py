@@ -155,6 +155,11 @@ CASES = {
     "streamline-goal-range": (lambda: _streamline(goal=10**6), ValueError, "goal node index"),
     "streamline-goal-type": (lambda: _streamline(goal="x"), TypeError, "goal"),
     "streamline-step-inf": (lambda: _streamline(step=np.inf), ValueError, "step"),
+    "streamline-step-overflow": (
+        lambda: _streamline(step=1e160),
+        ValueError,
+        "step must be at most",
+    ),
     "streamline-stall-nan": (
         lambda: _streamline(stall_tolerance=np.nan),
         ValueError,

@@ -10,6 +10,11 @@ bit would mean the two walk different algorithms, and could flip a wall test or 
 and send the paths apart.
 """
 
+import subprocess
+import sys
+import textwrap
+from fractions import Fraction
+
 import numpy as np
 import pytest
 from hypothesis import HealthCheck, assume, event, given, settings
@@ -25,7 +30,8 @@ from planners import (
     speed_field,
     streamline,
 )
-from planners._paths import _streamline_reference
+from planners._paths import _streamline_reference, _wrapped
+from planners._streamline_kernels import _wrapped as _wrapped_compiled
 
 SETTINGS = settings(max_examples=150, deadline=None, suppress_health_check=[HealthCheck.too_slow])
 
@@ -113,6 +119,79 @@ def test_both_keep_positions_in_the_periodic_range(name):
             assert line.reached, line.message
             inside = (line.positions >= low) & (line.positions < low + period)
             assert inside[:, periodic].all()
+
+
+def _old_wrap(x, low, period):
+    """The wrap of 48b1b24 (a period added or subtracted at a time) and its count of steps."""
+    top, steps = low + period, 0
+    while x < low:
+        x, steps = x + period, steps + 1
+    while x >= top:
+        x, steps = x - period, steps + 1
+    return x, steps
+
+
+@settings(max_examples=300, deadline=None)
+@given(
+    low=st.floats(-1e3, 1e3),
+    period=st.floats(0.5, 100.0),
+    x=st.one_of(st.floats(-3.0, 3.0), st.floats(-1e25, 1e25), st.floats(-1e300, 1e300)),
+    scaled=st.booleans(),
+)
+def test_wrap_is_congruent_in_range_and_equal_in_both(low, period, x, scaled):
+    # x in periods from low (-3..3) or absolute and far out (to 1e300, where the old loop of
+    # additions never ended: 1e20 - 30 == 1e20)
+    x = low + x * period if scaled else x
+    assume(np.isfinite(x))
+    wrapped = _wrapped(x, low, period)
+    assert wrapped == _wrapped_compiled(x, low, period)  # bit for bit (== on floats)
+    assert low <= wrapped < low + period
+    # congruent to x modulo the period (exact rationals), up to the rounding of a difference
+    # below two periods and of low + r
+    turns = (Fraction(x) - Fraction(wrapped)) / Fraction(period)
+    error = abs(turns - round(turns)) * Fraction(period)
+    assert error <= 4 * np.finfo(float).eps * (abs(low) + 2 * period)
+    if low - 2 * period <= x < low + 3 * period:
+        old, steps = _old_wrap(x, low, period)
+        if steps <= 1 and low <= old < low + period:  # in range or one step away: as before
+            assert wrapped == old
+
+
+_FAR = textwrap.dedent("""
+    import numpy as np
+    from planners import GridGraph, solve_activity, speed_field, streamline
+    from planners._paths import _streamline_reference
+
+    blocked = np.zeros((10, 30), dtype=bool)
+    graph = GridGraph(blocked.shape, periodic=(False, True))
+    s, t = graph.index(np.array([5, 1])), graph.index(np.array([5, 28]))
+    result = solve_activity(graph, s, t, blocked, method="direct")
+    field = speed_field(graph, result)
+    runs = {"far-start": ((5.0, 1e20), {}),
+            "huge-step": (graph.positions[s], {"step": 1e20, "goal_radius": 0.5})}
+    for name, (start, options) in runs.items():
+        lines = [f(field, start, result=result, **options)
+                 for f in (_streamline_reference, streamline)]
+        for line in lines:
+            columns = line.positions[:, 1]
+            assert np.all((columns >= -0.5) & (columns < 29.5)), (name, columns)
+        assert lines[0].status == lines[1].status and lines[0].length == lines[1].length
+        np.testing.assert_array_equal(lines[0].positions, lines[1].positions)
+        print(name, lines[0].status, lines[0].positions[0].tolist(), lines[0].length)
+""")
+
+
+def test_far_start_and_huge_step_finish_in_both():
+    # in a child process with a time limit: the old wrap looped for ever on these (and in the
+    # compiled kernel no signal can stop it); the limit guards against a hang, it times nothing.
+    # Warnings are errors: NumPy's cast of a cell index >= 2**63 warns.
+    run = subprocess.run([sys.executable, "-W", "error::RuntimeWarning", "-c", _FAR],
+                         capture_output=True, text=True, timeout=300)
+    assert run.returncode == 0, run.stderr
+    lines = dict(line.split(" ", 1) for line in run.stdout.splitlines())
+    # 1e20 is 10 modulo 30: the start is wrapped to column 10 exactly, and the goal reached
+    assert lines["far-start"].startswith("reached [5.0, 10.0]")
+    assert lines["huge-step"].startswith("max_length [5.0, 1.0]")  # one move ends the length
 
 
 def test_kernel_grows_its_point_buffer():
