@@ -33,20 +33,25 @@ def _shape(size, dims=2, name="size"):
 
 
 #: full-scale value of the greyscale modes whose conversion to RGBA clips at 255: 16-bit
-#: (Pillow opens 16-bit PNGs as I;16; older Pillow, and 32-bit TIFFs, as I) and float
+#: (Pillow opens 16-bit PNGs as I;16, older Pillow as I) and float. Mode I (32-bit integer)
+#: is read as 16-bit data, not by its 32-bit range: that is what it holds from a 16-bit file,
+#: and dividing those by 2**31 - 1 would make the whole map an obstacle; a 32-bit image with
+#: values above 65535 is refused.
 _FULL_SCALE = {"I;16": 65535, "I;16L": 65535, "I;16B": 65535, "I;16N": 65535, "I": 65535,
                "F": 1.0}
 
 
 def _wide_luminance(image, path):
-    """Luminance in [0, 1] of a 16-bit, 32-bit integer or float greyscale image (a mode in
-    :data:`_FULL_SCALE`), divided by the mode's full scale; pixels equal to the image's
+    """Luminance in [0, 1] of a 16-bit (modes I;16* and I) or float (F) greyscale image,
+    divided by the mode's full scale in :data:`_FULL_SCALE`; pixels equal to the image's
     transparent value read as free."""
     values = np.asarray(image, dtype=float)
     full = _FULL_SCALE[image.mode]
     if not (np.isfinite(values).all() and values.min() >= 0.0 and values.max() <= full):
+        hint = (" (mode I is read as 16-bit data; save a 32-bit map as 16-bit or float)"
+                if image.mode == "I" else "")
         raise ValueError(f"map image {path}: mode {image.mode} pixel values must lie in "
-                         f"[0, {full:g}], got [{values.min():g}, {values.max():g}]")
+                         f"[0, {full:g}], got [{values.min():g}, {values.max():g}]{hint}")
     luminance = values / full
     transparent = image.info.get("transparency")
     if isinstance(transparent, int | float):
@@ -63,7 +68,9 @@ def load_map(path, threshold=0.5):
         An image file Pillow can read (PNG, BMP, ...). Transparent pixels count as free space.
         Greyscale images wider than 8 bits are scaled by their full range: 16-bit (Pillow
         modes I;16 and I, values in [0, 65535]) by 1/65535, float (mode F) taken as
-        luminance in [0, 1]; values outside that range raise ``ValueError``.
+        luminance in [0, 1]; values outside that range raise ``ValueError``. Mode I, 32-bit
+        integers, is read as 16-bit data (older Pillow opens 16-bit PNGs as I), so a 32-bit
+        image with values above 65535 is refused rather than scaled by its 32-bit range.
     threshold : float, default 0.5
         Luminance in [0, 1] below which a pixel is an obstacle.
 

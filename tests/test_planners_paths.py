@@ -333,6 +333,17 @@ def test_load_map_refuses_float_pixels_outside_unit_range(tmp_path):
         load_map(tmp_path / "m.tif")
 
 
+def test_load_map_reads_mode_i_as_16bit_and_refuses_wider_values(tmp_path):
+    from PIL import Image
+
+    # a 32-bit integer TIFF opens as mode I; 70000 is above the 16-bit range it is read in
+    Image.fromarray(np.full((2, 2), 70000, dtype=np.int32)).save(tmp_path / "m.tif")
+    with Image.open(tmp_path / "m.tif") as image:
+        assert image.mode == "I"
+    with pytest.raises(ValueError, match=r"\[0, 65535\].*mode I is read as 16-bit data"):
+        load_map(tmp_path / "m.tif")
+
+
 @pytest.mark.parametrize(
     ("call", "error", "fragment"),
     [
