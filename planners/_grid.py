@@ -86,7 +86,10 @@ class GridGraph(Graph):
     """
 
     def __init__(self, shape, spacing=1.0, origin=0.0, periodic=False):
-        given = np.atleast_1d(np.asarray(shape))
+        try:
+            given = np.atleast_1d(np.asarray(shape))
+        except ValueError:  # NumPy's "inhomogeneous shape" of a ragged sequence
+            raise TypeError(f"shape must be a sequence of ints, got {shape!r}") from None
         # whole floats pass (as for Graph's edges); 5.5 is not truncated to 5
         if given.dtype.kind not in "iuf" or given.ndim != 1 or (
             given.dtype.kind == "f" and not np.all(np.isfinite(given) & (given == np.round(given)))

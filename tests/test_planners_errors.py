@@ -69,6 +69,7 @@ CASES = {
     "grid-shape": (lambda: GridGraph((4, 0)), ValueError, "shape"),
     "grid-spacing": (lambda: GridGraph((4, 4), spacing=-1.0), ValueError, "spacing"),
     "grid-shape-fraction": (lambda: GridGraph((5.5, 5)), TypeError, "shape"),
+    "grid-shape-ragged": (lambda: GridGraph([[3, 4], [5]]), TypeError, "shape must be"),
     "grid-spacing-overflow": (
         lambda: GridGraph((4, 4, 4), spacing=(1e200, 1e200, 1e-10)),
         ValueError,
