@@ -592,6 +592,7 @@ def speed_field(
     if not (callable(profile) or profile == "raw" or profile in SPEED_PROFILES):
         names = sorted([*SPEED_PROFILES, "raw"])
         raise ValueError(f"profile must be one of {names} or a callable, got {profile!r}")
+    max_speed = check_real(max_speed, "max_speed")
     if not (np.isfinite(max_speed) and max_speed > 0):
         raise ValueError(f"max_speed must be positive, got {max_speed!r}")
     eps = check_real(eps, "eps")

@@ -148,6 +148,11 @@ CASES = {
         TypeError,
         "eps",
     ),
+    "speed-max-speed-type": (
+        lambda: speed_field(GRID, solve_activity(GRID, 0, 1), max_speed="x"),
+        TypeError,
+        "max_speed must be a real number",
+    ),
     "descent-tolerance-nan": (
         lambda: descent_path(GRID, solve_activity(GRID, 0, 1), tolerance=np.nan),
         ValueError,
