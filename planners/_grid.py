@@ -61,6 +61,21 @@ def axis_conductance(spacing):
     return out
 
 
+def cell_box(grid):
+    """``(low, high, period)`` of a grid's cells, ndarrays of shape (dim,).
+
+    The cell boxes (one spacing around each node) span ``[low, high]`` per axis,
+    ``low = origin - spacing / 2``, ``high = origin + (shape - 1/2) spacing``; on a periodic
+    axis ``[low, low + period)`` with ``period = spacing * shape``. The one place these are
+    computed (streamlines, their compiled kernel, the plot's seams). ``grid``: a
+    :class:`GridGraph` or anything with its ``shape``, ``spacing`` and ``origin``.
+    """
+    spacing = np.asarray(grid.spacing, dtype=float)
+    origin = np.asarray(grid.origin, dtype=float)
+    shape = np.asarray(grid.shape, dtype=float)
+    return origin - 0.5 * spacing, origin + (shape - 0.5) * spacing, spacing * shape
+
+
 class GridGraph(Graph):
     """A regular grid of ``prod(shape)`` cells; same interface as :class:`Graph`.
 

@@ -41,6 +41,7 @@ import numpy as np
 
 from ._baselines import _wrap_delta, edge_lengths, path_length
 from ._graph import check_real
+from ._grid import cell_box
 from ._sources import FREE_SOURCE, node_weights
 
 __all__ = ["Path", "descent_path", "descent_successors", "streamline"]
@@ -333,13 +334,6 @@ def _graph_domain(graph, free, tree):
     return nearest, is_free
 
 
-def _grid_period(graph):
-    """``(low, period)`` of a grid's axes, ndarrays of shape (dim,): the cells span
-    ``[low, low + period)``; the compiled kernel is handed the same two arrays."""
-    return (graph.origin - 0.5 * graph.spacing,
-            graph.spacing * np.asarray(graph.shape, dtype=float))
-
-
 def _wrapped(x, low, period):
     """One coordinate ``x`` into ``[low, low + period)`` in O(1): the compiled kernel's
     ``_wrapped``, operation for operation (``np.fmod`` is exact in both)."""
@@ -516,10 +510,8 @@ def _prepare_streamline(field, start, result, goal, step, goal_radius, max_lengt
         goal = np.flatnonzero(np.asarray(result.sink) > 0)
     if is_grid:
         nearest = _nearest_node(graph)
-        low = graph.origin - 0.5 * graph.spacing
-        high = graph.origin + (np.asarray(graph.shape) - 0.5) * graph.spacing
+        low, high, period = cell_box(graph)  # the kernel's too (_integrate_compiled)
         bounded = ~np.asarray(graph.periodic, dtype=bool)
-        low_wrap, period = _grid_period(graph)
 
         def is_free(q):
             if np.any(bounded & ((q < low) | (q > high))):
@@ -527,7 +519,7 @@ def _prepare_streamline(field, start, result, goal, step, goal_radius, max_lengt
             return bool(free[int(nearest(q[None])[0])])
 
         def wrap(q):
-            _wrap_position(q, ~bounded, low_wrap, period)
+            _wrap_position(q, ~bounded, low, period)
 
         wrap(start)
     else:
@@ -728,17 +720,8 @@ def _integrate_compiled(problem):
     field = problem.field
     graph = field.graph
     shape, origin, spacing, periodic = field._grid_arrays
-    low, period = _grid_period(graph)  # period: also that of _wrap_delta
-    grid = (
-        shape,
-        origin,
-        spacing,
-        periodic,
-        _strides(shape),
-        low,
-        graph.origin + (np.asarray(graph.shape) - 0.5) * graph.spacing,
-        period,
-    )
+    low, high, period = cell_box(graph)  # period: also that of _wrap_delta
+    grid = (shape, origin, spacing, periodic, _strides(shape), low, high, period)
     hops = problem.successors is not None
     successors = problem.successors if hops else np.full(graph.n_nodes, -1, dtype=np.int64)
     descent = (

@@ -16,6 +16,8 @@ import sys
 
 import numpy as np
 
+from ._grid import cell_box
+
 __all__ = ["plot_activity", "plot_speed_field", "plot_path", "plot_plan", "animate_replanning"]
 
 
@@ -180,7 +182,7 @@ def _break_at_seams(positions, graph):
     is not drawn across the whole map; unchanged without a periodic grid."""
     if graph is None or not np.any(getattr(graph, "periodic", False)) or len(positions) < 2:
         return positions
-    period = np.asarray(graph.spacing) * np.asarray(graph.shape, dtype=float)
+    period = cell_box(graph)[2]
     across = np.abs(np.diff(positions, axis=0)) > 0.5 * period
     seams = np.flatnonzero(np.any(across & np.asarray(graph.periodic, dtype=bool), axis=1))
     return np.insert(positions, seams + 1, np.nan, axis=0)

@@ -11,6 +11,7 @@ from scipy.sparse import csgraph
 
 from planners import Graph, GridGraph, solve_activity
 from planners._degree import grid_degree, grid_degree_reference
+from planners._grid import cell_box
 
 GRIDS = {
     "1d": ((7,), False),
@@ -299,3 +300,26 @@ def test_compiled_degree_of_a_large_plane_equals_numpy_twin(periodic):
     free = np.random.default_rng(7).random((601, 333)) >= 0.3
     np.testing.assert_array_equal(grid_degree(free.shape, (0.7, 1.9), periodic, free),
                                   grid_degree_reference(free.shape, (0.7, 1.9), periodic, free))
+
+
+@settings(max_examples=100, deadline=None)
+@given(
+    shape=st.lists(st.integers(3, 40), min_size=1, max_size=4),
+    data=st.data(),
+)
+def test_cell_box_is_the_cells_extent_bit_for_bit(shape, data):
+    dim = len(shape)
+    reals = st.floats(-1e3, 1e3, allow_subnormal=False)
+    spacing = data.draw(st.lists(st.floats(1e-3, 1e3), min_size=dim, max_size=dim))
+    origin = data.draw(st.lists(reals, min_size=dim, max_size=dim))
+    graph = GridGraph(shape, spacing=spacing, origin=origin, periodic=True)
+    low, high, period = cell_box(graph)
+    # the expressions the streamline front door, its kernel and the seam plot each had
+    np.testing.assert_array_equal(low, graph.origin - 0.5 * graph.spacing)
+    np.testing.assert_array_equal(high, graph.origin + (np.asarray(shape) - 0.5) * graph.spacing)
+    np.testing.assert_array_equal(period, graph.spacing * np.asarray(shape, dtype=float))
+    positions = graph.positions
+    assert np.all((positions > low) & (positions < high))
+    # the boxes span a period, up to the rounding of low and high
+    rounding = 4 * np.finfo(float).eps * (np.abs(graph.origin) + period)
+    assert np.all(np.abs((high - low) - period) <= rounding)
