@@ -546,7 +546,9 @@ def _prepare_streamline(field, start, result, goal, step, goal_radius, max_lengt
         step=step,
         goal_radius=goal_radius,
         max_length=max_length,
-        max_steps=int(4 * max_length / step) + 10,  # moves can be shorter than a step
+        # moves can be shorter than a step; capped where the count passes int64 (it then
+        # never binds: the walk ends at the goal, a stall or max_length first)
+        max_steps=int(min(4.0 * max_length / step, 2.0**62)) + 10,
         stall_speed=stall * field.velocity_scale,
         goal_positions=goal_positions,
         successors=successors,

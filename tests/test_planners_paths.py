@@ -186,6 +186,17 @@ def test_streamline_stalls_in_a_flat_pocket():
     assert line.status == "stalled"
 
 
+def test_streamline_with_no_practical_length_limit_reaches_the_goal():
+    # max_length 1e308: its step count (4 max_length / step) is past int64 and was an
+    # OverflowError; the walk ends at the goal long before any such count
+    blocked = np.zeros((6, 20), dtype=bool)
+    graph, s, t, result = _plan(blocked, (2, 0), (3, 19))
+    line = streamline(speed_field(graph, result), graph.positions[s], result=result,
+                      max_length=1e308)
+    assert line.status == "reached"
+    assert line.length < 2 * 21
+
+
 @pytest.mark.parametrize(
     ("call", "error", "fragment"),
     [
