@@ -128,7 +128,7 @@ def _is_free(q, free, shape, origin, spacing, periodic, strides, low, high):
     return free[_nearest(q, shape, origin, spacing, periodic, strides)]
 
 
-@njit  # a call, not inlined: three inlined interpolations tripled the compile time
+@njit  # a call, not inlined: three more inlined interpolations cost seconds to compile
 def _rk4_stage(values, grid, q, h, k_in, floor, scratch, k_out):
     """k_out = the normalised field at q + h k_in (one RK4 stage)."""
     shape, origin, spacing, periodic, strides = grid[:5]
